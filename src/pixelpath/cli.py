@@ -1,0 +1,167 @@
+"""The ``pixelpath`` command line.
+
+Exit codes: 0 success, 2 bad input (one clear line on stderr, no traceback), 1 internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from pixelpath import __version__
+from pixelpath.errors import ConfigError, PixelpathError
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports errors in pixelpath's one-line style (exit code 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_BAD_INPUT, f"pixelpath: error: {message} (see '{self.prog} --help')\n")
+
+
+class _LazyProgress:
+    """A progress bar that only appears once a run has taken more than a second."""
+
+    def __init__(self, description: str, enabled: bool) -> None:
+        self.description = description
+        self.enabled = enabled
+        self.started = time.perf_counter()
+        self._progress: Any = None
+        self._task: Any = None
+
+    def __call__(self, fraction: float) -> None:
+        if not self.enabled:
+            return
+        if self._progress is None:
+            if time.perf_counter() - self.started < 1.0 or fraction >= 1.0:
+                return
+            from rich.progress import BarColumn, Progress, TimeRemainingColumn
+
+            self._progress = Progress(
+                "[progress.description]{task.description}", BarColumn(),
+                "[progress.percentage]{task.percentage:>3.0f}%", TimeRemainingColumn(),
+                transient=True,
+            )
+            self._progress.start()
+            self._task = self._progress.add_task(self.description, total=1.0)
+        self._progress.update(self._task, completed=fraction)
+
+    def close(self) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+
+
+def _summary(title: str, rows: list[tuple[str, str]]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=title, show_header=False, title_justify="left")
+    table.add_column("metric", style="bold")
+    table.add_column("value", justify="right")
+    for k, v in rows:
+        table.add_row(k, v)
+    Console().print(table)
+
+
+def _fmt(value: Any, unit: str = "", digits: int = 3) -> str:
+    if value is None:
+        return "—"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}{unit}"
+    return f"{value}{unit}"
+
+
+def metrics_rows(metrics: dict[str, Any]) -> list[tuple[str, str]]:
+    rows = [
+        ("status", str(metrics["status"])),
+        ("duration", _fmt(metrics["duration_s"], " s", 2)),
+        ("convergence time (< 2 px)", _fmt(metrics["convergence_time_s"], " s", 2)),
+        ("RMS error after convergence", _fmt(metrics["rms_error_after_convergence_px"], " px")),
+        ("max error after convergence", _fmt(metrics["max_error_after_convergence_px"], " px")),
+        ("final error", _fmt(metrics["final_error_px"], " px")),
+        ("RMS error (whole run)", _fmt(metrics["rms_error_px"], " px", 2)),
+        ("saturated fraction", _fmt(metrics["saturated_fraction"], "", 3)),
+        ("max speed", _fmt(metrics["max_speed_mps"], " m/s")),
+        ("max turn rate", _fmt(metrics["max_turn_radps"], " rad/s")),
+    ]
+    return rows
+
+
+# ---------------------------------------------------------------------- sim
+def _cmd_sim(args: argparse.Namespace) -> int:
+    from pixelpath.report.figures import write_figures
+    from pixelpath.report.files import ensure_out_dir, write_run_files
+    from pixelpath.scenario import load_example, load_scenario
+    from pixelpath.sim.world import simulate
+
+    if (args.scenario is None) == (args.example is None):
+        raise ConfigError("sim: give a SCENARIO.toml or --example NAME (exactly one)")
+    scenario = load_example(args.example) if args.example else load_scenario(args.scenario)
+    name = args.example if args.example else Path(args.scenario).stem
+    out_dir = ensure_out_dir(args.out if args.out else Path("pixelpath-out") / name)
+    bar = _LazyProgress(f"simulating {name}", enabled=not args.quiet and sys.stderr.isatty())
+    try:
+        result = simulate(scenario, progress=bar)
+    finally:
+        bar.close()
+    files = write_run_files(result, out_dir)
+    files += write_figures(result, out_dir)
+    if not args.quiet:
+        _summary(f"pixelpath sim {name}", metrics_rows(result.metrics))
+        print(f"wrote {', '.join(p.name for p in files)} to {out_dir}/")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from pixelpath.scenario import EXAMPLES
+
+    parser = _Parser(
+        prog="pixelpath",
+        description="Plan and control ground robots in the image of an overhead camera.",
+    )
+    parser.add_argument("--version", action="version", version=f"pixelpath {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    sim = sub.add_parser("sim", help="run a closed-loop simulation of a scenario")
+    sim.add_argument("scenario", nargs="?", metavar="SCENARIO.toml", help="scenario file")
+    sim.add_argument("--example", choices=EXAMPLES, help="run a built-in scenario instead of a file")
+    sim.add_argument("--out", metavar="DIR", help="output directory (default pixelpath-out/NAME)")
+    sim.add_argument("--quiet", action="store_true", help="print nothing on success")
+    sim.set_defaults(func=_cmd_sim)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``pixelpath`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] | None = getattr(args, "func", None)
+    if func is None:
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    try:
+        return func(args)
+    except PixelpathError as exc:
+        print(f"pixelpath: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("pixelpath: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: say so, with the traceback for the report
+        import traceback
+
+        traceback.print_exc()
+        print(f"pixelpath: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

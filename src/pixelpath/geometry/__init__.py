@@ -1,0 +1,24 @@
+"""Geometry: homographies, the pinhole camera over the floor, and the limited-parameter image model."""
+
+from pixelpath.geometry.camera import PinholeCamera, image_corners_px, sees_ground_everywhere
+from pixelpath.geometry.homography import Homography, apply_homography, dehomogenize, homogenize
+from pixelpath.geometry.image_model import (
+    ImageModel,
+    canonicalize,
+    ground_velocity_jacobian,
+    image_velocity_jacobian,
+)
+
+__all__ = [
+    "Homography",
+    "ImageModel",
+    "PinholeCamera",
+    "apply_homography",
+    "canonicalize",
+    "dehomogenize",
+    "ground_velocity_jacobian",
+    "homogenize",
+    "image_corners_px",
+    "image_velocity_jacobian",
+    "sees_ground_everywhere",
+]

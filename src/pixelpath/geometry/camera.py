@@ -1,0 +1,147 @@
+"""A pinhole camera above the ground plane, and the ground-to-image homography it defines.
+
+Ground frame (metres, right-handed, z up): the origin is where the optical axis meets the floor. With
+``yaw_deg = 0`` the ground x axis points to the image's right and the ground y axis to the image's top,
+so a heading of 90° drives "up" the image. ``tilt_deg`` tips the optical axis away from straight down
+towards +y (the top of the image sees farther), ``yaw_deg`` turns the camera about the vertical, and
+``roll_deg`` turns the image about the optical axis.
+
+Pixels: origin at the centre of the top-left pixel, u right, v down. The principal point defaults to
+the image centre ``((width - 1) / 2, (height - 1) / 2)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pixelpath.errors import ConfigError
+from pixelpath.geometry.homography import Homography, homogenize
+
+__all__ = ["PinholeCamera", "image_corners_px", "sees_ground_everywhere"]
+
+FloatArray = NDArray[np.float64]
+
+
+def image_corners_px(width_px: int, height_px: int) -> FloatArray:
+    """The outer corners of the image, shape (4, 2): TL, TR, BR, BL (pixel-edge positions)."""
+    w, h = width_px - 0.5, height_px - 0.5
+    return np.array([[-0.5, -0.5], [w, -0.5], [w, h], [-0.5, h]], dtype=np.float64)
+
+
+def sees_ground_everywhere(ground_to_image: Homography, width_px: int, height_px: int) -> bool:
+    """True when every pixel of the image looks at the ground (no horizon inside the image).
+
+    The horizon is the image line where the third row of ``image_to_ground`` vanishes; the image
+    (a convex set) is free of it exactly when that row has one sign at all four corners. A bare
+    homography cannot say whether the camera looks at the floor from above or below;
+    :meth:`PinholeCamera.sees_ground_everywhere` also checks that.
+    """
+    h = np.linalg.inv(ground_to_image.matrix)
+    c = homogenize(image_corners_px(width_px, height_px))
+    s = c @ h[2]
+    return bool(np.all(s > 0) or np.all(s < 0))
+
+
+@dataclass(frozen=True, slots=True)
+class PinholeCamera:
+    """An ideal pinhole camera at ``height_m`` above the floor.
+
+    Attributes
+    ----------
+    width_px, height_px : int
+        Image size.
+    focal_px : float
+        Focal length in pixels (square pixels, no skew).
+    height_m : float
+        Height of the optical centre above the floor.
+    tilt_deg, yaw_deg, roll_deg : float
+        Orientation (see the module docstring); ``tilt_deg = 0`` looks straight down.
+    principal_px : (2,) array or None
+        Principal point; ``None`` means the image centre.
+    """
+
+    width_px: int
+    height_px: int
+    focal_px: float
+    height_m: float
+    tilt_deg: float = 0.0
+    yaw_deg: float = 0.0
+    roll_deg: float = 0.0
+    principal_px: tuple[float, float] | None = None
+    world_to_image: FloatArray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.width_px <= 0 or self.height_px <= 0:
+            raise ConfigError(
+                f"camera: image size must be positive, got {self.width_px}x{self.height_px}"
+            )
+        if not self.focal_px > 0:
+            raise ConfigError(f"camera.focal_px: must be > 0, got {self.focal_px}")
+        if not self.height_m > 0:
+            raise ConfigError(f"camera.height_m: must be > 0, got {self.height_m}")
+        if not -89.0 < self.tilt_deg < 89.0:
+            raise ConfigError(f"camera.tilt_deg: must be in (-89, 89), got {self.tilt_deg}")
+        object.__setattr__(self, "world_to_image", self._projection())
+
+    @property
+    def principal(self) -> FloatArray:
+        if self.principal_px is None:
+            return np.array([(self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0])
+        return np.asarray(self.principal_px, dtype=np.float64)
+
+    @property
+    def intrinsics(self) -> FloatArray:
+        cu, cv = self.principal
+        f = float(self.focal_px)
+        return np.array([[f, 0.0, cu], [0.0, f, cv], [0.0, 0.0, 1.0]])
+
+    def camera_to_world_rotation(self) -> FloatArray:
+        """Columns are the camera's x (image right), y (image down), z (optical axis) in the ground frame."""
+        t, y, r = np.deg2rad([self.tilt_deg, self.yaw_deg, self.roll_deg])
+        x_c = np.array([1.0, 0.0, 0.0])
+        y_c = np.array([0.0, -np.cos(t), -np.sin(t)])
+        z_c = np.array([0.0, np.sin(t), -np.cos(t)])
+        x_r = np.cos(r) * x_c + np.sin(r) * y_c
+        y_r = -np.sin(r) * x_c + np.cos(r) * y_c
+        rz = np.array([[np.cos(y), -np.sin(y), 0.0], [np.sin(y), np.cos(y), 0.0], [0.0, 0.0, 1.0]])
+        return rz @ np.stack([x_r, y_r, z_c], axis=1)
+
+    @property
+    def center_m(self) -> FloatArray:
+        """The optical centre in the ground frame, shape (3,)."""
+        t, y = np.deg2rad([self.tilt_deg, self.yaw_deg])
+        c = np.array([0.0, -self.height_m * np.tan(t), self.height_m])
+        rz = np.array([[np.cos(y), -np.sin(y), 0.0], [np.sin(y), np.cos(y), 0.0], [0.0, 0.0, 1.0]])
+        return rz @ c
+
+    def _projection(self) -> FloatArray:
+        r_wc = self.camera_to_world_rotation().T
+        t = -r_wc @ self.center_m
+        p = self.intrinsics @ np.concatenate([r_wc, t[:, None]], axis=1)
+        p.flags.writeable = False
+        return p
+
+    def sees_ground_everywhere(self) -> bool:
+        """True when the rays through all four image corners go down to the floor."""
+        k_inv = np.linalg.inv(self.intrinsics)
+        rays = homogenize(image_corners_px(self.width_px, self.height_px)) @ k_inv.T
+        down = rays @ self.camera_to_world_rotation().T
+        return bool(np.all(down[:, 2] < 0))
+
+    def plane_to_image(self, height_m: float = 0.0) -> Homography:
+        """Homography from the horizontal plane ``z = height_m`` (its x, y in metres) to the image."""
+        p = self.world_to_image
+        return Homography(np.stack([p[:, 0], p[:, 1], p[:, 2] * height_m + p[:, 3]], axis=1))
+
+    @property
+    def ground_to_image(self) -> Homography:
+        return self.plane_to_image(0.0)
+
+    def project(self, points_m: ArrayLike) -> FloatArray:
+        """Project 3-D ground-frame points ``(..., 3)`` to pixels ``(..., 2)``."""
+        q = np.asarray(points_m, dtype=np.float64) @ self.world_to_image[:, :3].T
+        q = q + self.world_to_image[:, 3]
+        return q[..., :2] / q[..., 2:3]

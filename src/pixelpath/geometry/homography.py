@@ -1,0 +1,130 @@
+"""Planar homographies as an immutable value type, batched over points.
+
+A homography maps homogeneous 2-D points, ``q ~ M p``. Points are ``(..., 2)`` float64 arrays; the
+third homogeneous coordinate is added and divided out here, once. Names say which way a homography
+maps (``ground_to_image``, ``image_to_ground``); a bare matrix is only used inside functions whose
+docstring says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pixelpath.errors import ConfigError
+
+__all__ = ["Homography", "apply_homography", "dehomogenize", "homogenize"]
+
+FloatArray = NDArray[np.float64]
+
+
+def homogenize(points: ArrayLike) -> FloatArray:
+    """Append a 1 to the last axis: ``(..., 2) -> (..., 3)``."""
+    p = np.asarray(points, dtype=np.float64)
+    return np.concatenate([p, np.ones((*p.shape[:-1], 1))], axis=-1)
+
+
+def dehomogenize(q: ArrayLike) -> FloatArray:
+    """Divide by the last coordinate: ``(..., 3) -> (..., 2)`` (the paper's pi)."""
+    q = np.asarray(q, dtype=np.float64)
+    return q[..., :2] / q[..., 2:3]
+
+
+def apply_homography(matrix: ArrayLike, points: ArrayLike) -> FloatArray:
+    """Map points through a 3x3 matrix ``M``: returns ``pi(M [p; 1])``.
+
+    Parameters
+    ----------
+    matrix : array_like, shape (..., 3, 3)
+        Homography (broadcast against the points' leading axes).
+    points : array_like, shape (..., 2)
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    m = np.asarray(matrix, dtype=np.float64)
+    p = np.asarray(points, dtype=np.float64)
+    x, y = p[..., 0], p[..., 1]
+    if m.ndim == 2:
+        q0 = m[0, 0] * x + m[0, 1] * y + m[0, 2]
+        q1 = m[1, 0] * x + m[1, 1] * y + m[1, 2]
+        q2 = m[2, 0] * x + m[2, 1] * y + m[2, 2]
+    else:
+        q0 = m[..., 0, 0] * x + m[..., 0, 1] * y + m[..., 0, 2]
+        q1 = m[..., 1, 0] * x + m[..., 1, 1] * y + m[..., 1, 2]
+        q2 = m[..., 2, 0] * x + m[..., 2, 1] * y + m[..., 2, 2]
+    return np.stack([q0 / q2, q1 / q2], axis=-1)
+
+
+def _readonly(a: ArrayLike) -> FloatArray:
+    out = np.array(a, dtype=np.float64, copy=True)
+    out.flags.writeable = False
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class Homography:
+    """An invertible 3x3 projective map of the plane, defined up to scale.
+
+    ``matrix`` is stored as given (copied, read-only); :meth:`apply` divides out the scale, so
+    ``Homography(M)`` and ``Homography(3 * M)`` map points identically.
+    """
+
+    matrix: FloatArray
+
+    def __post_init__(self) -> None:
+        m = _readonly(self.matrix)
+        if m.shape != (3, 3):
+            raise ConfigError(f"homography: must be a 3x3 matrix, got shape {m.shape}")
+        if not np.all(np.isfinite(m)):
+            raise ConfigError("homography: contains NaN or infinity")
+        scale = float(np.abs(m).max())
+        if scale == 0.0 or abs(np.linalg.det(m / scale)) < 1e-12:
+            raise ConfigError("homography: matrix is singular (it maps the plane to a line)")
+        object.__setattr__(self, "matrix", m)
+
+    @classmethod
+    def identity(cls) -> Homography:
+        return cls(np.eye(3))
+
+    def apply(self, points: ArrayLike) -> FloatArray:
+        """Map points ``(..., 2) -> (..., 2)``."""
+        return apply_homography(self.matrix, points)
+
+    @property
+    def inverse(self) -> Homography:
+        return Homography(np.linalg.inv(self.matrix))
+
+    def then(self, other: Homography) -> Homography:
+        """The map that applies ``self`` first, then ``other`` (matrix ``other @ self``)."""
+        return Homography(other.matrix @ self.matrix)
+
+    def __matmul__(self, other: Homography) -> Homography:
+        """``a @ b`` applies ``b`` first, like matrices."""
+        return Homography(self.matrix @ other.matrix)
+
+    def normalized_det(self) -> Homography:
+        """The same map scaled so that ``det(matrix) == 1`` (what the velocity formulas assume)."""
+        d = float(np.linalg.det(self.matrix))
+        return Homography(self.matrix / np.cbrt(d))
+
+    def approx_equal(self, other: Homography, *, rtol: float = 1e-9) -> bool:
+        """Equality up to scale (and sign)."""
+        a = self.matrix / np.linalg.norm(self.matrix)
+        b = other.matrix / np.linalg.norm(other.matrix)
+        if float(np.sum(a * b)) < 0:
+            b = -b
+        return bool(np.allclose(a, b, rtol=0.0, atol=rtol))
+
+    def tolist(self) -> list[list[float]]:
+        return [[float(v) for v in row] for row in self.matrix]
+
+    def __eq__(self, other: Any) -> bool:
+        return isinstance(other, Homography) and bool(np.array_equal(self.matrix, other.matrix))
+
+    def __hash__(self) -> int:
+        return hash(self.matrix.tobytes())

@@ -1,0 +1,1 @@
+"""Reporting: metrics, trace/metrics/camera files, and figures (matplotlib, imported lazily)."""

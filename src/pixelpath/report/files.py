@@ -1,0 +1,105 @@
+"""Writing run outputs: ``metrics.json``, ``trace.csv``, ``camera.json`` (formats in docs/outputs.md).
+
+Every file is written to a temporary name in the same directory and renamed into place, so a reader
+never sees a half-written file and an interrupted run leaves the previous file intact.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from pixelpath.errors import ConfigError
+from pixelpath.report.metrics import FORMAT_VERSION
+
+if TYPE_CHECKING:
+    from pixelpath.sim.world import RunResult
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "ensure_out_dir", "write_run_files"]
+
+
+def ensure_out_dir(path: str | Path) -> Path:
+    """Create the output directory (and parents); a clear error if that is impossible."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f"--out: {p} exists and is not a directory")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out: cannot create {p}: {exc.strerror}") from None
+    if not os.access(p, os.W_OK):
+        raise ConfigError(f"--out: {p} is not writable")
+    return p
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file and ``os.replace``."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _cell(x: float) -> str:
+    return "" if math.isnan(x) else repr(float(x))
+
+
+def trace_csv(result: RunResult) -> str:
+    cols = result.trace.columns
+    names = list(cols)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(names)
+    arrays = [cols[n].tolist() for n in names]
+    for row in zip(*arrays, strict=True):
+        writer.writerow([_cell(x) for x in row])
+    return buf.getvalue()
+
+
+def camera_json(result: RunResult) -> dict[str, Any]:
+    s = result.scenario
+    out: dict[str, Any] = {
+        "format_version": FORMAT_VERSION,
+        "width_px": s.width_px,
+        "height_px": s.height_px,
+        "ground_to_image": s.ground_to_image.tolist(),
+    }
+    if s.camera is not None:
+        c = s.camera
+        out["pinhole"] = {
+            "focal_px": c.focal_px,
+            "height_m": c.height_m,
+            "tilt_deg": c.tilt_deg,
+            "yaw_deg": c.yaw_deg,
+            "roll_deg": c.roll_deg,
+        }
+    return out
+
+
+def write_run_files(result: RunResult, out_dir: Path) -> list[Path]:
+    """Write the three data files; returns their paths."""
+    written = []
+    m = out_dir / "metrics.json"
+    atomic_write_text(m, json.dumps(result.metrics, indent=2) + "\n")
+    written.append(m)
+    t = out_dir / "trace.csv"
+    atomic_write_text(t, trace_csv(result))
+    written.append(t)
+    c = out_dir / "camera.json"
+    atomic_write_text(c, json.dumps(camera_json(result), indent=2) + "\n")
+    written.append(c)
+    return written

@@ -1,0 +1,381 @@
+"""Scenario files: TOML, validated strictly, every error naming its field.
+
+A scenario describes one closed-loop run: the camera, the robot, the reference, the controller, the
+sensing and the run itself. See ``docs/scenario.md`` for the format. Unknown keys are errors, NaN and
+infinity are errors, and every message is one line that names the field (``reference.radius_px: must
+be > 0, got -3``).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from pixelpath.errors import ConfigError
+from pixelpath.geometry.camera import PinholeCamera, sees_ground_everywhere
+from pixelpath.geometry.homography import Homography
+from pixelpath.geometry.image_model import ImageModel
+from pixelpath.path.references import (
+    CircleReference,
+    EllipseReference,
+    Figure8Reference,
+    TimedReference,
+)
+
+__all__ = [
+    "EXAMPLES",
+    "Scenario",
+    "ScenarioConfig",
+    "load_example",
+    "load_scenario",
+    "parse_scenario",
+]
+
+EXAMPLES = ("circle", "ellipse", "figure8")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+Pair = tuple[float, float]
+
+
+class CameraConfig(_Strict):
+    width_px: int = Field(1280, gt=0, le=16384)
+    height_px: int = Field(720, gt=0, le=16384)
+    focal_px: float = Field(1000.0, gt=0)
+    height_m: float = Field(3.0, gt=0)
+    tilt_deg: float = Field(20.0, gt=-89, lt=89)
+    yaw_deg: float = 0.0
+    roll_deg: float = 0.0
+    ground_to_image: list[list[float]] | None = None
+
+    @model_validator(mode="after")
+    def _one_camera(self) -> CameraConfig:
+        physical = {"focal_px", "height_m", "tilt_deg", "yaw_deg", "roll_deg"} & self.model_fields_set
+        if self.ground_to_image is not None:
+            if physical:
+                raise ValueError(
+                    "give either ground_to_image or the physical camera "
+                    f"({', '.join(sorted(physical))}), not both"
+                )
+            g = self.ground_to_image
+            if len(g) != 3 or any(len(row) != 3 for row in g):
+                raise ValueError("ground_to_image: must be a 3x3 matrix [[..], [..], [..]]")
+        return self
+
+
+class RobotConfig(_Strict):
+    start_px: Pair | None = None
+    start_m: Pair | None = None
+    heading_deg: float = 90.0
+    max_speed_mps: float = Field(0.5, gt=0)
+    max_turn_radps: float = Field(2.0, gt=0)
+    max_accel_mps2: float = Field(1.0, gt=0)
+
+    @model_validator(mode="after")
+    def _one_start(self) -> RobotConfig:
+        if self.start_px is not None and self.start_m is not None:
+            raise ValueError("give exactly one of start_px and start_m, not both")
+        return self
+
+
+class _ReferenceBase(_Strict):
+    center_px: Pair | None = None
+    rotation_deg: float = 0.0
+    phase_deg: float = 0.0
+    period_s: float = Field(30.0, gt=0)
+    clockwise: bool = False
+
+
+class CircleConfig(_ReferenceBase):
+    kind: Literal["circle"]
+    radius_px: float = Field(150.0, gt=0)
+
+
+class EllipseConfig(_ReferenceBase):
+    kind: Literal["ellipse"]
+    semi_axes_px: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]] = (200.0, 120.0)
+
+
+class Figure8Config(_ReferenceBase):
+    kind: Literal["figure8"]
+    size_px: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]] = (400.0, 200.0)
+
+
+ReferenceConfig = Annotated[CircleConfig | EllipseConfig | Figure8Config, Field(discriminator="kind")]
+
+
+class ControllerConfig(_Strict):
+    kind: Literal["flatness"] = "flatness"
+    natural_freq_radps: float = Field(1.5, gt=0)
+    damping: float = Field(1.0, gt=0)
+    min_speed_mps: float = Field(0.02, gt=0)
+    probe_speed_mps: float = Field(0.1, gt=0)
+    probe_duration_s: float = Field(1.0, ge=0)
+
+
+class ObserverConfig(_Strict):
+    accel_noise_px_s2: float = Field(40.0, gt=0)
+    min_noise_px: float = Field(0.1, gt=0)
+
+
+class SensingConfig(_Strict):
+    rate_hz: float = Field(30.0, gt=0, le=1000)
+    noise_px: float = Field(0.5, ge=0)
+    latency_s: float = Field(0.0, ge=0, lt=1.0)
+    dropout: float = Field(0.0, ge=0, le=1)
+    lost_after_s: float = Field(0.2, gt=0)
+
+
+class RunConfig(_Strict):
+    duration_s: float = Field(60.0, gt=0, le=3600)
+    seed: int = Field(0, ge=0)
+
+
+class ScenarioConfig(_Strict):
+    camera: CameraConfig = CameraConfig()
+    robot: RobotConfig = RobotConfig()
+    reference: ReferenceConfig
+    controller: ControllerConfig = ControllerConfig()
+    observer: ObserverConfig = ObserverConfig()
+    sensing: SensingConfig = SensingConfig()
+    run: RunConfig = RunConfig()
+
+
+# ---------------------------------------------------------------------- error messages
+_KINDS = {"circle", "ellipse", "figure8"}
+
+
+def _field_name(loc: tuple[Any, ...]) -> str:
+    parts: list[str] = []
+    for i, item in enumerate(loc):
+        if i == 1 and loc[0] == "reference" and isinstance(item, str) and item in _KINDS:
+            continue  # the discriminated union's tag
+        if isinstance(item, int):
+            parts[-1:] = [f"{parts[-1]}[{item}]"] if parts else [f"[{item}]"]
+        else:
+            parts.append(str(item))
+    return ".".join(parts) if parts else "scenario"
+
+
+def _describe(err: Any) -> str:
+    kind = err["type"]
+    ctx = err.get("ctx", {})
+    got = err.get("input")
+    bounds = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<",
+              "less_than_equal": "<="}
+    if kind in bounds:
+        (limit,) = ctx.values()
+        return f"must be {bounds[kind]} {limit:g}, got {got!r}"
+    if kind == "finite_number":
+        return f"must be a finite number, got {got!r}"
+    if kind == "extra_forbidden":
+        return "unknown key"
+    if kind == "missing":
+        return "required, but missing"
+    if kind == "union_tag_invalid":
+        return f"must be one of {ctx.get('expected_tags')}, got {ctx.get('tag')!r}"
+    if kind == "union_tag_not_found":
+        return "missing 'kind' (one of circle, ellipse, figure8)"
+    if kind in {"float_type", "float_parsing", "int_type", "int_parsing", "int_from_float"}:
+        what = "an integer" if kind.startswith("int") else "a number"
+        return f"must be {what}, got {got!r}"
+    if kind in {"tuple_type", "list_type"}:
+        return f"must be a list, got {got!r}"
+    if kind == "too_short" or kind == "too_long":
+        return f"must have {ctx.get('min_length', ctx.get('max_length'))} items, got {got!r}"
+    if kind == "model_type" or kind == "dict_type":
+        return f"must be a table, got {got!r}"
+    msg = str(err["msg"])
+    return msg.removeprefix("Value error, ")
+
+
+def _config_error(exc: ValidationError, source: str) -> ConfigError:
+    errors = exc.errors()
+    first = errors[0]
+    more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+    return ConfigError(f"{source}: {_field_name(tuple(first['loc']))}: {_describe(first)}{more}")
+
+
+# ---------------------------------------------------------------------- resolved scenario
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """A validated scenario with its derived objects (camera, start pose, reference, image model)."""
+
+    config: ScenarioConfig
+    source: str
+    ground_to_image: Homography
+    camera: PinholeCamera | None
+    start_pose: tuple[float, float, float]  # x_m, y_m, heading_rad (true ground frame)
+    reference: TimedReference
+
+    @property
+    def width_px(self) -> int:
+        return self.config.camera.width_px
+
+    @property
+    def height_px(self) -> int:
+        return self.config.camera.height_px
+
+    @property
+    def image_center_px(self) -> tuple[float, float]:
+        return ((self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0)
+
+    def exact_image_model(self) -> ImageModel:
+        """The limited parameters of the true camera (the "exact calibration")."""
+        return ImageModel.from_ground_to_image(self.ground_to_image, self.image_center_px)
+
+
+def _inside(points: np.ndarray, width: int, height: int, margin: float = 0.0) -> np.ndarray:
+    u, v = points[..., 0], points[..., 1]
+    return np.asarray(
+        (u >= -0.5 + margin) & (u <= width - 0.5 - margin)
+        & (v >= -0.5 + margin) & (v <= height - 0.5 - margin)
+    )
+
+
+def _build_reference(cfg: Any, center: tuple[float, float]) -> TimedReference:
+    common = {
+        "center_px": cfg.center_px if cfg.center_px is not None else center,
+        "period_s": cfg.period_s,
+        "rotation_deg": cfg.rotation_deg,
+        "phase_deg": cfg.phase_deg,
+        "clockwise": cfg.clockwise,
+    }
+    if cfg.kind == "circle":
+        return CircleReference(**common, radius_px=cfg.radius_px)
+    if cfg.kind == "ellipse":
+        return EllipseReference(**common, semi_axes_px=tuple(cfg.semi_axes_px))
+    return Figure8Reference(**common, size_px=tuple(cfg.size_px))
+
+
+def _resolve(config: ScenarioConfig, source: str) -> Scenario:
+    cam_cfg = config.camera
+    w, h = cam_cfg.width_px, cam_cfg.height_px
+    camera: PinholeCamera | None = None
+    if cam_cfg.ground_to_image is not None:
+        try:
+            g = Homography(np.array(cam_cfg.ground_to_image))
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: camera.ground_to_image: {exc}".replace("homography: ", "")) from None
+        if not sees_ground_everywhere(g, w, h):
+            raise ConfigError(
+                f"{source}: camera.ground_to_image: the horizon crosses the image "
+                "(part of the image does not see the ground)"
+            )
+    else:
+        camera = PinholeCamera(
+            w, h, cam_cfg.focal_px, cam_cfg.height_m, cam_cfg.tilt_deg, cam_cfg.yaw_deg,
+            cam_cfg.roll_deg,
+        )
+        if not camera.sees_ground_everywhere():
+            raise ConfigError(
+                f"{source}: camera.tilt_deg: the camera does not see the ground in the whole image "
+                f"(the top rows look above the horizon at tilt {cam_cfg.tilt_deg:g}°); reduce the tilt"
+            )
+        g = camera.ground_to_image
+    center = ((w - 1) / 2.0, (h - 1) / 2.0)
+
+    reference = _build_reference(config.reference, center)
+    pts = reference.sample()
+    if not np.all(_inside(pts, w, h, margin=1.0)):
+        bad = pts[~_inside(pts, w, h, margin=1.0)][0]
+        raise ConfigError(
+            f"{source}: reference: leaves the {w}x{h} image (e.g. at [{bad[0]:.0f}, {bad[1]:.0f}] px)"
+        )
+
+    rob = config.robot
+    if rob.start_m is not None:
+        start_xy = np.array(rob.start_m, dtype=np.float64)
+        start_px = g.apply(start_xy)
+        field = "robot.start_m"
+    else:
+        start_px = np.array(rob.start_px if rob.start_px is not None else center)
+        start_xy = g.inverse.apply(start_px)
+        field = "robot.start_px"
+    if not _inside(start_px, w, h, margin=1.0):
+        raise ConfigError(
+            f"{source}: {field}: the start is outside the {w}x{h} image "
+            f"(at [{start_px[0]:.1f}, {start_px[1]:.1f}] px)"
+        )
+
+    ctrl = config.controller
+    if ctrl.min_speed_mps >= rob.max_speed_mps:
+        raise ConfigError(
+            f"{source}: controller.min_speed_mps: must be < robot.max_speed_mps "
+            f"({rob.max_speed_mps:g}), got {ctrl.min_speed_mps:g}"
+        )
+    # feasibility: the reference's ground speed must fit the robot's speed range
+    model = ImageModel.from_ground_to_image(g, center)
+    ref = reference.at(np.linspace(0.0, reference.period_s, 721))
+    speed = np.linalg.norm(model.ground_velocity(ref.position_px, ref.velocity_px_s), axis=-1)
+    if speed.max() > rob.max_speed_mps:
+        raise ConfigError(
+            f"{source}: reference.period_s: the reference needs up to {speed.max():.3f} m/s on the "
+            f"ground, above robot.max_speed_mps = {rob.max_speed_mps:g}; lengthen the period"
+        )
+    if speed.min() < ctrl.min_speed_mps:
+        raise ConfigError(
+            f"{source}: reference.period_s: the reference slows to {speed.min():.4f} m/s, below "
+            f"controller.min_speed_mps = {ctrl.min_speed_mps:g}; shorten the period or lower the floor"
+        )
+    heading = math.radians(rob.heading_deg)
+    return Scenario(
+        config=config,
+        source=source,
+        ground_to_image=g,
+        camera=camera,
+        start_pose=(float(start_xy[0]), float(start_xy[1]), heading),
+        reference=reference,
+    )
+
+
+def parse_scenario(data: dict[str, Any], source: str = "scenario") -> Scenario:
+    """Validate a parsed TOML document and resolve it; raises :class:`ConfigError`."""
+    try:
+        config = ScenarioConfig.model_validate(data)
+    except ValidationError as exc:
+        raise _config_error(exc, source) from None
+    return _resolve(config, source)
+
+
+def _parse_toml(text: str, source: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: invalid TOML: {exc}") from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such scenario file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a directory, not a scenario file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read: {exc}") from None
+    return parse_scenario(_parse_toml(text, str(p)), source=p.name)
+
+
+def example_text(name: str) -> str:
+    """The TOML text of a built-in example."""
+    if name not in EXAMPLES:
+        raise ConfigError(f"--example: must be one of {', '.join(EXAMPLES)}, got {name!r}")
+    return resources.files("pixelpath.scenarios").joinpath(f"{name}.toml").read_text("utf-8")
+
+
+def load_example(name: str) -> Scenario:
+    """A built-in example scenario by name (``circle``, ``ellipse``, ``figure8``, ...)."""
+    return parse_scenario(_parse_toml(example_text(name), name), source=f"example {name}")

@@ -1,0 +1,1 @@
+"""Built-in example scenarios (TOML files shipped with the package)."""

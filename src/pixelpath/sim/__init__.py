@@ -1,0 +1,1 @@
+"""Simulation: exact unicycle dynamics, the analytic overhead camera, the renderer and the world loop."""

@@ -1,0 +1,48 @@
+"""The analytic overhead camera: projection, Gaussian pixel noise, dropout and field of view.
+
+Latency is handled by the caller choosing the capture time; this module only turns true poses at
+that time into measurements. Deterministic for a given ``numpy.random.Generator``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pixelpath.geometry.homography import Homography
+
+__all__ = ["AnalyticCamera", "in_image"]
+
+FloatArray = NDArray[np.float64]
+
+
+def in_image(points_px: ArrayLike, width_px: int, height_px: int) -> NDArray[np.bool_]:
+    """Whether points lie on the image, ``[-0.5, W - 0.5] x [-0.5, H - 0.5]``, shape (...)."""
+    p = np.asarray(points_px, dtype=np.float64)
+    u, v = p[..., 0], p[..., 1]
+    return np.asarray((u >= -0.5) & (u <= width_px - 0.5) & (v >= -0.5) & (v <= height_px - 0.5))
+
+
+@dataclass(frozen=True, slots=True)
+class AnalyticCamera:
+    """Measures robot positions by projecting their true pose and adding noise."""
+
+    ground_to_image: Homography
+    width_px: int
+    height_px: int
+    noise_px: float = 0.5
+    dropout: float = 0.0
+
+    def project(self, pose: ArrayLike) -> FloatArray:
+        """True image position of poses ``(..., 3)`` -> ``(..., 2)``."""
+        return self.ground_to_image.apply(np.asarray(pose, dtype=np.float64)[..., :2])
+
+    def measure(self, pose: ArrayLike, rng: np.random.Generator) -> FloatArray:
+        """Noisy measurements ``(..., 2)``; NaN rows where dropped or out of view."""
+        c = self.project(pose)
+        noise = rng.normal(0.0, 1.0, c.shape) * self.noise_px
+        dropped = rng.random(c.shape[:-1]) < self.dropout
+        seen = in_image(c, self.width_px, self.height_px) & ~dropped
+        return np.where(seen[..., None], c + noise, np.nan)
