@@ -124,7 +124,7 @@ class ControllerConfig(_Strict):
 
 
 class ObserverConfig(_Strict):
-    accel_noise_px_s2: float = Field(40.0, gt=0)
+    accel_noise_px_s2: float = Field(10.0, gt=0)
     min_noise_px: float = Field(0.1, gt=0)
 
 
