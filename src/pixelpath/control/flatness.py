@@ -8,6 +8,9 @@ c_ddot_d)``:
 3. ``nu`` integrated (dynamic extension), then speed, acceleration and turn-rate limits that keep the
    curvature (:func:`pixelpath.control.saturation.saturate`).
 
+The three steps are fused in :mod:`pixelpath.control._kernel`, which runs on floats for one robot and
+on arrays for many; a test checks it against the composition of the published functions.
+
 A robot starts from rest with a short *probe*: it accelerates straight ahead to ``probe.speed_mps``
 for ``probe.duration_s`` so that the observer sees an image velocity (which gives the heading) before
 the flat map, singular at ``nu = 0``, is used. The controller sees only image quantities and the
@@ -21,10 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath.control._kernel import ARRAY, SCALAR, flatness_update
 from pixelpath.control.gains import Gains, RobotLimits
-from pixelpath.control.saturation import saturate
 from pixelpath.errors import ConfigError
-from pixelpath.flatness.maps import controls_to_flat_input, flat_input_to_controls
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.records import Command, FlatReference, FlatState
 
@@ -107,6 +109,13 @@ class FlatnessController:
         self.n_robots = int(n_robots)
         self.speed_mps: FloatArray = np.zeros(self.n_robots)
         self.probe_left_s: FloatArray = np.full(self.n_robots, np.nan)
+        m = model
+        self._theta = (m._l11, m._l12, m._l22, m._p1, m._p2, m._cu, m._cv, m.scale_px)
+        self._gains = (gains.k0, gains.k1)
+        self._limits = (
+            limits.max_speed_mps, limits.max_turn_radps, limits.max_accel_mps2,
+            limits.min_speed_mps, self.probe_speed_mps,
+        )
 
     def reset(self) -> None:
         """Back to rest: zero speed, probe not started."""
@@ -135,36 +144,38 @@ class FlatnessController:
         del t_s  # the law is time-invariant; the reference carries the time
         n = self.n_robots
         ok = np.ones(n, dtype=bool) if tracked is None else np.asarray(tracked, dtype=bool)
-        lim = self.limits
-        dt = self.dt_s
-        prev = self.speed_mps
-        c = estimate.position_px
-        cd = estimate.velocity_px_s
-
         # start the probe of newly tracked robots
         new = ok & np.isnan(self.probe_left_s)
-        self.probe_left_s = np.where(new, self.probe.duration_s, self.probe_left_s)
+        if new.any():
+            self.probe_left_s = np.where(new, self.probe.duration_s, self.probe_left_s)
         probing = ok & (self.probe_left_s > 0)
-
-        vflat = flat_pd(self.gains, estimate, reference)
-        accel, turn = flat_input_to_controls(
-            self.model, c, cd, prev, vflat, min_speed_mps=lim.min_speed_mps
-        )
-        # the probe: straight ahead, ramping to the probe speed within the acceleration limit
-        probe_accel = (self.probe_speed_mps - prev) / dt
-        accel = np.where(probing, probe_accel, accel)
-        turn = np.where(probing, 0.0, turn)
-        speed, turn, saturated = saturate(
-            lim, prev, accel, turn, dt, min_speed_mps=np.where(probing, 0.0, lim.min_speed_mps)
-        )
-        speed = np.where(ok, speed, 0.0)
-        turn = np.where(ok, turn, 0.0)
-        saturated = saturated & ok & ~probing
-        applied_accel = (speed - prev) / dt
-        flat_accel = controls_to_flat_input(
-            self.model, c, cd, np.maximum(speed, lim.min_speed_mps), applied_accel, turn
-        )
-        flat_accel = np.where(ok[..., None], flat_accel, 0.0)
+        c, cd = estimate.position_px, estimate.velocity_px_s
+        if n == 1:
+            (u, v), (du, dv) = np.reshape(c, 2).tolist(), np.reshape(cd, 2).tolist()
+            ru, rv = np.reshape(reference.position_px, 2).tolist()
+            rdu, rdv = np.reshape(reference.velocity_px_s, 2).tolist()
+            rau, rav = np.reshape(reference.accel_px_s2, 2).tolist()
+            out = flatness_update(
+                SCALAR, self._theta, self._gains, self._limits, self.dt_s, (u, v, du, dv),
+                (ru, rv, rdu, rdv, rau, rav), float(self.speed_mps[0]), bool(probing[0]),
+                bool(ok[0]),
+            )
+            speed = np.array([out[0]])
+            turn = np.array([out[1]])
+            flat_accel = np.array([[out[2], out[3]]])
+            saturated = np.array([out[4]])
+        else:
+            rp = np.broadcast_to(reference.position_px, c.shape)
+            rd = np.broadcast_to(reference.velocity_px_s, c.shape)
+            ra = np.broadcast_to(reference.accel_px_s2, c.shape)
+            out = flatness_update(
+                ARRAY, self._theta, self._gains, self._limits, self.dt_s,
+                (c[..., 0], c[..., 1], cd[..., 0], cd[..., 1]),
+                (rp[..., 0], rp[..., 1], rd[..., 0], rd[..., 1], ra[..., 0], ra[..., 1]),
+                self.speed_mps, probing, ok,
+            )
+            speed, turn, saturated = out[0], out[1], out[4]
+            flat_accel = np.stack([out[2], out[3]], axis=-1)
         self.speed_mps = speed
-        self.probe_left_s = np.where(ok, self.probe_left_s - dt, self.probe_left_s)
+        self.probe_left_s = np.where(ok, self.probe_left_s - self.dt_s, self.probe_left_s)
         return ControlOutput(Command(speed, turn), flat_accel, saturated, probing)

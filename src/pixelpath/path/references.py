@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -20,11 +21,6 @@ from pixelpath.records import FlatReference
 __all__ = ["CircleReference", "EllipseReference", "Figure8Reference", "TimedReference"]
 
 FloatArray = NDArray[np.float64]
-
-
-def _rotation(deg: float) -> FloatArray:
-    a = math.radians(deg)
-    return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,25 +40,33 @@ class TimedReference:
         if not (math.isfinite(self.period_s) and self.period_s > 0):
             raise ConfigError(f"reference.period_s: must be > 0, got {self.period_s}")
 
-    @property
-    def rate_radps(self) -> float:
-        return 2.0 * math.pi / self.period_s
-
-    def _shape(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def _shape(self, theta: Any, trig: Any) -> tuple[Any, Any, Any, Any, Any, Any]:
+        """(s0, s1, s0', s1', s0'', s1'') of the unrotated shape at angle theta (floats or arrays)."""
         raise NotImplementedError
 
     def at(self, t_s: ArrayLike) -> FlatReference:
         """Desired position (px), velocity (px/s) and acceleration (px/s²), shape ``t.shape + (2,)``."""
-        t = np.asarray(t_s, dtype=np.float64)
-        w = self.rate_radps
-        theta = math.radians(self.phase_deg) + w * t
-        s, ds, dds = self._shape(theta)
-        # screen-counter-clockwise: v is down, so flip the second shape coordinate
-        flip = np.array([1.0, 1.0]) if self.clockwise else np.array([1.0, -1.0])
-        rot = _rotation(self.rotation_deg) * flip
-        center = np.asarray(self.center_px, dtype=np.float64)
+        w = 2.0 * math.pi / self.period_s
+        scalar = isinstance(t_s, float | int)
+        if scalar:
+            theta: Any = math.radians(self.phase_deg) + w * float(t_s)  # type: ignore[arg-type]
+        else:
+            theta = math.radians(self.phase_deg) + w * np.asarray(t_s, dtype=np.float64)
+        s0, s1, d0, d1, a0, a1 = self._shape(theta, math if scalar else np)
+        # screen-counter-clockwise: v is down, so the second shape coordinate is flipped
+        a = math.radians(self.rotation_deg)
+        ca, sa = math.cos(a), math.sin(a)
+        f = 1.0 if self.clockwise else -1.0
+        r00, r01, r10, r11 = ca, -sa * f, sa, ca * f
+        cu, cv = self.center_px
+        w2 = w * w
+        pu, pv = cu + r00 * s0 + r01 * s1, cv + r10 * s0 + r11 * s1
+        vu, vv = (r00 * d0 + r01 * d1) * w, (r10 * d0 + r11 * d1) * w
+        au, av = (r00 * a0 + r01 * a1) * w2, (r10 * a0 + r11 * a1) * w2
+        if scalar:
+            return FlatReference(np.array([pu, pv]), np.array([vu, vv]), np.array([au, av]))
         return FlatReference(
-            center + s @ rot.T, (ds @ rot.T) * w, (dds @ rot.T) * (w * w)
+            np.stack([pu, pv], -1), np.stack([vu, vv], -1), np.stack([au, av], -1)
         )
 
     def sample(self, n: int = 721) -> FloatArray:
@@ -79,14 +83,10 @@ class CircleReference(TimedReference):
         if not (math.isfinite(self.radius_px) and self.radius_px > 0):
             raise ConfigError(f"reference.radius_px: must be > 0, got {self.radius_px}")
 
-    def _shape(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def _shape(self, theta: Any, trig: Any) -> tuple[Any, Any, Any, Any, Any, Any]:
         r = self.radius_px
-        c, s = np.cos(theta), np.sin(theta)
-        return (
-            np.stack([r * c, r * s], -1),
-            np.stack([-r * s, r * c], -1),
-            np.stack([-r * c, -r * s], -1),
-        )
+        c, s = trig.cos(theta), trig.sin(theta)
+        return r * c, r * s, -r * s, r * c, -r * c, -r * s
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,14 +99,10 @@ class EllipseReference(TimedReference):
         if not (a > 0 and b > 0):
             raise ConfigError(f"reference.semi_axes_px: must both be > 0, got {[a, b]}")
 
-    def _shape(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def _shape(self, theta: Any, trig: Any) -> tuple[Any, Any, Any, Any, Any, Any]:
         a, b = self.semi_axes_px
-        c, s = np.cos(theta), np.sin(theta)
-        return (
-            np.stack([a * c, b * s], -1),
-            np.stack([-a * s, b * c], -1),
-            np.stack([-a * c, -b * s], -1),
-        )
+        c, s = trig.cos(theta), trig.sin(theta)
+        return a * c, b * s, -a * s, b * c, -a * c, -b * s
 
 
 @dataclass(frozen=True, slots=True)
@@ -121,12 +117,8 @@ class Figure8Reference(TimedReference):
         if not (w > 0 and h > 0):
             raise ConfigError(f"reference.size_px: must both be > 0, got {[w, h]}")
 
-    def _shape(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def _shape(self, theta: Any, trig: Any) -> tuple[Any, Any, Any, Any, Any, Any]:
         a, b = self.size_px[0] / 2.0, self.size_px[1] / 2.0
-        s, c = np.sin(theta), np.cos(theta)
-        s2, c2 = np.sin(2 * theta), np.cos(2 * theta)
-        return (
-            np.stack([a * s, b * s2], -1),
-            np.stack([a * c, 2 * b * c2], -1),
-            np.stack([-a * s, -4 * b * s2], -1),
-        )
+        s, c = trig.sin(theta), trig.cos(theta)
+        s2, c2 = trig.sin(2 * theta), trig.cos(2 * theta)
+        return a * s, b * s2, a * c, 2 * b * c2, -a * s, -4 * b * s2
