@@ -92,6 +92,14 @@ def metrics_rows(metrics: dict[str, Any]) -> list[tuple[str, str]]:
         ("max speed", _fmt(metrics["max_speed_mps"], " m/s")),
         ("max turn rate", _fmt(metrics["max_turn_radps"], " rad/s")),
     ]
+    if "arrival_time_s" in metrics:
+        rows[2:2] = [
+            ("arrival time", _fmt(metrics["arrival_time_s"], " s", 2)),
+            ("distance to goal at the end", _fmt(metrics["final_goal_distance_px"], " px")),
+        ]
+        rows[4:4] = [("(errors are cross-track distances to the path)", "")]
+    if "min_obstacle_clearance_px" in metrics:
+        rows.append(("min obstacle clearance", _fmt(metrics["min_obstacle_clearance_px"], " px", 1)))
     return rows
 
 
@@ -120,6 +128,15 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_demo(args: argparse.Namespace) -> int:
+    args.scenario, args.example = None, "demo"
+    started = time.perf_counter()
+    code = _cmd_sim(args)
+    if not args.quiet:
+        print(f"demo finished in {time.perf_counter() - started:.1f} s; open path.png first")
+    return code
+
+
 def build_parser() -> argparse.ArgumentParser:
     from pixelpath.scenario import EXAMPLES
 
@@ -136,6 +153,13 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", metavar="DIR", help="output directory (default pixelpath-out/NAME)")
     sim.add_argument("--quiet", action="store_true", help="print nothing on success")
     sim.set_defaults(func=_cmd_sim)
+
+    demo = sub.add_parser(
+        "demo", help="the showcase on the built-in simulator: waypoints around obstacles"
+    )
+    demo.add_argument("--out", metavar="DIR", help="output directory (default pixelpath-out/demo)")
+    demo.add_argument("--quiet", action="store_true", help="print nothing on success")
+    demo.set_defaults(func=_cmd_demo)
     return parser
 
 

@@ -22,6 +22,9 @@ from pixelpath.errors import ConfigError
 from pixelpath.geometry.camera import PinholeCamera, sees_ground_everywhere
 from pixelpath.geometry.homography import Homography
 from pixelpath.geometry.image_model import ImageModel
+from pixelpath.errors import PathError
+from pixelpath.geometry.polygons import polygon_contains
+from pixelpath.path.quadratic import QuadraticPath
 from pixelpath.path.references import (
     CircleReference,
     EllipseReference,
@@ -38,7 +41,7 @@ __all__ = [
     "parse_scenario",
 ]
 
-EXAMPLES = ("circle", "ellipse", "figure8")
+EXAMPLES = ("circle", "ellipse", "figure8", "waypoints", "demo")
 
 
 class _Strict(BaseModel):
@@ -111,16 +114,58 @@ class Figure8Config(_ReferenceBase):
     size_px: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]] = (400.0, 200.0)
 
 
-ReferenceConfig = Annotated[CircleConfig | EllipseConfig | Figure8Config, Field(discriminator="kind")]
+class WaypointsConfig(_Strict):
+    kind: Literal["waypoints"]
+    waypoints_px: list[Pair] = Field(min_length=2)
+    speed_px_s: float = Field(30.0, gt=0)
+    end: Literal["midpoint", "linear", "tangent", "min_energy"] = "midpoint"
+    timing: Literal["arc_length", "parameter"] = "arc_length"
+    arrive_px: float = Field(3.0, gt=0)
+    decel_px_s2: float = Field(20.0, gt=0)
+
+
+ReferenceConfig = Annotated[
+    CircleConfig | EllipseConfig | Figure8Config | WaypointsConfig, Field(discriminator="kind")
+]
+
+
+class ObstacleConfig(_Strict):
+    name: str | None = None
+    rect_px: tuple[float, float, float, float] | None = None
+    polygon_px: list[Pair] | None = Field(None, min_length=3)
+
+    @model_validator(mode="after")
+    def _one_shape(self) -> ObstacleConfig:
+        if (self.rect_px is None) == (self.polygon_px is None):
+            raise ValueError("give exactly one of rect_px = [u0, v0, u1, v1] and polygon_px")
+        if self.rect_px is not None:
+            u0, v0, u1, v1 = self.rect_px
+            if not (u1 > u0 and v1 > v0):
+                raise ValueError(f"rect_px: need u1 > u0 and v1 > v0, got {list(self.rect_px)}")
+        return self
+
+    def polygon(self) -> np.ndarray:
+        if self.rect_px is not None:
+            u0, v0, u1, v1 = self.rect_px
+            return np.array([[u0, v0], [u1, v0], [u1, v1], [u0, v1]], dtype=np.float64)
+        return np.array(self.polygon_px, dtype=np.float64)
+
+
+CONTROLLER_KINDS = ("flatness", "pure_pursuit", "stanley")
 
 
 class ControllerConfig(_Strict):
-    kind: Literal["flatness"] = "flatness"
+    kind: Literal["flatness", "pure_pursuit", "stanley"] = "flatness"
     natural_freq_radps: float = Field(1.5, gt=0)
     damping: float = Field(1.0, gt=0)
     min_speed_mps: float = Field(0.02, gt=0)
     probe_speed_mps: float = Field(0.1, gt=0)
     probe_duration_s: float = Field(1.0, ge=0)
+    # baselines (see docs/baselines.md)
+    lookahead_px: float = Field(40.0, gt=0)
+    cross_track_gain: float = Field(0.5, gt=0)
+    heading_gain_radps: float = Field(3.0, gt=0)
+    softening_px_s: float = Field(5.0, gt=0)
 
 
 class ObserverConfig(_Strict):
@@ -145,6 +190,7 @@ class ScenarioConfig(_Strict):
     camera: CameraConfig = CameraConfig()
     robot: RobotConfig = RobotConfig()
     reference: ReferenceConfig
+    obstacles: list[ObstacleConfig] = []
     controller: ControllerConfig = ControllerConfig()
     observer: ObserverConfig = ObserverConfig()
     sensing: SensingConfig = SensingConfig()
@@ -152,7 +198,7 @@ class ScenarioConfig(_Strict):
 
 
 # ---------------------------------------------------------------------- error messages
-_KINDS = {"circle", "ellipse", "figure8"}
+_KINDS = {"circle", "ellipse", "figure8", "waypoints"}
 
 
 def _field_name(loc: tuple[Any, ...]) -> str:
@@ -185,7 +231,7 @@ def _describe(err: Any) -> str:
     if kind == "union_tag_invalid":
         return f"must be one of {ctx.get('expected_tags')}, got {ctx.get('tag')!r}"
     if kind == "union_tag_not_found":
-        return "missing 'kind' (one of circle, ellipse, figure8)"
+        return "missing 'kind' (one of circle, ellipse, figure8, waypoints)"
     if kind in {"float_type", "float_parsing", "int_type", "int_parsing", "int_from_float"}:
         what = "an integer" if kind.startswith("int") else "a number"
         return f"must be {what}, got {got!r}"
@@ -216,7 +262,13 @@ class Scenario:
     ground_to_image: Homography
     camera: PinholeCamera | None
     start_pose: tuple[float, float, float]  # x_m, y_m, heading_rad (true ground frame)
-    reference: TimedReference
+    reference: TimedReference | None
+    path: QuadraticPath | None
+    obstacles: tuple[np.ndarray, ...]
+
+    @property
+    def is_path(self) -> bool:
+        return self.path is not None
 
     @property
     def width_px(self) -> int:
@@ -258,6 +310,24 @@ def _build_reference(cfg: Any, center: tuple[float, float]) -> TimedReference:
     return Figure8Reference(**common, size_px=tuple(cfg.size_px))
 
 
+def _build_path(
+    cfg: WaypointsConfig, robot: RobotConfig, g: Homography, size: tuple[int, int], source: str
+) -> QuadraticPath:
+    tangent = None
+    if cfg.end == "tangent":
+        # the robot's start heading, seen in the image
+        start = np.array(robot.start_px) if robot.start_px is not None else None
+        start_m = g.inverse.apply(start) if start is not None else np.array(robot.start_m or (0, 0))
+        e = np.array([math.cos(math.radians(robot.heading_deg)), math.sin(math.radians(robot.heading_deg))])
+        tangent = g.apply(start_m + 1e-3 * e) - g.apply(start_m)
+    try:
+        return QuadraticPath.from_waypoints(
+            cfg.waypoints_px, end=cfg.end, initial_tangent=tangent, image_size_px=size
+        )
+    except PathError as exc:
+        raise ConfigError(f"{source}: reference.{exc}") from None
+
+
 def _resolve(config: ScenarioConfig, source: str) -> Scenario:
     cam_cfg = config.camera
     w, h = cam_cfg.width_px, cam_cfg.height_px
@@ -285,15 +355,36 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
         g = camera.ground_to_image
     center = ((w - 1) / 2.0, (h - 1) / 2.0)
 
-    reference = _build_reference(config.reference, center)
-    pts = reference.sample()
+    rob = config.robot
+    ref_cfg = config.reference
+    reference: TimedReference | None = None
+    path: QuadraticPath | None = None
+    if isinstance(ref_cfg, WaypointsConfig):
+        path = _build_path(ref_cfg, rob, g, (w, h), source)
+        pts = path.point(np.linspace(0.0, path.s_max, 2001))
+    else:
+        reference = _build_reference(ref_cfg, center)
+        pts = reference.sample()
     if not np.all(_inside(pts, w, h, margin=1.0)):
         bad = pts[~_inside(pts, w, h, margin=1.0)][0]
         raise ConfigError(
             f"{source}: reference: leaves the {w}x{h} image (e.g. at [{bad[0]:.0f}, {bad[1]:.0f}] px)"
         )
+    obstacles = tuple(o.polygon() for o in config.obstacles)
+    for i, poly in enumerate(obstacles):
+        inside = polygon_contains(poly, pts)
+        if inside.any():
+            bad = pts[inside][0]
+            raise ConfigError(
+                f"{source}: obstacles[{i}]: the reference passes through it "
+                f"(at [{bad[0]:.0f}, {bad[1]:.0f}] px); move the waypoints around it"
+            )
+    if config.controller.kind != "flatness" and path is None:
+        raise ConfigError(
+            f"{source}: controller.kind: {config.controller.kind} follows paths only; "
+            'use reference.kind = "waypoints"'
+        )
 
-    rob = config.robot
     if rob.start_m is not None:
         start_xy = np.array(rob.start_m, dtype=np.float64)
         start_px = g.apply(start_xy)
@@ -307,6 +398,9 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
             f"{source}: {field}: the start is outside the {w}x{h} image "
             f"(at [{start_px[0]:.1f}, {start_px[1]:.1f}] px)"
         )
+    for i, poly in enumerate(obstacles):
+        if polygon_contains(poly, start_px):
+            raise ConfigError(f"{source}: {field}: the start is inside obstacles[{i}]")
 
     ctrl = config.controller
     if ctrl.min_speed_mps >= rob.max_speed_mps:
@@ -316,17 +410,28 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
         )
     # feasibility: the reference's ground speed must fit the robot's speed range
     model = ImageModel.from_ground_to_image(g, center)
-    ref = reference.at(np.linspace(0.0, reference.period_s, 721))
-    speed = np.linalg.norm(model.ground_velocity(ref.position_px, ref.velocity_px_s), axis=-1)
+    if reference is not None:
+        ref = reference.at(np.linspace(0.0, reference.period_s, 721))
+        speed = np.linalg.norm(model.ground_velocity(ref.position_px, ref.velocity_px_s), axis=-1)
+        what, fix_hi, fix_lo = "reference.period_s", "lengthen the period", "shorten the period"
+    else:
+        assert path is not None and isinstance(ref_cfg, WaypointsConfig)
+        s_grid = np.linspace(0.0, path.s_max, 2001)
+        tangent = path.unit_tangent(s_grid)
+        if ref_cfg.timing == "parameter":
+            tangent = path.tangent(s_grid)
+        vel = tangent * ref_cfg.speed_px_s
+        speed = np.linalg.norm(model.ground_velocity(path.point(s_grid), vel), axis=-1)
+        what, fix_hi, fix_lo = "reference.speed_px_s", "lower it", "raise it"
     if speed.max() > rob.max_speed_mps:
         raise ConfigError(
-            f"{source}: reference.period_s: the reference needs up to {speed.max():.3f} m/s on the "
-            f"ground, above robot.max_speed_mps = {rob.max_speed_mps:g}; lengthen the period"
+            f"{source}: {what}: the reference needs up to {speed.max():.3f} m/s on the "
+            f"ground, above robot.max_speed_mps = {rob.max_speed_mps:g}; {fix_hi}"
         )
-    if speed.min() < ctrl.min_speed_mps:
+    if speed.min() < 2.0 * ctrl.min_speed_mps:
         raise ConfigError(
-            f"{source}: reference.period_s: the reference slows to {speed.min():.4f} m/s, below "
-            f"controller.min_speed_mps = {ctrl.min_speed_mps:g}; shorten the period or lower the floor"
+            f"{source}: {what}: the reference slows to {speed.min():.4f} m/s, below twice "
+            f"controller.min_speed_mps = {ctrl.min_speed_mps:g}; {fix_lo} or lower the floor"
         )
     heading = math.radians(rob.heading_deg)
     return Scenario(
@@ -336,6 +441,8 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
         camera=camera,
         start_pose=(float(start_xy[0]), float(start_xy[1]), heading),
         reference=reference,
+        path=path,
+        obstacles=obstacles,
     )
 
 

@@ -134,6 +134,7 @@ def flatness_update(
     step = accel * dt
     step_c = ops.clip(step, -da, da)
     sdes = prev + step_c
+    lo = ops.minimum(lo, prev + da)  # below the floor, rise to it within the acceleration limit
     speed = ops.clip(sdes, lo, vmax)
     over = ops.abs(turn) > wmax
     kappa = turn / speed

@@ -19,14 +19,12 @@ the flat map, singular at ``nu = 0``, is used. The controller sees only image qu
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pixelpath.control._kernel import ARRAY, SCALAR, flatness_update
+from pixelpath.control.base import ControllerBase, ControlOutput, ProbeConfig
 from pixelpath.control.gains import Gains, RobotLimits
-from pixelpath.errors import ConfigError
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.records import Command, FlatReference, FlatState
 
@@ -34,34 +32,6 @@ __all__ = ["ControlOutput", "FlatnessController", "ProbeConfig", "flat_pd"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-
-
-@dataclass(frozen=True, slots=True)
-class ProbeConfig:
-    """Start-up from rest: drive straight at ``speed_mps`` for ``duration_s`` before tracking."""
-
-    speed_mps: float = 0.1
-    duration_s: float = 1.0
-
-    def __post_init__(self) -> None:
-        if not self.speed_mps > 0:
-            raise ConfigError(f"controller.probe_speed_mps: must be > 0, got {self.speed_mps}")
-        if not self.duration_s >= 0:
-            raise ConfigError(f"controller.probe_duration_s: must be >= 0, got {self.duration_s}")
-
-
-@dataclass(frozen=True, slots=True)
-class ControlOutput:
-    """What one update produced, for logging and for the observer's prediction.
-
-    command : the held command; flat_accel_px_s2 (..., 2): the image acceleration the applied command
-    implies (fed to the observer); saturated (...): a limit was active; probing (...): in the probe.
-    """
-
-    command: Command
-    flat_accel_px_s2: FloatArray
-    saturated: BoolArray
-    probing: BoolArray
 
 
 def flat_pd(gains: Gains, estimate: FlatState, reference: FlatReference) -> FloatArray:
@@ -73,7 +43,7 @@ def flat_pd(gains: Gains, estimate: FlatState, reference: FlatReference) -> Floa
     )
 
 
-class FlatnessController:
+class FlatnessController(ControllerBase):
     """Flatness-based tracking in the image for ``n_robots`` robots at once.
 
     Parameters
@@ -98,17 +68,8 @@ class FlatnessController:
         n_robots: int = 1,
         probe: ProbeConfig | None = None,
     ) -> None:
-        if not dt_s > 0:
-            raise ConfigError(f"controller: dt_s must be > 0, got {dt_s}")
-        self.model = model
+        super().__init__(model, limits, dt_s, n_robots=n_robots, probe=probe)
         self.gains = gains
-        self.limits = limits
-        self.dt_s = float(dt_s)
-        self.probe = probe if probe is not None else ProbeConfig()
-        self.probe_speed_mps = min(self.probe.speed_mps, limits.max_speed_mps)
-        self.n_robots = int(n_robots)
-        self.speed_mps: FloatArray = np.zeros(self.n_robots)
-        self.probe_left_s: FloatArray = np.full(self.n_robots, np.nan)
         m = model
         self._theta = (m._l11, m._l12, m._l22, m._p1, m._p2, m._cu, m._cv, m.scale_px)
         self._gains = (gains.k0, gains.k1)
@@ -116,17 +77,6 @@ class FlatnessController:
             limits.max_speed_mps, limits.max_turn_radps, limits.max_accel_mps2,
             limits.min_speed_mps, self.probe_speed_mps,
         )
-
-    def reset(self) -> None:
-        """Back to rest: zero speed, probe not started."""
-        self.speed_mps = np.zeros(self.n_robots)
-        self.probe_left_s = np.full(self.n_robots, np.nan)
-
-    def stop(self, which: ArrayLike | None = None) -> None:
-        """Command zero to the selected robots (all by default) and re-arm their probe."""
-        sel = slice(None) if which is None else np.asarray(which)
-        self.speed_mps[sel] = 0.0
-        self.probe_left_s[sel] = np.nan
 
     def step(
         self,
@@ -144,11 +94,7 @@ class FlatnessController:
         del t_s  # the law is time-invariant; the reference carries the time
         n = self.n_robots
         ok = np.ones(n, dtype=bool) if tracked is None else np.asarray(tracked, dtype=bool)
-        # start the probe of newly tracked robots
-        new = ok & np.isnan(self.probe_left_s)
-        if new.any():
-            self.probe_left_s = np.where(new, self.probe.duration_s, self.probe_left_s)
-        probing = ok & (self.probe_left_s > 0)
+        probing = self._start_probes(ok)
         c, cd = estimate.position_px, estimate.velocity_px_s
         if n == 1:
             (u, v), (du, dv) = np.reshape(c, 2).tolist(), np.reshape(cd, 2).tolist()
@@ -177,5 +123,5 @@ class FlatnessController:
             speed, turn, saturated = out[0], out[1], out[4]
             flat_accel = np.stack([out[2], out[3]], axis=-1)
         self.speed_mps = speed
-        self.probe_left_s = np.where(ok, self.probe_left_s - self.dt_s, self.probe_left_s)
+        self._tick_probes(ok)
         return ControlOutput(Command(speed, turn), flat_accel, saturated, probing)

@@ -24,7 +24,7 @@ def saturate(
     """Integrate the forward acceleration and limit the command.
 
     1. ``accel`` is clipped to ``±max_accel``, then ``nu = prev + accel dt`` is clipped to
-       ``[min_speed, max_speed]``.
+       ``[min_speed, max_speed]`` (a speed below the floor rises to it within the acceleration limit).
     2. If ``|omega| > max_turn``, the speed is lowered so that the curvature ``omega / nu`` is kept
        with ``|omega| = max_turn`` — as far as the deceleration limit and the speed floor allow; past
        that the curvature is reduced instead.
@@ -43,6 +43,8 @@ def saturate(
     da = limits.max_accel_mps2 * dt_s
     step = np.clip(a * dt_s, -da, da)
     speed_des = prev + step
+    # below the floor (e.g. from rest) rise towards it no faster than the acceleration limit
+    lo = np.minimum(lo, prev + da)
     speed = np.clip(speed_des, lo, limits.max_speed_mps)
     wmax = limits.max_turn_radps
     over = np.abs(w) > wmax

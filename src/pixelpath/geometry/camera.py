@@ -78,12 +78,21 @@ class PinholeCamera:
             raise ConfigError(
                 f"camera: image size must be positive, got {self.width_px}x{self.height_px}"
             )
-        if not self.focal_px > 0:
+        if not (np.isfinite(self.focal_px) and self.focal_px > 0):
             raise ConfigError(f"camera.focal_px: must be > 0, got {self.focal_px}")
-        if not self.height_m > 0:
+        if not (np.isfinite(self.height_m) and self.height_m > 0):
             raise ConfigError(f"camera.height_m: must be > 0, got {self.height_m}")
         if not -89.0 < self.tilt_deg < 89.0:
             raise ConfigError(f"camera.tilt_deg: must be in (-89, 89), got {self.tilt_deg}")
+        for name in ("yaw_deg", "roll_deg"):
+            if not np.isfinite(getattr(self, name)):
+                raise ConfigError(f"camera.{name}: must be a finite number, got {getattr(self, name)}")
+        if self.principal_px is not None and (
+            np.shape(self.principal_px) != (2,) or not np.all(np.isfinite(self.principal_px))
+        ):
+            raise ConfigError(
+                f"camera.principal_px: must be 2 finite numbers, got {self.principal_px!r}"
+            )
         object.__setattr__(self, "world_to_image", self._projection())
 
     @property

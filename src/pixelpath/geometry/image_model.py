@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from pixelpath.errors import CalibrationError, ConfigError
 from pixelpath.geometry.homography import Homography, apply_homography
 
-__all__ = ["ImageModel", "canonicalize", "image_velocity_jacobian", "ground_velocity_jacobian"]
+__all__ = ["ImageModel", "canonicalize", "ground_velocity_jacobian", "image_velocity_jacobian"]
 
 FloatArray = NDArray[np.float64]
 

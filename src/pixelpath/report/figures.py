@@ -41,18 +41,30 @@ def path_figure(result: RunResult, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(9, 9 * h / w + 0.6))
     ax.plot([-0.5, w - 0.5, w - 0.5, -0.5, -0.5], [-0.5, -0.5, h - 0.5, h - 0.5, -0.5],
             color="0.3", lw=1.0, label="image border")
-    ref = s.reference.sample()
-    ax.plot(ref[:, 0], ref[:, 1], "--", color="tab:blue", lw=1.4, label="reference", zorder=3)
+    for i, poly in enumerate(s.obstacles):
+        ax.fill(poly[:, 0], poly[:, 1], color="0.55", alpha=0.6, lw=0,
+                label="obstacles" if i == 0 else None)
+    if s.path is not None:
+        ref = s.path.point(np.linspace(0.0, s.path.s_max, 2000))
+        wp = s.path.waypoints_px
+        ax.plot(ref[:, 0], ref[:, 1], "--", color="tab:blue", lw=1.4, label="path", zorder=3)
+        ax.plot(wp[:, 0], wp[:, 1], "x", color="k", ms=8, mew=2, label="waypoints", zorder=4)
+    else:
+        assert s.reference is not None
+        ref = s.reference.sample()
+        ax.plot(ref[:, 0], ref[:, 1], "--", color="tab:blue", lw=1.4, label="reference", zorder=3)
     ax.plot(tr["u_px"], tr["v_px"], "-", color="tab:red", lw=1.2, label="robot")
     ax.plot(tr["u_px"][0], tr["v_px"][0], "o", color="tab:red", ms=7, label="start")
-    ax.plot(tr["u_px"][-1], tr["v_px"][-1], "s", color="tab:red", ms=6, mfc="none", label="end")
+    end_label = "arrival" if result.status == "arrived" else "end"
+    ax.plot(tr["u_px"][-1], tr["v_px"][-1], "s", color="tab:red", ms=8, mfc="none",
+            mew=1.5, label=end_label)
     ax.set_xlim(-0.5 - 0.02 * w, w - 0.5 + 0.02 * w)
     ax.set_ylim(h - 0.5 + 0.02 * h, -0.5 - 0.02 * h)
     ax.set_aspect("equal")
     ax.set_xlabel("u [px]")
     ax.set_ylabel("v [px]")
     ax.set_title(f"Image plane — status: {result.status}")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
     _save(fig, path)
     plt.close(fig)
 
@@ -88,6 +100,9 @@ def error_figure(result: RunResult, path: Path, *, label: str = "image error") -
     conv = result.metrics.get("convergence_time_s")
     if conv is not None:
         ax.axvline(conv, ls=":", color="tab:blue", lw=1, label=f"converged at {conv:.1f} s")
+    arrival = result.metrics.get("arrival_time_s")
+    if arrival is not None:
+        ax.axvline(arrival, ls="-.", color="tab:green", lw=1, label=f"arrived at {arrival:.1f} s")
     ax.set_xlabel("t [s]")
     ax.set_ylabel(f"{label} [px]")
     ax.set_title(f"{label.capitalize()} over time")
@@ -101,5 +116,6 @@ def write_figures(result: RunResult, out_dir: Path) -> list[Path]:
     paths = [out_dir / "path.png", out_dir / "speeds.png", out_dir / "error.png"]
     path_figure(result, paths[0])
     speeds_figure(result, paths[1])
-    error_figure(result, paths[2])
+    label = "cross-track error" if result.scenario.path is not None else "image error"
+    error_figure(result, paths[2], label=label)
     return paths
