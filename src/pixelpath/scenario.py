@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, model_validator
 
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.camera import PinholeCamera, sees_ground_everywhere
@@ -44,22 +44,30 @@ __all__ = [
 EXAMPLES = ("circle", "ellipse", "figure8", "waypoints", "demo")
 
 
+# Scalars are strict: TOML's types are already right, so a string, a boolean where a number belongs,
+# or a float where an integer belongs is the user's mistake, not something to convert silently.
+SFloat = Annotated[float, Strict()]
+SInt = Annotated[int, Strict()]
+SBool = Annotated[bool, Strict()]
+SStr = Annotated[str, Strict()]
+
+
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
 
-Pair = tuple[float, float]
+Pair = tuple[SFloat, SFloat]
 
 
 class CameraConfig(_Strict):
-    width_px: int = Field(1280, gt=0, le=16384)
-    height_px: int = Field(720, gt=0, le=16384)
-    focal_px: float = Field(1000.0, gt=0)
-    height_m: float = Field(3.0, gt=0)
-    tilt_deg: float = Field(20.0, gt=-89, lt=89)
-    yaw_deg: float = 0.0
-    roll_deg: float = 0.0
-    ground_to_image: list[list[float]] | None = None
+    width_px: SInt = Field(1280, gt=0, le=16384)
+    height_px: SInt = Field(720, gt=0, le=16384)
+    focal_px: SFloat = Field(1000.0, gt=0)
+    height_m: SFloat = Field(3.0, gt=0)
+    tilt_deg: SFloat = Field(20.0, gt=-89, lt=89)
+    yaw_deg: SFloat = 0.0
+    roll_deg: SFloat = 0.0
+    ground_to_image: list[list[SFloat]] | None = None
 
     @model_validator(mode="after")
     def _one_camera(self) -> CameraConfig:
@@ -79,10 +87,10 @@ class CameraConfig(_Strict):
 class RobotConfig(_Strict):
     start_px: Pair | None = None
     start_m: Pair | None = None
-    heading_deg: float = 90.0
-    max_speed_mps: float = Field(0.5, gt=0)
-    max_turn_radps: float = Field(2.0, gt=0)
-    max_accel_mps2: float = Field(1.0, gt=0)
+    heading_deg: SFloat = 90.0
+    max_speed_mps: SFloat = Field(0.5, gt=0)
+    max_turn_radps: SFloat = Field(2.0, gt=0)
+    max_accel_mps2: SFloat = Field(1.0, gt=0)
 
     @model_validator(mode="after")
     def _one_start(self) -> RobotConfig:
@@ -93,35 +101,35 @@ class RobotConfig(_Strict):
 
 class _ReferenceBase(_Strict):
     center_px: Pair | None = None
-    rotation_deg: float = 0.0
-    phase_deg: float = 0.0
-    period_s: float = Field(30.0, gt=0)
-    clockwise: bool = False
+    rotation_deg: SFloat = 0.0
+    phase_deg: SFloat = 0.0
+    period_s: SFloat = Field(30.0, gt=0)
+    clockwise: SBool = False
 
 
 class CircleConfig(_ReferenceBase):
     kind: Literal["circle"]
-    radius_px: float = Field(150.0, gt=0)
+    radius_px: SFloat = Field(150.0, gt=0)
 
 
 class EllipseConfig(_ReferenceBase):
     kind: Literal["ellipse"]
-    semi_axes_px: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]] = (200.0, 120.0)
+    semi_axes_px: tuple[Annotated[SFloat, Field(gt=0)], Annotated[SFloat, Field(gt=0)]] = (200.0, 120.0)
 
 
 class Figure8Config(_ReferenceBase):
     kind: Literal["figure8"]
-    size_px: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]] = (400.0, 200.0)
+    size_px: tuple[Annotated[SFloat, Field(gt=0)], Annotated[SFloat, Field(gt=0)]] = (400.0, 200.0)
 
 
 class WaypointsConfig(_Strict):
     kind: Literal["waypoints"]
     waypoints_px: list[Pair] = Field(min_length=2)
-    speed_px_s: float = Field(30.0, gt=0)
+    speed_px_s: SFloat = Field(30.0, gt=0)
     end: Literal["midpoint", "linear", "tangent", "min_energy"] = "midpoint"
     timing: Literal["arc_length", "parameter"] = "arc_length"
-    arrive_px: float = Field(3.0, gt=0)
-    decel_px_s2: float = Field(20.0, gt=0)
+    arrive_px: SFloat = Field(3.0, gt=0)
+    decel_px_s2: SFloat = Field(20.0, gt=0)
 
 
 ReferenceConfig = Annotated[
@@ -130,8 +138,8 @@ ReferenceConfig = Annotated[
 
 
 class ObstacleConfig(_Strict):
-    name: str | None = None
-    rect_px: tuple[float, float, float, float] | None = None
+    name: SStr | None = None
+    rect_px: tuple[SFloat, SFloat, SFloat, SFloat] | None = None
     polygon_px: list[Pair] | None = Field(None, min_length=3)
 
     @model_validator(mode="after")
@@ -156,34 +164,34 @@ CONTROLLER_KINDS = ("flatness", "pure_pursuit", "stanley")
 
 class ControllerConfig(_Strict):
     kind: Literal["flatness", "pure_pursuit", "stanley"] = "flatness"
-    natural_freq_radps: float = Field(1.5, gt=0)
-    damping: float = Field(1.0, gt=0)
-    min_speed_mps: float = Field(0.02, gt=0)
-    probe_speed_mps: float = Field(0.1, gt=0)
-    probe_duration_s: float = Field(1.0, ge=0)
+    natural_freq_radps: SFloat = Field(1.5, gt=0)
+    damping: SFloat = Field(1.0, gt=0)
+    min_speed_mps: SFloat = Field(0.02, gt=0)
+    probe_speed_mps: SFloat = Field(0.1, gt=0)
+    probe_duration_s: SFloat = Field(1.0, ge=0)
     # baselines (see docs/baselines.md)
-    lookahead_px: float = Field(40.0, gt=0)
-    cross_track_gain: float = Field(0.5, gt=0)
-    heading_gain_radps: float = Field(3.0, gt=0)
-    softening_px_s: float = Field(5.0, gt=0)
+    lookahead_px: SFloat = Field(15.0, gt=0)
+    cross_track_gain: SFloat = Field(4.0, gt=0)
+    heading_gain_radps: SFloat = Field(16.0, gt=0)
+    softening_px_s: SFloat = Field(5.0, gt=0)
 
 
 class ObserverConfig(_Strict):
-    accel_noise_px_s2: float = Field(10.0, gt=0)
-    min_noise_px: float = Field(0.1, gt=0)
+    accel_noise_px_s2: SFloat = Field(10.0, gt=0)
+    min_noise_px: SFloat = Field(0.1, gt=0)
 
 
 class SensingConfig(_Strict):
-    rate_hz: float = Field(30.0, gt=0, le=1000)
-    noise_px: float = Field(0.5, ge=0)
-    latency_s: float = Field(0.0, ge=0, lt=1.0)
-    dropout: float = Field(0.0, ge=0, le=1)
-    lost_after_s: float = Field(0.2, gt=0)
+    rate_hz: SFloat = Field(30.0, gt=0, le=1000)
+    noise_px: SFloat = Field(0.5, ge=0)
+    latency_s: SFloat = Field(0.0, ge=0, lt=1.0)
+    dropout: SFloat = Field(0.0, ge=0, le=1)
+    lost_after_s: SFloat = Field(0.2, gt=0)
 
 
 class RunConfig(_Strict):
-    duration_s: float = Field(60.0, gt=0, le=3600)
-    seed: int = Field(0, ge=0)
+    duration_s: SFloat = Field(60.0, gt=0, le=3600)
+    seed: SInt = Field(0, ge=0)
 
 
 class ScenarioConfig(_Strict):
@@ -235,11 +243,17 @@ def _describe(err: Any) -> str:
     if kind in {"float_type", "float_parsing", "int_type", "int_parsing", "int_from_float"}:
         what = "an integer" if kind.startswith("int") else "a number"
         return f"must be {what}, got {got!r}"
+    if kind in {"bool_type", "bool_parsing"}:
+        return f"must be true or false, got {got!r}"
+    if kind in {"string_type"}:
+        return f"must be a string, got {got!r}"
+    if kind == "literal_error":
+        return f"must be one of {ctx.get('expected')}, got {got!r}"
     if kind in {"tuple_type", "list_type"}:
         return f"must be a list, got {got!r}"
     if kind == "too_short" or kind == "too_long":
         return f"must have {ctx.get('min_length', ctx.get('max_length'))} items, got {got!r}"
-    if kind == "model_type" or kind == "dict_type":
+    if kind in {"model_type", "dict_type", "model_attributes_type"}:
         return f"must be a table, got {got!r}"
     msg = str(err["msg"])
     return msg.removeprefix("Value error, ")

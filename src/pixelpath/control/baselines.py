@@ -96,7 +96,7 @@ class _ImageSteering(ControllerBase):
 class PurePursuitController(_ImageSteering):
     """Pure pursuit in the image with a fixed look-ahead arc length ``lookahead_px``."""
 
-    def __init__(self, *args: object, lookahead_px: float = 30.0, **kwargs: object) -> None:
+    def __init__(self, *args: object, lookahead_px: float = 15.0, **kwargs: object) -> None:
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
         if not lookahead_px > 0:
             raise ConfigError(f"controller.lookahead_px: must be > 0, got {lookahead_px}")
@@ -125,8 +125,8 @@ class StanleyController(_ImageSteering):
     def __init__(
         self,
         *args: object,
-        cross_track_gain: float = 1.0,
-        heading_gain_radps: float = 3.0,
+        cross_track_gain: float = 4.0,
+        heading_gain_radps: float = 16.0,
         softening_px_s: float = 5.0,
         **kwargs: object,
     ) -> None:

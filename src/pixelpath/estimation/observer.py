@@ -59,8 +59,10 @@ class ObserverGains:
             raise ConfigError(f"observer: measurement noise must be > 0 px, got {meas_noise_px}")
         lam = accel_noise_px_s2 * dt_s**2 / meas_noise_px
         root = math.sqrt(lam * lam + 8.0 * lam)
-        alpha = -(lam * lam + 8.0 * lam - (lam + 4.0) * root) / 8.0
-        beta = (lam * lam + 4.0 * lam - lam * root) / 4.0
+        # the same expressions without the cancellation at large lambda: (l + 4)^2 - root^2 = 16
+        den = lam + 4.0 + root
+        alpha = 2.0 * root / den
+        beta = 4.0 * lam / den
         return cls(alpha, beta, dt_s)
 
     @classmethod

@@ -53,8 +53,9 @@ class TimedReference:
         else:
             theta = math.radians(self.phase_deg) + w * np.asarray(t_s, dtype=np.float64)
         s0, s1, d0, d1, a0, a1 = self._shape(theta, math if scalar else np)
-        # screen-counter-clockwise: v is down, so the second shape coordinate is flipped
-        a = math.radians(self.rotation_deg)
+        # screen-counter-clockwise: v is down, so the second shape coordinate is flipped and the
+        # rotation by rotation_deg on the screen is a rotation by -rotation_deg in (u, v)
+        a = -math.radians(self.rotation_deg)
         ca, sa = math.cos(a), math.sin(a)
         f = 1.0 if self.clockwise else -1.0
         r00, r01, r10, r11 = ca, -sa * f, sa, ca * f

@@ -1,0 +1,92 @@
+"""The public names of the core packages, pinned: a change here is an API change (update the docs)."""
+
+from __future__ import annotations
+
+import importlib
+
+import pytest
+
+PUBLIC = {
+    "pixelpath.geometry": [
+        "Homography",
+        "ImageModel",
+        "PinholeCamera",
+        "apply_homography",
+        "canonicalize",
+        "dehomogenize",
+        "ground_velocity_jacobian",
+        "homogenize",
+        "image_corners_px",
+        "image_velocity_jacobian",
+        "sees_ground_everywhere",
+    ],
+    "pixelpath.flatness": [
+        "controls_to_flat_input",
+        "decoupling_matrix",
+        "drift",
+        "flat_input_to_controls",
+        "flat_to_controls",
+        "flat_to_pose",
+        "pose_to_flat",
+    ],
+    "pixelpath.control": [
+        "ControlOutput",
+        "ControllerBase",
+        "FlatnessController",
+        "Gains",
+        "ProbeConfig",
+        "PurePursuitController",
+        "RobotLimits",
+        "StanleyController",
+        "flat_pd",
+        "saturate",
+    ],
+    "pixelpath.estimation": ["ImageObserver", "ObserverGains"],
+    "pixelpath.records": ["Command", "FlatReference", "FlatState", "Measurement"],
+    "pixelpath.errors": [
+        "CalibrationError",
+        "ConfigError",
+        "PathError",
+        "PixelpathError",
+        "TrackingLost",
+        "TransportError",
+        "VisionError",
+    ],
+}
+
+
+@pytest.mark.parametrize("module", sorted(PUBLIC))
+def test_all_is_pinned(module: str) -> None:
+    mod = importlib.import_module(module)
+    assert sorted(mod.__all__) == PUBLIC[module]
+    assert len(set(mod.__all__)) == len(mod.__all__)
+    for name in mod.__all__:
+        assert getattr(mod, name) is not None, name
+
+
+@pytest.mark.parametrize("module", sorted(PUBLIC))
+def test_star_import_gives_exactly_all(module: str) -> None:
+    namespace: dict[str, object] = {}
+    exec(f"from {module} import *", namespace)
+    assert sorted(k for k in namespace if k != "__builtins__") == PUBLIC[module]
+
+
+def test_submodule_names_are_re_exported_unchanged() -> None:
+    from pixelpath import control, flatness, geometry
+    from pixelpath.control import saturation
+    from pixelpath.flatness import maps
+    from pixelpath.geometry import homography, image_model
+
+    assert geometry.Homography is homography.Homography
+    assert geometry.ImageModel is image_model.ImageModel
+    assert flatness.flat_to_controls is maps.flat_to_controls
+    assert control.saturate is saturation.saturate
+    assert sorted(maps.__all__) == PUBLIC["pixelpath.flatness"]
+
+
+def test_errors_hierarchy() -> None:
+    from pixelpath import errors
+
+    for name in PUBLIC["pixelpath.errors"]:
+        assert issubclass(getattr(errors, name), errors.PixelpathError)
+    assert issubclass(errors.ConfigError, ValueError)
