@@ -50,8 +50,10 @@ _GL_WT: FloatArray = 0.5 * _GL_W  # weights on [0, 1]
 _CLOSED_FORM_MIN_TURN = 1e-3
 # Straight-segment test for the closest-point cubic (MATH.md §6), in the scaled variable x = σ/h.
 _LINEAR_RTOL = 1e-12
-# Query points per closest-point block is about this many (query, segment) pairs.
-_PAIRS_PER_BLOCK = 1 << 16
+# Closest-point queries are processed in blocks of about this many (query, segment) pairs, so the
+# (3 or 5, q, N) work arrays stay cache-sized (~128-640 kB) whatever the number of queries.
+_PAIRS_PER_BLOCK = 1 << 14
+_HALF_SQRT3 = 0.5 * math.sqrt(3.0)
 
 
 def _readonly(a: ArrayLike) -> FloatArray:
@@ -66,13 +68,13 @@ def _index_text(index: tuple[int, ...]) -> str:
 
 def _as_points(points: ArrayLike, name: str, *, batch: bool) -> FloatArray:
     """Validate ``points`` as float64 ``(n, 2)``, or ``(..., 2)`` if ``batch``."""
+    expected = "(..., 2)" if batch else "(n, 2)"
     try:
         arr = np.asarray(points)
     except (TypeError, ValueError) as exc:  # ragged nested sequences
-        raise PathError(f"{name}: must be a numeric array of shape (n, 2), got {exc}") from None
+        raise PathError(f"{name}: must be a numeric array of shape {expected}, got {exc}") from None
     if arr.dtype.kind not in "iuf":
         raise PathError(f"{name}: must be a real numeric array, got dtype {arr.dtype}")
-    expected = "(..., 2)" if batch else "(n, 2)"
     if (batch and (arr.ndim < 1 or arr.shape[-1] != 2)) or (
         not batch and (arr.ndim != 2 or arr.shape[1] != 2)
     ):
@@ -233,46 +235,48 @@ def _real_stationary_points(
     Never NaN: a slot without a finite value holds 0.
     """
     shape = np.broadcast_shapes(k3.shape, k2.shape, k1.shape, k0.shape)
-    k3, k2, k1, k0 = (np.broadcast_to(k, shape) for k in (k3, k2, k1, k0))
+    # Lanes where a formula is undefined (k3 = 0, k1 = 0, u = 0) produce inf/NaN under errstate; each
+    # such lane is overwritten by the branch that applies there, and non-finite leftovers become 0.
     with np.errstate(all="ignore"):
         linear = (np.abs(k3) + np.abs(k2)) <= _LINEAR_RTOL * (np.abs(k1) + np.abs(k0))
-        x_linear = np.where(k1 != 0.0, -k0 / np.where(k1 != 0.0, k1, 1.0), 0.0)
-
-        lead = np.where(linear, 1.0, k3)
-        b, c, d = k2 / lead, k1 / lead, k0 / lead
-        shift = b / 3.0
-        p3 = c / 3.0 - shift * shift  # p / 3 of the depressed cubic t³ + p t + q, x = t − b/3
-        q2 = shift * shift * shift - 0.5 * shift * c + 0.5 * d  # q / 2
+        x_linear = -k0 / k1
+        inv_k3 = 1.0 / k3  # k3 = 0 only where a2 = 0, which is linear
+        shift = k2 * inv_k3 / 3.0  # x = t − b/3 for the monic cubic x³ + b x² + c x + d
+        c = k1 * inv_k3
+        p3 = c / 3.0 - shift * shift  # p / 3 of the depressed cubic t³ + p t + q
+        q2 = shift * shift * shift + 0.5 * (k0 * inv_k3 - shift * c)  # q / 2
         disc = q2 * q2 + p3 * p3 * p3
 
         # three real roots (disc <= 0, hence p3 <= 0): t = 2√(−p/3) cos(θ − 2πk/3)
         neg_p3 = np.maximum(-p3, 0.0)
         root_p = np.sqrt(neg_p3)
         cube = neg_p3 * root_p
-        cos3 = np.clip(-q2 / np.where(cube > 0.0, cube, 1.0), -1.0, 1.0)
-        theta = np.arccos(cos3) / 3.0
-        third = 2.0 * np.pi / 3.0
-        trig = (
-            2.0 * root_p * np.stack([np.cos(theta), np.cos(theta - third), np.cos(theta + third)])
-        )
+        # (a triple root has cube = 0 and q2 = 0: cos3 = 0 and t = 0, as it should)
+        cos3 = np.minimum(np.maximum(-q2 / np.where(cube > 0.0, cube, 1.0), -1.0), 1.0)
+        theta = np.arccos(cos3) / 3.0  # in [0, π/3]
+        r_cos, r_sin = 2.0 * root_p * np.cos(theta), 2.0 * root_p * np.sin(theta)
 
         # one real root: u³ = −q/2 − sign(q)√disc has no cancellation, and u v = −p/3
         u = np.cbrt(-q2 - np.copysign(np.sqrt(np.maximum(disc, 0.0)), q2))
-        v = -p3 / np.where(u != 0.0, u, 1.0)
-        real = u + v
+        real = u - p3 / u
         pair = -0.5 * real
-        cardano = np.stack([real, pair, pair])
 
-        x = np.where(disc <= 0.0, trig, cardano) - shift
-        x = np.where(linear, x_linear, x)
+        three = disc <= 0.0
+        x = np.empty((3, *shape))
+        x[0] = np.where(three, r_cos, real)
+        # cos(θ ∓ 2π/3) = −cos θ / 2 ± (√3/2) sin θ
+        x[1] = np.where(three, -0.5 * r_cos + _HALF_SQRT3 * r_sin, pair)
+        x[2] = np.where(three, -0.5 * r_cos - _HALF_SQRT3 * r_sin, pair)
+        x = np.where(linear, x_linear, x - shift)
         x = np.where(np.isfinite(x), x, 0.0)
-        for _ in range(2):  # Newton polish, kept only where it reduces |g|
-            g = ((k3 * x + k2) * x + k1) * x + k0
-            dg = (3.0 * k3 * x + 2.0 * k2) * x + k1
-            x_new = x - g / np.where(dg != 0.0, dg, 1.0)
+        g = ((k3 * x + k2) * x + k1) * x + k0
+        for step in range(2):  # Newton polish, kept only where it reduces |g| (NaN never does)
+            x_new = x - g / ((3.0 * k3 * x + 2.0 * k2) * x + k1)
             g_new = ((k3 * x_new + k2) * x_new + k1) * x_new + k0
-            better = (dg != 0.0) & np.isfinite(g_new) & (np.abs(g_new) < np.abs(g))
+            better = np.abs(g_new) < np.abs(g)
             x = np.where(better, x_new, x)
+            if step == 0:
+                g = np.where(better, g_new, g)
     return x
 
 
@@ -335,6 +339,8 @@ class QuadraticPath:
     s0: FloatArray
     _arc_start: FloatArray = field(init=False)  # (n_segments + 1,) cumulative true arc length
     _closed_form: BoolArray = field(init=False)  # (n_segments,) arc length by closed form?
+    _scaled: FloatArray = field(init=False)  # (8, n_segments) closest-point coefficients
+    _s_max: float = field(init=False)
 
     def __post_init__(self) -> None:
         for name in ("waypoints_px", "waypoint_s", "a2", "a1", "a0", "h", "s0"):
@@ -369,6 +375,24 @@ class QuadraticPath:
         object.__setattr__(self, "_closed_form", closed)
         arcs = self._partial_arc(np.arange(n_seg), self.h)
         object.__setattr__(self, "_arc_start", _readonly(np.concatenate([[0.0], np.cumsum(arcs)])))
+        object.__setattr__(self, "_s_max", float(self.s0[-1] + self.h[-1]))
+        # In x = σ / h ∈ [0, 1] a segment is A x² + B x + a0 (all in px); the cubic coefficients
+        # that do not depend on the query are 2|A|², 3 A·B and |B|².
+        au, av = self.a2[:, 0] * self.h**2, self.a2[:, 1] * self.h**2
+        bu, bv = self.a1[:, 0] * self.h, self.a1[:, 1] * self.h
+        scaled = np.stack(
+            [
+                au,
+                av,
+                bu,
+                bv,
+                2.0 * (au * au + av * av),
+                3.0 * (au * bu + av * bv),
+                bu * bu + bv * bv,
+                self.s0 + self.h,
+            ]
+        )
+        object.__setattr__(self, "_scaled", _readonly(scaled))
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -511,7 +535,7 @@ class QuadraticPath:
     @property
     def s_max(self) -> float:
         """``S``, the parameter at the end of the path [px of chord length]."""
-        return float(self.s0[-1] + self.h[-1])
+        return self._s_max
 
     @property
     def length_px(self) -> float:
@@ -722,18 +746,20 @@ class QuadraticPath:
             if np.isnan(centre).any():
                 raise PathError("near_s: contains NaN")
             centre = np.clip(centre, 0.0, self.s_max)
-            w_lo = np.maximum(centre - back, 0.0)
-            w_hi = np.minimum(centre + forward, self.s_max)
+            window: tuple[FloatArray, FloatArray] | None = (
+                np.maximum(centre - back, 0.0),
+                np.minimum(centre + forward, self.s_max),
+            )
         else:
-            w_lo = np.zeros(n_query)
-            w_hi = np.full(n_query, self.s_max)
+            window = None
 
         s = np.empty(n_query)
         point = np.empty((n_query, 2))
         block = max(1, _PAIRS_PER_BLOCK // self.n_segments)
         for start in range(0, n_query, block):
             sl = slice(start, start + block)
-            s[sl], point[sl] = self._closest_block(flat[sl], w_lo[sl], w_hi[sl])
+            part = None if window is None else (window[0][sl], window[1][sl])
+            s[sl], point[sl] = self._closest_block(flat[sl], part)
         diff = point - flat
         distance = np.hypot(diff[:, 0], diff[:, 1])
         return Closest(
@@ -743,37 +769,43 @@ class QuadraticPath:
         )
 
     def _closest_block(
-        self, query: FloatArray, w_lo: FloatArray, w_hi: FloatArray
+        self, query: FloatArray, window: tuple[FloatArray, FloatArray] | None
     ) -> tuple[FloatArray, FloatArray]:
-        """Closest ``(s, point)`` for queries (q, 2) within windows ``[w_lo, w_hi]`` (q,)."""
-        h, s0 = self.h, self.s0
-        # In x = σ / h ∈ [0, 1] the segment is A x² + B x + a0, all coefficients in px.
-        au, av = self.a2[:, 0] * h * h, self.a2[:, 1] * h * h
-        bu, bv = self.a1[:, 0] * h, self.a1[:, 1] * h
-        cu = self.a0[:, 0] - query[:, 0, None]  # (q, N): a0 − query
-        cv = self.a0[:, 1] - query[:, 1, None]
-        k3 = 2.0 * (au * au + av * av)
-        k2 = 3.0 * (au * bu + av * bv)
-        k1 = (bu * bu + bv * bv) + 2.0 * (au * cu + av * cv)
+        """Closest ``(s, point)`` for queries (q, 2), optionally within ``[w_lo, w_hi]`` (q,)."""
+        first, stop = 0, self.n_segments
+        if window is not None:  # only the segments that meet some window take part
+            w_lo, w_hi = window
+            first = int(np.searchsorted(self._scaled[7], w_lo.min(), side="left"))
+            stop = int(np.searchsorted(self.s0, w_hi.max(), side="right"))
+        au, av, bu, bv, k3, k2, bb, s_end = self._scaled[:, first:stop]
+        h, s0 = self.h[first:stop], self.s0[first:stop]
+        cu = self.a0[first:stop, 0] - query[:, 0, None]  # (q, N): a0 − query
+        cv = self.a0[first:stop, 1] - query[:, 1, None]
+        k1 = bb + 2.0 * (au * cu + av * cv)
         k0 = bu * cu + bv * cv
-        lo = np.clip((w_lo[:, None] - s0) / h, 0.0, 1.0)
-        hi = np.clip((w_hi[:, None] - s0) / h, 0.0, 1.0)
-        excluded = (w_lo[:, None] > s0 + h) | (w_hi[:, None] < s0)
-        roots = np.clip(_real_stationary_points(k3, k2, k1, k0), lo, hi)
-        x = np.concatenate([lo[None], hi[None], roots])  # (5, q, N) candidates
+        roots = _real_stationary_points(k3, k2, k1, k0)
+        x = np.empty((5, *cu.shape))  # candidates: both ends of the interval and three roots
+        if window is None:
+            x[0], x[1] = 0.0, 1.0
+            x[2:] = np.minimum(np.maximum(roots, 0.0), 1.0)
+        else:
+            x[0] = np.minimum(np.maximum((w_lo[:, None] - s0) / h, 0.0), 1.0)
+            x[1] = np.minimum(np.maximum((w_hi[:, None] - s0) / h, 0.0), 1.0)
+            x[2:] = np.minimum(np.maximum(roots, x[0]), x[1])
         du = (au * x + bu) * x + cu
         dv = (av * x + bv) * x + cv
         dist2 = du * du + dv * dv
-        best_candidate = np.argmin(dist2, axis=0)  # (q, N)
-        best = np.take_along_axis(dist2, best_candidate[None], axis=0)[0]
-        best = np.where(excluded, np.inf, best)
-        seg = np.argmin(best, axis=1)  # (q,)
+        best = dist2.min(axis=0)  # (q, N)
+        if window is not None:
+            best[(w_lo[:, None] > s_end) | (w_hi[:, None] < s0)] = np.inf
+        seg = np.argmin(best, axis=1)  # (q,), ties go to the lower segment
         rows = np.arange(query.shape[0])
-        x_best = x[best_candidate[rows, seg], rows, seg]
+        x_best = x[np.argmin(dist2[:, rows, seg], axis=0), rows, seg]
         sigma = x_best * h[seg]
+        seg += first
         sig = sigma[:, None]
         point = (self.a2[seg] * sig + self.a1[seg]) * sig + self.a0[seg]
-        return s0[seg] + sigma, point
+        return self.s0[seg] + sigma, point
 
 
 def _window(window_px: float | tuple[float, float]) -> tuple[float, float]:
