@@ -86,11 +86,6 @@ _CALIBRATION = sorted(
 
 
 @pytest.mark.skipif(not _CALIBRATION, reason="no calibration package yet")
-@pytest.mark.xfail(
-    strict=True,
-    reason="pixelpath/calibration/motion.py imports scipy.optimize at module level, which pulls in "
-    "socket, threading, subprocess and concurrent.futures (import least_squares inside the solver)",
-)
 def test_calibration_imports_nothing_forbidden() -> None:
     found = _imports(_CALIBRATION)
     assert found == {"<numpy>": [], **{name: [] for name in _CALIBRATION}}

@@ -1,0 +1,515 @@
+"""Files of the calibration: calibration.json, motion-track CSV and point-pair CSV.
+
+``calibration.json`` (format_version 1; documented in docs/calibration.md)::
+
+    {
+      "format_version": 1,
+      "method": "motion" | "points",
+      "image_to_ground": [[...], [...], [...]],          # 3x3, pixels -> metres
+      "limited_parameters": {"l11": ..., "l12": ..., "l22": ..., "p1": ..., "p2": ...},
+      "normalization": {"center_px": [u, v], "scale_px": s},
+      "covariance": [[...] x 5],                          # 5x5, of (l11, l12, l22, p1, p2)
+      "residual_rms": ...,                                # metres
+      "speed_map_error": {"work_area": ..., "full_image": ...},
+      "mirror_source": "turns" | "convention" | "points",
+      "data": {"samples": n, "valid_samples": n, "duration_s": t | null},
+      "image_size_px": [width, height],
+      "created_by": "pixelpath 0.1.0"
+    }
+
+Writing is atomic (a temporary file in the same directory, then ``os.replace``). Reading is strict:
+unknown or missing keys, wrong shapes or types, NaN/infinity, a wrong ``format_version`` or
+``image_to_ground`` inconsistent with the limited parameters raise :class:`ConfigError` naming the
+field, e.g. ``calibration.json: limited_parameters.l22: must be a nonzero number, got 0``.
+
+CSV files have a header row; columns may come in any order, unknown columns are an error. Errors name
+the file, the line (1-based, the header is line 1) and the column.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import math
+import os
+import re
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pixelpath import __version__
+from pixelpath.calibration.motion import MotionTrack
+from pixelpath.calibration.result import Calibration, SpeedMapError
+from pixelpath.errors import ConfigError, PixelpathError
+from pixelpath.geometry.image_model import ImageModel, canonicalize
+
+__all__ = [
+    "FORMAT_VERSION",
+    "calibration_from_dict",
+    "calibration_to_dict",
+    "read_calibration",
+    "read_motion_track",
+    "read_point_pairs",
+    "write_calibration",
+    "write_motion_track",
+    "write_point_pairs",
+]
+
+FloatArray = NDArray[np.float64]
+
+FORMAT_VERSION = 1
+_THETA_NAMES = ("l11", "l12", "l22", "p1", "p2")
+_TOP_KEYS = (
+    "format_version",
+    "method",
+    "image_to_ground",
+    "limited_parameters",
+    "normalization",
+    "covariance",
+    "residual_rms",
+    "speed_map_error",
+    "mirror_source",
+    "data",
+    "image_size_px",
+    "created_by",
+)
+MOTION_COLUMNS = ("t_s", "u_px", "v_px", "speed_mps", "turn_radps")
+POINT_COLUMNS = ("u_px", "v_px", "x_m", "y_m")
+
+
+# --------------------------------------------------------------------------- atomic writes
+def _atomic_write(path: str | os.PathLike[str], text: str) -> None:
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent or ".")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+# --------------------------------------------------------------------------- calibration.json
+def calibration_to_dict(calibration: Calibration) -> dict[str, Any]:
+    """The JSON document of a calibration (plain Python types)."""
+    theta = calibration.theta
+    return {
+        "format_version": FORMAT_VERSION,
+        "method": calibration.method,
+        "image_to_ground": calibration.image_to_ground.tolist(),
+        "limited_parameters": {k: float(v) for k, v in zip(_THETA_NAMES, theta, strict=True)},
+        "normalization": {
+            "center_px": [float(v) for v in calibration.center_px],
+            "scale_px": float(calibration.scale_px),
+        },
+        "covariance": calibration.covariance.tolist(),
+        "residual_rms": float(calibration.residual_rms),
+        "speed_map_error": {
+            "work_area": float(calibration.speed_map_error.work_area),
+            "full_image": float(calibration.speed_map_error.full_image),
+        },
+        "mirror_source": calibration.mirror_source,
+        "data": {
+            "samples": int(calibration.samples),
+            "valid_samples": int(calibration.valid_samples),
+            "duration_s": None if calibration.duration_s is None else float(calibration.duration_s),
+        },
+        "image_size_px": [int(calibration.image_size_px[0]), int(calibration.image_size_px[1])],
+        "created_by": f"pixelpath {__version__}",
+    }
+
+
+def write_calibration(path: str | os.PathLike[str], calibration: Calibration) -> None:
+    """Write calibration.json atomically (temporary file in the same directory + ``os.replace``)."""
+    doc = calibration_to_dict(calibration)
+    text = json.dumps(doc, indent=2, allow_nan=False)
+    # one line per innermost list of numbers (matrix rows, vectors)
+    text = re.sub(
+        r"\[\s+([-+0-9.eE,\s]+?)\s+\]",
+        lambda m: "[" + ", ".join(x.strip() for x in m.group(1).split(",")) + "]",
+        text,
+    )
+    _atomic_write(path, text + "\n")
+
+
+class _Reader:
+    """Strict field access with messages ``<file>: <field>: <problem>``."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, field: str, message: str) -> ConfigError:
+        return ConfigError(f"{self.source}: {field}: {message}")
+
+    def obj(self, value: Any, field: str, keys: Sequence[str]) -> Mapping[str, Any]:
+        if not isinstance(value, dict):
+            raise self.fail(field, f"must be an object, got {_kind(value)}")
+        prefix = f"{field}." if field else ""
+        unknown = sorted(set(value) - set(keys))
+        if unknown:
+            raise self.fail(
+                f"{prefix}{unknown[0]}", f"unknown key (expected one of {', '.join(keys)})"
+            )
+        for key in keys:
+            if key not in value:
+                raise self.fail(f"{prefix}{key}", "missing")
+        return value
+
+    def number(self, value: Any, field: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.fail(field, f"must be a number, got {_kind(value)}")
+        if not math.isfinite(value):
+            raise self.fail(field, f"must be a finite number, got {value}")
+        return float(value)
+
+    def integer(self, value: Any, field: str, minimum: int = 0) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(field, f"must be an integer, got {_kind(value)}")
+        if value < minimum:
+            raise self.fail(field, f"must be >= {minimum}, got {value}")
+        return int(value)
+
+    def matrix(self, value: Any, field: str, shape: tuple[int, int]) -> FloatArray:
+        rows, cols = shape
+        if not isinstance(value, list) or len(value) != rows:
+            got = f"{len(value)} rows" if isinstance(value, list) else _kind(value)
+            raise self.fail(field, f"must be a {rows}x{cols} array, got {got}")
+        out = np.empty(shape)
+        for i, row in enumerate(value):
+            if not isinstance(row, list) or len(row) != cols:
+                got = f"{len(row)} entries" if isinstance(row, list) else _kind(row)
+                raise self.fail(f"{field}[{i}]", f"must be a row of {cols} numbers, got {got}")
+            for j, item in enumerate(row):
+                out[i, j] = self.number(item, f"{field}[{i}][{j}]")
+        return out
+
+    def vector(self, value: Any, field: str, n: int) -> list[Any]:
+        if not isinstance(value, list) or len(value) != n:
+            got = f"{len(value)} entries" if isinstance(value, list) else _kind(value)
+            raise self.fail(field, f"must be a list of {n}, got {got}")
+        return value
+
+
+def _kind(value: Any) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return f"boolean {str(value).lower()}"
+    if isinstance(value, str):
+        return f"string {value!r}"
+    if isinstance(value, list):
+        return "a list"
+    if isinstance(value, dict):
+        return "an object"
+    return repr(value)
+
+
+def calibration_from_dict(doc: Any, *, source: str = "calibration.json") -> Calibration:
+    """Validate a parsed calibration.json document and build the :class:`Calibration`.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field, e.g. ``calibration.json: covariance[2]: must be a row of 5 numbers``.
+    """
+    rd = _Reader(source)
+    top = rd.obj(doc, "", _TOP_KEYS)
+    version = top["format_version"]
+    if isinstance(version, bool) or version != FORMAT_VERSION:
+        raise rd.fail("format_version", f"must be {FORMAT_VERSION}, got {_kind(version)}")
+    method = top["method"]
+    if method not in ("motion", "points"):
+        raise rd.fail("method", f"must be 'motion' or 'points', got {_kind(method)}")
+    mirror = top["mirror_source"]
+    allowed_mirror = ("points",) if method == "points" else ("turns", "convention")
+    if mirror not in allowed_mirror:
+        raise rd.fail(
+            "mirror_source",
+            f"must be {' or '.join(repr(m) for m in allowed_mirror)} for method {method!r}, "
+            f"got {_kind(mirror)}",
+        )
+
+    lp = rd.obj(top["limited_parameters"], "limited_parameters", _THETA_NAMES)
+    theta = np.array([rd.number(lp[k], f"limited_parameters.{k}") for k in _THETA_NAMES])
+    if theta[0] <= 0:
+        raise rd.fail("limited_parameters.l11", f"must be a positive number, got {lp['l11']}")
+    if theta[2] == 0:
+        raise rd.fail("limited_parameters.l22", f"must be a nonzero number, got {lp['l22']}")
+
+    norm = rd.obj(top["normalization"], "normalization", ("center_px", "scale_px"))
+    center_raw = rd.vector(norm["center_px"], "normalization.center_px", 2)
+    center = np.array(
+        [rd.number(v, f"normalization.center_px[{i}]") for i, v in enumerate(center_raw)]
+    )
+    scale = rd.number(norm["scale_px"], "normalization.scale_px")
+    if scale <= 0:
+        raise rd.fail("normalization.scale_px", f"must be > 0, got {norm['scale_px']}")
+
+    h = rd.matrix(top["image_to_ground"], "image_to_ground", (3, 3))
+    peak = float(np.abs(h).max())
+    if peak == 0.0 or abs(np.linalg.det(h / peak)) < 1e-12:
+        raise rd.fail("image_to_ground", "must be an invertible matrix")
+    s = np.array([[scale, 0.0, center[0]], [0.0, scale, center[1]], [0.0, 0.0, 1.0]])
+    try:
+        theta_h, _, _ = canonicalize(h @ s)
+    except PixelpathError as exc:
+        raise rd.fail("image_to_ground", str(exc)) from exc
+    if not np.allclose(theta_h, theta, rtol=1e-6, atol=1e-9 * float(np.abs(theta).max())):
+        raise rd.fail(
+            "image_to_ground",
+            "does not match limited_parameters (its canonical form is "
+            f"{[float(f'{v:.6g}') for v in theta_h]})",
+        )
+
+    cov = rd.matrix(top["covariance"], "covariance", (5, 5))
+    if not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-12 * max(float(np.abs(cov).max()), 1e-300)):
+        raise rd.fail("covariance", "must be symmetric")
+    if np.any(np.diag(cov) < 0):
+        raise rd.fail("covariance", "diagonal (variances) must be >= 0")
+
+    rms = rd.number(top["residual_rms"], "residual_rms")
+    if rms < 0:
+        raise rd.fail("residual_rms", f"must be >= 0, got {rms}")
+    sme = rd.obj(top["speed_map_error"], "speed_map_error", ("work_area", "full_image"))
+    errs = []
+    for key in ("work_area", "full_image"):
+        e = rd.number(sme[key], f"speed_map_error.{key}")
+        if e < 0:
+            raise rd.fail(f"speed_map_error.{key}", f"must be >= 0, got {e}")
+        errs.append(e)
+
+    data = rd.obj(top["data"], "data", ("samples", "valid_samples", "duration_s"))
+    samples = rd.integer(data["samples"], "data.samples")
+    valid = rd.integer(data["valid_samples"], "data.valid_samples")
+    if valid > samples:
+        raise rd.fail("data.valid_samples", f"must be <= data.samples ({samples}), got {valid}")
+    duration: float | None
+    if data["duration_s"] is None:
+        if method == "motion":
+            raise rd.fail("data.duration_s", "must be a number for method 'motion', got null")
+        duration = None
+    else:
+        duration = rd.number(data["duration_s"], "data.duration_s")
+        if duration < 0:
+            raise rd.fail("data.duration_s", f"must be >= 0, got {duration}")
+
+    size_raw = rd.vector(top["image_size_px"], "image_size_px", 2)
+    size = tuple(rd.integer(v, f"image_size_px[{i}]", minimum=1) for i, v in enumerate(size_raw))
+    created = top["created_by"]
+    if not isinstance(created, str) or not created:
+        raise rd.fail("created_by", f"must be a non-empty string, got {_kind(created)}")
+
+    return Calibration(
+        model=ImageModel(theta, center, scale),
+        image_to_ground=h,
+        covariance=cov,
+        residual_rms=rms,
+        speed_map_error=SpeedMapError(work_area=errs[0], full_image=errs[1]),
+        samples=samples,
+        valid_samples=valid,
+        duration_s=duration,
+        method=method,
+        image_size_px=(size[0], size[1]),
+        mirror_source=mirror,
+    )
+
+
+def read_calibration(path: str | os.PathLike[str]) -> Calibration:
+    """Read and validate calibration.json (see the module docstring for the format).
+
+    Raises
+    ------
+    ConfigError
+        Unreadable file, invalid JSON, or any invalid field (the message names it).
+    """
+    source = Path(path).name
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{source}: cannot read: {exc.strerror or exc}") from exc
+    try:
+        # NaN / Infinity are parsed so that the field check can name the field
+        doc = json.loads(text, parse_constant=float)
+    except ValueError as exc:
+        raise ConfigError(f"{source}: not valid JSON: {exc}") from exc
+    return calibration_from_dict(doc, source=source)
+
+
+# --------------------------------------------------------------------------- CSV
+def _rows(
+    path: str | os.PathLike[str], columns: Sequence[str]
+) -> Iterator[tuple[int, dict[str, str]]]:
+    """Yield (line number, {column: cell}) of a CSV with exactly ``columns`` (any order)."""
+    source = Path(path).name
+    try:
+        fh = open(path, encoding="utf-8-sig", newline="")  # noqa: SIM115 - closed below
+    except OSError as exc:
+        raise ConfigError(f"{source}: cannot read: {exc.strerror or exc}") from exc
+    with fh:
+        reader = csv.reader(fh)
+        header: list[str] | None = None
+        for row in reader:
+            line = reader.line_num
+            if not row or all(not cell.strip() for cell in row):
+                continue
+            if header is None:
+                header = [cell.strip() for cell in row]
+                unknown = [c for c in header if c not in columns]
+                if unknown:
+                    raise ConfigError(
+                        f"{source}: line {line}: unknown column {unknown[0]!r} "
+                        f"(expected {', '.join(columns)})"
+                    )
+                missing = [c for c in columns if c not in header]
+                if missing:
+                    raise ConfigError(f"{source}: line {line}: missing column {missing[0]!r}")
+                dup = [c for c in header if header.count(c) > 1]
+                if dup:
+                    raise ConfigError(f"{source}: line {line}: duplicate column {dup[0]!r}")
+                continue
+            if len(row) != len(header):
+                raise ConfigError(
+                    f"{source}: line {line}: expected {len(header)} cells, got {len(row)}"
+                )
+            yield line, {name: cell.strip() for name, cell in zip(header, row, strict=True)}
+        if header is None:
+            raise ConfigError(f"{source}: empty file (expected a header {', '.join(columns)})")
+
+
+def _cell(source: str, line: int, column: str, text: str) -> float:
+    if text == "":
+        raise ConfigError(f"{source}: line {line}, column {column}: empty cell")
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(
+            f"{source}: line {line}, column {column}: not a number: {text!r}"
+        ) from None
+    if not math.isfinite(value):
+        raise ConfigError(f"{source}: line {line}, column {column}: must be finite, got {text!r}")
+    return value
+
+
+def read_motion_track(path: str | os.PathLike[str]) -> MotionTrack:
+    """Read a motion track CSV with columns ``t_s, u_px, v_px, speed_mps, turn_radps``.
+
+    Empty ``u_px`` and ``v_px`` (both) mark a row without a detection. Every other cell must be a
+    finite number and ``t_s`` must increase strictly.
+
+    Returns
+    -------
+    MotionTrack
+
+    Raises
+    ------
+    ConfigError
+        Naming the line and column.
+    """
+    source = Path(path).name
+    t: list[float] = []
+    pos: list[tuple[float, float]] = []
+    v: list[float] = []
+    w: list[float] = []
+    for line, row in _rows(path, MOTION_COLUMNS):
+        time = _cell(source, line, "t_s", row["t_s"])
+        if t and time <= t[-1]:
+            raise ConfigError(
+                f"{source}: line {line}, column t_s: time must increase, got {time:g} after "
+                f"{t[-1]:g}"
+            )
+        if row["u_px"] == "" and row["v_px"] == "":
+            pos.append((math.nan, math.nan))
+        elif row["u_px"] == "" or row["v_px"] == "":
+            empty = "u_px" if row["u_px"] == "" else "v_px"
+            raise ConfigError(
+                f"{source}: line {line}, column {empty}: empty cell (leave both u_px and v_px "
+                "empty for a missing detection)"
+            )
+        else:
+            pos.append(
+                (_cell(source, line, "u_px", row["u_px"]), _cell(source, line, "v_px", row["v_px"]))
+            )
+        t.append(time)
+        v.append(_cell(source, line, "speed_mps", row["speed_mps"]))
+        w.append(_cell(source, line, "turn_radps", row["turn_radps"]))
+    if not t:
+        raise ConfigError(f"{source}: no data rows")
+    return MotionTrack(
+        t_s=np.array(t),
+        position_px=np.array(pos, dtype=np.float64).reshape(-1, 2),
+        speed_mps=np.array(v),
+        turn_radps=np.array(w),
+    )
+
+
+def _fmt(value: float) -> str:
+    return "" if math.isnan(value) else repr(float(value))
+
+
+def write_motion_track(path: str | os.PathLike[str], track: MotionTrack) -> None:
+    """Write a motion track CSV (atomic; missing detections as empty ``u_px, v_px``)."""
+    lines = [",".join(MOTION_COLUMNS)]
+    for k in range(len(track)):
+        u, v = track.position_px[k]
+        lines.append(
+            ",".join(
+                [
+                    repr(float(track.t_s[k])),
+                    _fmt(u),
+                    _fmt(v),
+                    repr(float(track.speed_mps[k])),
+                    repr(float(track.turn_radps[k])),
+                ]
+            )
+        )
+    _atomic_write(path, "\n".join(lines) + "\n")
+
+
+def read_point_pairs(path: str | os.PathLike[str]) -> tuple[FloatArray, FloatArray]:
+    """Read image/ground point pairs from a CSV with columns ``u_px, v_px, x_m, y_m``.
+
+    Returns
+    -------
+    image_px : ndarray, shape (N, 2)
+    ground_m : ndarray, shape (N, 2)
+
+    Raises
+    ------
+    ConfigError
+        Naming the line and column of an empty, non-numeric or non-finite cell.
+    """
+    source = Path(path).name
+    image: list[tuple[float, float]] = []
+    ground: list[tuple[float, float]] = []
+    for line, row in _rows(path, POINT_COLUMNS):
+        u, v, x, y = (_cell(source, line, c, row[c]) for c in POINT_COLUMNS)
+        image.append((u, v))
+        ground.append((x, y))
+    if not image:
+        raise ConfigError(f"{source}: no data rows")
+    return np.array(image, dtype=np.float64), np.array(ground, dtype=np.float64)
+
+
+def write_point_pairs(
+    path: str | os.PathLike[str], image_px: ArrayLike, ground_m: ArrayLike
+) -> None:
+    """Write image/ground point pairs as CSV (atomic)."""
+    img = np.asarray(image_px, dtype=np.float64)
+    gr = np.asarray(ground_m, dtype=np.float64)
+    if img.ndim != 2 or img.shape[1] != 2 or gr.shape != img.shape:
+        raise ConfigError(
+            f"write_point_pairs: need two (N, 2) arrays, got {img.shape} and {gr.shape}"
+        )
+    lines = [",".join(POINT_COLUMNS)]
+    for (u, v), (x, y) in zip(img, gr, strict=True):
+        lines.append(",".join(repr(float(a)) for a in (u, v, x, y)))
+    _atomic_write(path, "\n".join(lines) + "\n")
