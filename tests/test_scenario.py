@@ -102,7 +102,7 @@ def _error(tmp_path: Path, text: str) -> str:
         ),
         (
             '[reference]\nkind = "ellipse"\nsemi_axes_px = [100, 3, 4]\n',
-            "reference.semi_axes_px: must have 2 items",
+            "reference.semi_axes_px: must have at most 2 items",
         ),
         (CIRCLE + "[camera]\nwidth_px = 0\n", "camera.width_px: must be > 0"),
     ],

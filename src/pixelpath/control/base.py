@@ -85,7 +85,8 @@ class ControllerBase:
         new = ok & np.isnan(self.probe_left_s)
         if new.any():
             self.probe_left_s = np.where(new, self.probe.duration_s, self.probe_left_s)
-        return np.asarray(ok & (self.probe_left_s > 0))
+        # half a period of slack: duration_s / dt_s frames exactly, despite rounding
+        return np.asarray(ok & (self.probe_left_s > 0.5 * self.dt_s))
 
     def _tick_probes(self, ok: BoolArray) -> None:
         self.probe_left_s = np.where(ok, self.probe_left_s - self.dt_s, self.probe_left_s)

@@ -18,6 +18,7 @@ is marked ``done``: the caller switches to its stopping law (the flat map is sin
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -83,10 +84,21 @@ class PathFollower:
         end_speed_px_s: float = 10.0,
         n_robots: int = 1,
     ) -> None:
-        if not speed_px_s > 0:
-            raise ConfigError(f"reference.speed_px_s: must be > 0, got {speed_px_s}")
-        if not decel_px_s2 > 0:
-            raise ConfigError(f"reference.decel_px_s2: must be > 0, got {decel_px_s2}")
+        if not (speed_px_s > 0 and math.isfinite(speed_px_s)):
+            raise ConfigError(f"reference.speed_px_s: must be a finite number > 0, got {speed_px_s}")
+        if not (decel_px_s2 > 0 and math.isfinite(decel_px_s2)):
+            raise ConfigError(
+                f"reference.decel_px_s2: must be a finite number > 0, got {decel_px_s2}"
+            )
+        if not (dt_s > 0 and math.isfinite(dt_s)):
+            raise ConfigError(f"path follower: dt_s must be a finite number > 0, got {dt_s}")
+        if not (window_forward_px > 0 and math.isfinite(window_forward_px)):
+            raise ConfigError(
+                "path follower: window_forward_px must be a finite number > 0, "
+                f"got {window_forward_px}"
+            )
+        if not n_robots >= 1:
+            raise ConfigError(f"path follower: n_robots must be >= 1, got {n_robots}")
         if not 0 < end_speed_px_s <= speed_px_s:
             raise ConfigError(
                 f"reference: end speed must be in (0, speed_px_s = {speed_px_s:g}], "
@@ -131,8 +143,10 @@ class PathFollower:
             s_dot = speed / norm
             s_ddot = dspeed / norm - speed * speed * (d1[..., 0] * d2[..., 0] + d1[..., 1] * d2[..., 1]) / (norm2 * norm2)
         else:
-            s_dot = speed  # kappa, scaled down by the stopping ramp
-            s_ddot = dspeed * np.ones_like(norm)
+            # kappa, scaled down by the stopping ramp V(l_rem): dV/dt = dV/dl_rem * (-|c'| s_dot)
+            # = -decel |c'| (speed_profile's dV/dt = -decel assumes the image speed is V)
+            s_dot = speed
+            s_ddot = dspeed * norm
         vel = d1 * s_dot[..., None]
         acc = d2 * (s_dot * s_dot)[..., None] + d1 * s_ddot[..., None]
         travel = speed * self.dt_s if self.timing == "arc_length" else speed * norm * self.dt_s
