@@ -415,9 +415,11 @@ class QuadraticPath:
             (the slope of the parabola through three consecutive waypoints), ``m_0 = Δ_1`` (or the
             unit ``initial_tangent`` if given) and ``m_n = Δ_n``; each chord is then split at its
             parameter midpoint into two quadratics that meet C¹ (two segments per chord). Nothing
-            propagates from one chord to the next, so it does not oscillate: on zig-zag waypoints
-            the curve stays inside the waypoints' range, where the other modes overshoot more and
-            more with the number of waypoints. It is the default for that reason.
+            propagates from one chord to the next, so it does not oscillate: on evenly spaced
+            zig-zag waypoints the curve stays inside the waypoints' range, where the other modes
+            overshoot more and more with the number of waypoints (with uneven spacing a small
+            overshoot remains, ~1.5 px for 20/60 px chords against ~90 px for ``"linear"``:
+            three-point slopes are not shape-preserving). It is the default for that reason.
         ``"linear"``
             The paper's condition: the last segment is straight (``a2 = 0``), and the slopes are
             recursed backwards from ``m_{n−1} = m_n = Δ_n``. Arrives straight, but any error in the
@@ -623,7 +625,7 @@ class QuadraticPath:
     def arc_length(self, s: ArrayLike) -> FloatArray:
         """True image arc length from the start of the path to parameter ``s``.
 
-        Per segment in closed form (MATH.md §5, in a cancellation-free arrangement), by 16-point
+        Per segment in closed form (MATH.md §5, in an asinh form that is exact for a1 ∥ a2), by 16-point
         Gauss–Legendre where the segment is nearly straight (``|c''| h < 1e-3 max|c'|``).
 
         Parameters
@@ -734,24 +736,24 @@ class QuadraticPath:
                 f"near_s={'None' if near_s is None else 'set'}, "
                 f"window_px={'None' if window_px is None else 'set'}"
             )
+        s_max = self._s_max
+        window: tuple[FloatArray, FloatArray] | None = None
         if near_s is not None and window_px is not None:
             back, forward = _window(window_px)
             centre = np.asarray(near_s, dtype=np.float64)
-            try:
-                centre = np.broadcast_to(centre, batch_shape).reshape(-1)
-            except ValueError:
-                raise PathError(
-                    f"near_s: must broadcast to the query shape {batch_shape}, got {centre.shape}"
-                ) from None
+            if centre.shape != batch_shape:
+                try:
+                    centre = np.broadcast_to(centre, batch_shape)
+                except ValueError:
+                    raise PathError(
+                        f"near_s: must broadcast to the query shape {batch_shape}, "
+                        f"got {centre.shape}"
+                    ) from None
+            centre = centre.reshape(-1)
             if np.isnan(centre).any():
                 raise PathError("near_s: contains NaN")
-            centre = np.clip(centre, 0.0, self.s_max)
-            window: tuple[FloatArray, FloatArray] | None = (
-                np.maximum(centre - back, 0.0),
-                np.minimum(centre + forward, self.s_max),
-            )
-        else:
-            window = None
+            centre = np.minimum(np.maximum(centre, 0.0), s_max)
+            window = (np.maximum(centre - back, 0.0), np.minimum(centre + forward, s_max))
 
         s = np.empty(n_query)
         point = np.empty((n_query, 2))
@@ -775,8 +777,7 @@ class QuadraticPath:
         first, stop = 0, self.n_segments
         if window is not None:  # only the segments that meet some window take part
             w_lo, w_hi = window
-            first = int(np.searchsorted(self._scaled[7], w_lo.min(), side="left"))
-            stop = int(np.searchsorted(self.s0, w_hi.max(), side="right"))
+            first, stop = self._segment_range(float(w_lo.min()), float(w_hi.max()))
         au, av, bu, bv, k3, k2, bb, s_end = self._scaled[:, first:stop]
         h, s0 = self.h[first:stop], self.s0[first:stop]
         cu = self.a0[first:stop, 0] - query[:, 0, None]  # (q, N): a0 − query
@@ -806,6 +807,12 @@ class QuadraticPath:
         sig = sigma[:, None]
         point = (self.a2[seg] * sig + self.a1[seg]) * sig + self.a0[seg]
         return self.s0[seg] + sigma, point
+
+    def _segment_range(self, lo: float, hi: float) -> tuple[int, int]:
+        """``first, stop`` such that segments ``first..stop-1`` are those meeting ``[lo, hi]``."""
+        first = int(np.searchsorted(self._scaled[7], lo, side="left"))  # first with s0 + h >= lo
+        stop = int(np.searchsorted(self.s0, hi, side="right"))  # one past the last with s0 <= hi
+        return first, stop
 
 
 def _window(window_px: float | tuple[float, float]) -> tuple[float, float]:
