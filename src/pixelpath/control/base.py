@@ -11,7 +11,7 @@ from pixelpath.control.gains import RobotLimits
 from pixelpath.errors import ConfigError
 from pixelpath.flatness.maps import controls_to_flat_input
 from pixelpath.geometry.image_model import ImageModel
-from pixelpath.records import Command, FlatState
+from pixelpath.records import Command, FlatReference, FlatState
 
 __all__ = ["ControlOutput", "ControllerBase", "ProbeConfig"]
 
@@ -80,6 +80,17 @@ class ControllerBase:
         sel = slice(None) if which is None else np.asarray(which)
         self.speed_mps[sel] = 0.0
         self.probe_left_s[sel] = np.nan
+
+    def step(
+        self,
+        t_s: float,
+        estimate: FlatState,
+        reference: FlatReference,
+        *,
+        tracked: ArrayLike | None = None,
+    ) -> ControlOutput:
+        """One control update: ``controller.step(t, estimate, reference) -> ControlOutput``."""
+        raise NotImplementedError
 
     def _start_probes(self, ok: BoolArray) -> BoolArray:
         new = ok & np.isnan(self.probe_left_s)

@@ -28,7 +28,7 @@ from pixelpath.flatness.maps import controls_to_flat_input
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.path.follow import PathFrame
 from pixelpath.path.quadratic import QuadraticPath
-from pixelpath.records import Command, FlatState
+from pixelpath.records import Command, FlatReference, FlatState
 
 __all__ = ["PurePursuitController", "StanleyController"]
 
@@ -62,11 +62,13 @@ class _ImageSteering(ControllerBase):
         self,
         t_s: float,
         estimate: FlatState,
-        reference: PathFrame,
+        reference: FlatReference,
         *,
         tracked: ArrayLike | None = None,
     ) -> ControlOutput:
         del t_s
+        if not isinstance(reference, PathFrame):
+            raise ConfigError(f"{type(self).__name__} follows paths: it needs a PathFrame reference")
         n = self.n_robots
         ok = np.ones(n, dtype=bool) if tracked is None else np.asarray(tracked, dtype=bool)
         probing = self._start_probes(ok)

@@ -116,7 +116,7 @@ class PinholeCamera:
         x_r = np.cos(r) * x_c + np.sin(r) * y_c
         y_r = -np.sin(r) * x_c + np.cos(r) * y_c
         rz = np.array([[np.cos(y), -np.sin(y), 0.0], [np.sin(y), np.cos(y), 0.0], [0.0, 0.0, 1.0]])
-        return rz @ np.stack([x_r, y_r, z_c], axis=1)
+        return np.asarray(rz @ np.stack([x_r, y_r, z_c], axis=1), dtype=np.float64)
 
     @property
     def center_m(self) -> FloatArray:
@@ -124,12 +124,12 @@ class PinholeCamera:
         t, y = np.deg2rad([self.tilt_deg, self.yaw_deg])
         c = np.array([0.0, -self.height_m * np.tan(t), self.height_m])
         rz = np.array([[np.cos(y), -np.sin(y), 0.0], [np.sin(y), np.cos(y), 0.0], [0.0, 0.0, 1.0]])
-        return rz @ c
+        return np.asarray(rz @ c, dtype=np.float64)
 
     def _projection(self) -> FloatArray:
         r_wc = self.camera_to_world_rotation().T
         t = -r_wc @ self.center_m
-        p = self.intrinsics @ np.concatenate([r_wc, t[:, None]], axis=1)
+        p = np.asarray(self.intrinsics @ np.concatenate([r_wc, t[:, None]], axis=1), dtype=np.float64)
         p.flags.writeable = False
         return p
 

@@ -30,7 +30,7 @@ def homogenize(points: ArrayLike) -> FloatArray:
 def dehomogenize(q: ArrayLike) -> FloatArray:
     """Divide by the last coordinate: ``(..., 3) -> (..., 2)`` (the paper's pi)."""
     q = np.asarray(q, dtype=np.float64)
-    return q[..., :2] / q[..., 2:3]
+    return np.asarray(q[..., :2] / q[..., 2:3], dtype=np.float64)
 
 
 def apply_homography(matrix: ArrayLike, points: ArrayLike) -> FloatArray:
@@ -97,7 +97,7 @@ class Homography:
 
     @property
     def inverse(self) -> Homography:
-        return Homography(np.linalg.inv(self.matrix))
+        return Homography(np.asarray(np.linalg.inv(self.matrix), dtype=np.float64))
 
     def then(self, other: Homography) -> Homography:
         """The map that applies ``self`` first, then ``other`` (matrix ``other @ self``)."""
@@ -110,7 +110,7 @@ class Homography:
     def normalized_det(self) -> Homography:
         """The same map scaled so that ``det(matrix) == 1`` (what the velocity formulas assume)."""
         d = float(np.linalg.det(self.matrix))
-        return Homography(self.matrix / np.cbrt(d))
+        return Homography(np.asarray(self.matrix / np.cbrt(d), dtype=np.float64))
 
     def approx_equal(self, other: Homography, *, rtol: float = 1e-9) -> bool:
         """Equality up to scale (and sign)."""

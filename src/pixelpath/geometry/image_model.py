@@ -88,7 +88,7 @@ def image_velocity_jacobian(ground_to_image: Homography, points_px: ArrayLike) -
     g12 = g[:, :2]
     rows0 = g12[0] - c[..., 0, None] * g12[2]
     rows1 = g12[1] - c[..., 1, None] * g12[2]
-    return np.stack([rows0, rows1], axis=-2) / lam[..., None, None]
+    return np.asarray(np.stack([rows0, rows1], axis=-2) / lam[..., None, None], dtype=np.float64)
 
 
 def ground_velocity_jacobian(image_to_ground: Homography, points_px: ArrayLike) -> FloatArray:
@@ -100,7 +100,7 @@ def ground_velocity_jacobian(image_to_ground: Homography, points_px: ArrayLike) 
     h12 = h[:, :2]
     rows0 = h12[0] - w[..., 0, None] * h12[2]
     rows1 = h12[1] - w[..., 1, None] * h12[2]
-    return np.stack([rows0, rows1], axis=-2) / s[..., None, None]
+    return np.asarray(np.stack([rows0, rows1], axis=-2) / s[..., None, None], dtype=np.float64)
 
 
 @dataclass(frozen=True, slots=True)

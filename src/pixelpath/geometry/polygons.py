@@ -33,4 +33,4 @@ def polygon_signed_distance(polygon_px: ArrayLike, points_px: ArrayLike) -> Floa
     t = np.clip(np.sum(ap * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
     nearest = a + t[..., None] * ab
     dist = np.min(np.linalg.norm(p[..., None, :] - nearest, axis=-1), axis=-1)
-    return np.where(polygon_contains(poly, p), -dist, dist)
+    return np.asarray(np.where(polygon_contains(poly, p), -dist, dist), dtype=np.float64)

@@ -1,0 +1,126 @@
+"""``pixelpath calibrate motion|points``: write calibration.json from a track or from floor points."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from pixelpath.errors import ConfigError
+
+__all__ = ["add_calibrate_parser", "calibration_rows"]
+
+
+def _image_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be WIDTHxHEIGHT, e.g. 1280x720, got {text!r}") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return w, h
+
+
+def calibration_rows(cal: Any) -> list[tuple[str, str]]:
+    """The quality summary of a :class:`~pixelpath.calibration.Calibration`."""
+    names = ("l11", "l12", "l22", "p1", "p2")
+    rows = [("method", cal.method)]
+    if cal.duration_s is not None:
+        rows.append(("data", f"{cal.valid_samples} of {cal.samples} rows detected, {cal.duration_s:.1f} s"))
+    else:
+        rows.append(("data", f"{cal.valid_samples} of {cal.samples} point pairs used"))
+    for name, value, std in zip(names, cal.theta, cal.theta_std, strict=True):
+        rows.append((name, f"{value:+.5f} ± {std:.5f}"))
+    rows.append(("normalisation", f"centre {cal.center_px.tolist()} px, scale {cal.scale_px:g} px"))
+    rows.append(("residual RMS", f"{cal.residual_rms * 1000:.2f} mm"))
+    err = cal.speed_map_error
+    rows.append(("predicted speed-map error (1σ)",
+                 f"{100 * err.work_area:.2f} % work area, {100 * err.full_image:.2f} % whole image"))
+    rows.append(("handedness from", cal.mirror_source))
+    w, h = cal.image_size_px
+    rows.append(("image size", f"{w}x{h}"))
+    return rows
+
+
+def _print(cal: Any, out: Path, quiet: bool, assumed_size: bool) -> None:
+    if quiet:
+        return
+    from pixelpath.cli import _summary
+
+    rows = calibration_rows(cal)
+    if assumed_size:
+        rows[-1] = (rows[-1][0], rows[-1][1] + " (assumed: pass --image-size)")
+    _summary(f"pixelpath calibrate {cal.method}", rows)
+    print(f"wrote {out}")
+
+
+def _cmd_motion(args: argparse.Namespace) -> int:
+    from pixelpath.calibration import calibrate_motion, read_motion_track, write_calibration
+
+    track = read_motion_track(args.track)
+    w, h = args.image_size or (1280, 720)
+    cal = calibrate_motion(
+        track, center_px=((w - 1) / 2.0, (h - 1) / 2.0), scale_px=args.scale_px,
+        image_size_px=(w, h), window_s=args.window_s,
+    )
+    out = Path(args.out)
+    _check_out(out)
+    write_calibration(out, cal)
+    _print(cal, out, args.quiet, args.image_size is None)
+    return 0
+
+
+def _cmd_points(args: argparse.Namespace) -> int:
+    from pixelpath.calibration import calibrate_points, read_point_pairs, write_calibration
+
+    image_px, ground_m = read_point_pairs(args.points)
+    w, h = args.image_size or (1280, 720)
+    cal = calibrate_points(
+        image_px, ground_m, center_px=((w - 1) / 2.0, (h - 1) / 2.0), scale_px=args.scale_px,
+        ransac=args.ransac, ransac_px=args.ransac_px, image_size_px=(w, h),
+    )
+    out = Path(args.out)
+    _check_out(out)
+    write_calibration(out, cal)
+    _print(cal, out, args.quiet, args.image_size is None)
+    return 0
+
+
+def _check_out(out: Path) -> None:
+    if out.is_dir():
+        raise ConfigError(f"--out: {out} is a directory; give a file name such as calibration.json")
+    if not out.parent.exists():
+        raise ConfigError(f"--out: folder {out.parent} does not exist")
+
+
+def add_calibrate_parser(sub: Any) -> None:
+    """Add ``calibrate motion`` and ``calibrate points`` to the CLI's subparsers."""
+    cal = sub.add_parser("calibrate", help="estimate the camera's limited parameters")
+    kinds = cal.add_subparsers(dest="calibrate_kind", metavar="KIND", parser_class=type(cal))
+    kinds.required = True
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--out", metavar="FILE", default="calibration.json",
+                       help="where to write the calibration (default calibration.json)")
+        p.add_argument("--image-size", metavar="WxH", type=_image_size,
+                       help="image size in px (default 1280x720); sets the normalisation centre")
+        p.add_argument("--scale-px", metavar="PX", type=float, default=500.0,
+                       help="normalisation scale (default 500)")
+        p.add_argument("--quiet", action="store_true", help="print nothing on success")
+
+    motion = kinds.add_parser(
+        "motion", help="from an image track and the commanded speeds (t_s,u_px,v_px,speed_mps,turn_radps)"
+    )
+    motion.add_argument("track", metavar="TRACK.csv")
+    motion.add_argument("--window-s", metavar="S", type=float, default=1.5,
+                        help="pairs of samples at most this far apart are compared (default 1.5)")
+    common(motion)
+    motion.set_defaults(func=_cmd_motion)
+
+    points = kinds.add_parser("points", help="from measured floor points (u_px,v_px,x_m,y_m)")
+    points.add_argument("points", metavar="POINTS.csv")
+    points.add_argument("--ransac", action="store_true", help="reject outliers with OpenCV's RANSAC")
+    points.add_argument("--ransac-px", metavar="PX", type=float, default=3.0,
+                        help="RANSAC reprojection threshold (default 3 px)")
+    common(points)
+    points.set_defaults(func=_cmd_points)
