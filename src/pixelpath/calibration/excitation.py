@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.image_model import ImageModel
+from pixelpath.kinematics import integrate_commands
 
 __all__ = ["Manoeuvre", "excitation_manoeuvre", "free_radius_m"]
 
@@ -224,14 +225,7 @@ def excitation_manoeuvre(
 
 def _integrate(speed: FloatArray, turn: FloatArray, dt: float) -> FloatArray:
     """Exact unicycle poses from (0, 0, 0) under held commands, shape (K, 3)."""
-    v, w = speed[:-1], turn[:-1]
-    half = 0.5 * w * dt
-    heading = np.concatenate([[0.0], np.cumsum(w * dt)])
-    chord = v * dt * np.sinc(half / np.pi)
-    mid = heading[:-1] + half
-    x = np.concatenate([[0.0], np.cumsum(chord * np.cos(mid))])
-    y = np.concatenate([[0.0], np.cumsum(chord * np.sin(mid))])
-    return np.stack([x, y, heading], axis=-1)
+    return integrate_commands(np.zeros(3), speed[:-1], turn[:-1], dt)
 
 
 def _point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> float:

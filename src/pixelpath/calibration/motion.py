@@ -39,6 +39,7 @@ from pixelpath.calibration.result import (
 )
 from pixelpath.errors import CalibrationError, ConfigError
 from pixelpath.geometry.image_model import ImageModel
+from pixelpath.kinematics import integrate_commands
 
 __all__ = ["MotionTrack", "calibrate_motion", "dead_reckon"]
 
@@ -139,18 +140,11 @@ def dead_reckon(track: MotionTrack) -> FloatArray:
     """Poses ``[x_m, y_m, heading_rad]`` integrated exactly from the commands, shape (K, 3).
 
     The robot's own frame: pose 0 is ``(0, 0, 0)``; command k is held from ``t_s[k]`` to
-    ``t_s[k + 1]`` (exact unicycle under a zero-order hold, as in :mod:`pixelpath.sim.dynamics`).
+    ``t_s[k + 1]`` (exact unicycle under a zero-order hold, :mod:`pixelpath.kinematics`).
     """
-    dt = np.diff(track.t_s)
-    v = track.speed_mps[:-1]
-    w = track.turn_radps[:-1]
-    half = 0.5 * w * dt
-    heading = np.concatenate([[0.0], np.cumsum(w * dt)])
-    chord = v * dt * np.sinc(half / np.pi)
-    mid = heading[:-1] + half
-    x = np.concatenate([[0.0], np.cumsum(chord * np.cos(mid))])
-    y = np.concatenate([[0.0], np.cumsum(chord * np.sin(mid))])
-    return np.stack([x, y, heading], axis=-1)
+    return integrate_commands(
+        np.zeros(3), track.speed_mps[:-1], track.turn_radps[:-1], np.diff(track.t_s)
+    )
 
 
 # --------------------------------------------------------------------------- the model
