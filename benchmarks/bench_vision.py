@@ -15,7 +15,11 @@ Both pipelines run on the same frames, alternately, best of ``--repeats`` per fr
 shows medians over frames (the machines are shared and noisy; the per-frame ratio is the steadier
 number). Then the renderer: frames per second
 with a static camera (the floor is cached) and a moving camera (the floor is re-warped every frame),
-against the 30 Hz real-time budget of 33 ms.
+against the 30 Hz real-time budget of 33 ms. Last, the closed-loop sensors of
+``pixelpath.sim.vision_sensing``: one ``RenderedSensor.measure`` (render, detect, stabilise, track)
+per frame for a fixed and a swaying camera (3°, roll 1°, five landmarks), with the error of the
+measurement against the true marker centre in the reference image, and the analytic moving-camera
+sensor's cost.
 """
 
 from __future__ import annotations
@@ -165,6 +169,76 @@ def bench_render(frames: int) -> dict[str, float]:
     return out
 
 
+def _loop_scenario(mode: str, moving: bool) -> Any:
+    """The demo camera with five floor landmarks, optionally swaying 3° (roll 1°, 8 s period)."""
+    from pixelpath.scenario import parse_scenario
+
+    corners = [[170, 150], [1110, 150], [1110, 610], [170, 610], [640, 110]]
+    camera: dict[str, Any] = {"tilt_deg": 20.0, "yaw_deg": 5.0, "roll_deg": 1.0}
+    if moving:
+        camera["motion"] = {"sway_amplitude_deg": 3.0, "roll_amplitude_deg": 1.0, "period_s": 8.0}
+    return parse_scenario(
+        {
+            "camera": camera,
+            "robot": {"start_px": [640, 360]},
+            "reference": {"kind": "circle", "radius_px": 150.0},
+            "sensing": {"mode": mode},
+            "landmarks": [
+                {"id": 10 + i, "center_px": c, "size_m": 0.12} for i, c in enumerate(corners)
+            ],
+        },
+        source="bench",
+    )
+
+
+def bench_loop(frames: int) -> dict[str, float]:
+    """Per-frame cost and accuracy of the closed-loop sensors (sim.vision_sensing).
+
+    The robot drives round a 150 px circle; each frame is measured with the true position as the
+    observer's prediction, and the error is the distance to the true marker centre in the
+    reference image.
+    """
+    from pixelpath.sim.vision_sensing import MovingAnalyticSensor, RenderedSensor
+
+    out: dict[str, float] = {}
+    for moving in (False, True):
+        s = _loop_scenario("rendered", moving)
+        sensor = RenderedSensor.from_scenario(s, reference_rng=np.random.default_rng(7))
+        rng = np.random.default_rng(2)
+        centre = s.tracked_to_image.inverse.apply(np.array([640.0, 360.0]))
+        times, errors, misses = [], [], 0
+        for k in range(frames + 1):
+            t = k / 30.0
+            a = 2.0 * np.pi * t / 30.0
+            xy = centre + 0.35 * np.array([np.cos(a), np.sin(a)])
+            pose = np.array([xy[0], xy[1], a + np.pi / 2])
+            truth = s.tracked_to_image.apply(xy)
+            t0 = time.perf_counter()
+            meas = sensor.measure(t, pose, rng, predicted_px=truth)
+            if k == 0:
+                continue  # warm-up
+            times.append(time.perf_counter() - t0)
+            if np.isfinite(meas[0]):
+                errors.append(float(np.hypot(*(meas - truth))))
+            else:
+                misses += 1
+        key = f"loop_rendered_{'moving' if moving else 'static'}"
+        out[f"{key}_ms"] = 1e3 * statistics.median(times)
+        out[f"{key}_error_mean_px"] = float(np.mean(errors))
+        out[f"{key}_error_p95_px"] = float(np.percentile(errors, 95))
+        out[f"{key}_missed"] = float(misses)
+    s = _loop_scenario("analytic", True)
+    analytic = MovingAnalyticSensor.from_scenario(s)
+    rng = np.random.default_rng(3)
+    times = []
+    for k in range(frames):
+        t0 = time.perf_counter()
+        analytic.measure(k / 30.0, np.array([0.1, 0.2, 0.0]), rng)
+        times.append(time.perf_counter() - t0)
+    out["loop_analytic_moving_ms"] = 1e3 * statistics.median(times)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=100)
@@ -173,6 +247,7 @@ def main() -> None:
     args = parser.parse_args()
     res = bench_pipeline(args.frames, args.repeats)
     res.update(bench_render(args.frames))
+    res.update(bench_loop(args.frames))
     print(
         f"vision at {W}x{H}, {args.frames} frames, {res['robots_per_frame_mean']:.1f} robots/frame"
     )
@@ -196,6 +271,18 @@ def main() -> None:
                 f"{f'render, {moving} camera, {n} robot(s)':34s} {res[key + '_ms']:8.2f}ms  "
                 f"{res[key + '_fps']:6.1f} fps (>= 30 fps, < 33 ms)"
             )
+    for moving in ("static", "moving"):
+        key = f"loop_rendered_{moving}"
+        what = "fixed" if moving == "static" else "swaying"
+        print(
+            f"{f'sensor in the loop, {what} camera':34s} {res[key + '_ms']:8.2f}ms  < 33 ms; error "
+            f"{res[key + '_error_mean_px']:.3f} px mean, {res[key + '_error_p95_px']:.3f} px p95, "
+            f"{res[key + '_missed']:.0f} missed"
+        )
+    print(
+        f"{'analytic moving-camera sensor':34s} {res['loop_analytic_moving_ms']:8.3f}ms  "
+        "(5 landmarks, DLT)"
+    )
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(res, fh, indent=2)

@@ -117,7 +117,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     out_dir = ensure_out_dir(args.out if args.out else Path("pixelpath-out") / name)
     bar = _LazyProgress(f"simulating {name}", enabled=not args.quiet and sys.stderr.isatty())
     try:
-        result = simulate(scenario, progress=bar)
+        video = getattr(args, "video", None)
+        result = simulate(scenario, progress=bar, video=Path(video) if video else None)
     finally:
         bar.close()
     files = write_run_files(result, out_dir)
@@ -125,6 +126,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     if not args.quiet:
         _summary(f"pixelpath sim {name}", metrics_rows(result.metrics))
         print(f"wrote {', '.join(p.name for p in files)} to {out_dir}/")
+        if getattr(args, "video", None):
+            print(f"wrote the camera view to {args.video}")
     return EXIT_OK
 
 
@@ -135,6 +138,49 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f"demo finished in {time.perf_counter() - started:.1f} s; open path.png first")
     return code
+
+
+# ---------------------------------------------------------------------- track
+def _cmd_track(args: argparse.Namespace) -> int:
+    import os
+
+    # FFmpeg prints its own complaints ("moov atom not found") on stderr; the error pixelpath
+    # raises says the same in one line. Set OPENCV_FFMPEG_LOGLEVEL yourself to see them.
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+    from pixelpath.vision.track_cli import run_track
+
+    summary = run_track(
+        args.source,
+        out_dir=Path(args.out),
+        dictionary=args.dictionary,
+        fps=args.fps,
+        video_out=Path(args.video) if args.video else None,
+        max_frames=args.max_frames,
+        progress=not args.quiet and sys.stderr.isatty(),
+    )
+    if not args.quiet:
+        print(summary.to_text())
+    return EXIT_OK
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -152,6 +198,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--example", choices=EXAMPLES, help="run a built-in scenario instead of a file")
     sim.add_argument("--out", metavar="DIR", help="output directory (default pixelpath-out/NAME)")
     sim.add_argument("--quiet", action="store_true", help="print nothing on success")
+    sim.add_argument(
+        "--video", metavar="FILE.mp4",
+        help="also write the camera view with overlays (path, reference, trail) as an mp4",
+    )
     sim.set_defaults(func=_cmd_sim)
 
     demo = sub.add_parser(
@@ -159,7 +209,38 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--out", metavar="DIR", help="output directory (default pixelpath-out/demo)")
     demo.add_argument("--quiet", action="store_true", help="print nothing on success")
+    demo.add_argument("--video", metavar="FILE.mp4", help="also write the camera view as an mp4")
     demo.set_defaults(func=_cmd_demo)
+
+    track = sub.add_parser(
+        "track", help="detect ArUco markers in a video, camera or image folder; write a CSV"
+    )
+    track.add_argument(
+        "source", metavar="SOURCE",
+        help="video file, image folder, single image, or camera index (e.g. 0)",
+    )
+    track.add_argument(
+        "--out", metavar="DIR", default="track_out",
+        help="output folder for detections.csv (default track_out)",
+    )
+    track.add_argument(
+        "--dictionary", metavar="D", default="DICT_4X4_50",
+        help="ArUco dictionary (default DICT_4X4_50)",
+    )
+    track.add_argument(
+        "--fps", metavar="F", type=_positive_float,
+        help="force t_s = frame / F (default: the video's timestamps, 30 fps for images)",
+    )
+    track.add_argument("--video", metavar="FILE.mp4", help="also write an annotated video")
+    track.add_argument(
+        "--max-frames", metavar="N", type=_positive_int, help="stop after N frames"
+    )
+    track.add_argument("--quiet", action="store_true", help="print nothing on success")
+    track.set_defaults(func=_cmd_track)
+
+    from pixelpath.cli_calibrate import add_calibrate_parser
+
+    add_calibrate_parser(sub)
     return parser
 
 

@@ -9,14 +9,23 @@ be > 0, got -3``).
 from __future__ import annotations
 
 import math
+import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.camera import PinholeCamera, sees_ground_everywhere
@@ -59,6 +68,17 @@ class _Strict(BaseModel):
 Pair = tuple[SFloat, SFloat]
 
 
+class CameraMotionConfig(_Strict):
+    """``[camera.motion]``: the camera sways about its optical centre (see ``docs/vision.md``)."""
+
+    kind: Literal["sway"] = "sway"
+    sway_amplitude_deg: SFloat = Field(2.0, ge=0, le=20)
+    roll_amplitude_deg: SFloat = Field(0.0, ge=0, le=20)
+    period_s: SFloat = Field(8.0, gt=0)
+    drift_mps: SFloat = Field(0.0, ge=0, le=1)
+    drift_heading_deg: SFloat = 0.0
+
+
 class CameraConfig(_Strict):
     width_px: SInt = Field(1280, gt=0, le=16384)
     height_px: SInt = Field(720, gt=0, le=16384)
@@ -68,6 +88,7 @@ class CameraConfig(_Strict):
     yaw_deg: SFloat = 0.0
     roll_deg: SFloat = 0.0
     ground_to_image: list[list[SFloat]] | None = None
+    motion: CameraMotionConfig | None = None
 
     @model_validator(mode="after")
     def _one_camera(self) -> CameraConfig:
@@ -187,11 +208,82 @@ class SensingConfig(_Strict):
     latency_s: SFloat = Field(0.0, ge=0, lt=1.0)
     dropout: SFloat = Field(0.0, ge=0, le=1)
     lost_after_s: SFloat = Field(0.2, gt=0)
+    # vision in the loop (docs/vision.md)
+    mode: Literal["analytic", "rendered"] = "analytic"
+    stabilize: SBool | None = None  # None: on exactly when the camera moves
+    blur_px: SFloat = Field(0.6, ge=0, le=10)
+    image_noise_grey: SFloat = Field(2.0, ge=0, le=50)
+    jpeg_quality: SInt = Field(90, ge=1, le=100)
+
+
+#: OpenCV's predefined ArUco dictionaries: name -> (number of ids, bits per side).
+ARUCO_DICTIONARIES: dict[str, tuple[int, int]] = {
+    **{f"DICT_{b}X{b}_{n}": (n, b) for b in (4, 5, 6, 7) for n in (50, 100, 250, 1000)},
+    "DICT_ARUCO_ORIGINAL": (1024, 5),
+    "DICT_APRILTAG_16h5": (30, 4),
+    "DICT_APRILTAG_25h9": (35, 5),
+    "DICT_APRILTAG_36h10": (2320, 6),
+    "DICT_APRILTAG_36h11": (587, 6),
+    "DICT_ARUCO_MIP_36h12": (250, 6),
+}
+
+#: Smallest side a marker may have in the image for the detector to find it reliably [px].
+MIN_MARKER_PX = 12.0
+
+
+class MarkersConfig(_Strict):
+    """``[markers]``: the robot's ArUco marker, on a top plate ``height_m`` above the floor."""
+
+    id: SInt = Field(0, ge=0)
+    size_m: SFloat = Field(0.08, gt=0)
+    height_m: SFloat = Field(0.05, ge=0)
+    body_radius_m: SFloat = Field(0.1, gt=0)
+    dictionary: SStr = "DICT_4X4_50"
+
+    @field_validator("dictionary")
+    @classmethod
+    def _known_dictionary(cls, value: str) -> str:
+        if value not in ARUCO_DICTIONARIES:
+            raise ValueError(f"must be one of {', '.join(ARUCO_DICTIONARIES)}, got {value!r}")
+        return value
+
+
+class LandmarkConfig(_Strict):
+    """``[[landmarks]]``: a fixed ArUco marker lying on the floor, for stabilisation."""
+
+    id: SInt = Field(ge=0)
+    center_m: Pair | None = None
+    center_px: Pair | None = None
+    size_m: SFloat = Field(0.12, gt=0)
+    yaw_deg: SFloat = 0.0
+
+    @model_validator(mode="after")
+    def _one_center(self) -> LandmarkConfig:
+        if (self.center_m is None) == (self.center_px is None):
+            raise ValueError("give exactly one of center_m and center_px")
+        return self
 
 
 class RunConfig(_Strict):
     duration_s: SFloat = Field(60.0, gt=0, le=3600)
     seed: SInt = Field(0, ge=0)
+
+
+class CalibrationConfig(_Strict):
+    source: Literal["exact", "motion", "file"] = "exact"
+    path: SStr | None = None
+    duration_s: SFloat = Field(30.0, gt=0, le=600)
+    speed_noise: SFloat = Field(0.01, ge=0, lt=0.5)
+    free_radius_m: SFloat | None = Field(None, gt=0)
+    start_px: Pair | None = None
+
+    @model_validator(mode="after")
+    def _path_for_file(self) -> CalibrationConfig:
+        if self.source == "file" and self.path is None:
+            raise ValueError('source = "file" needs path = "calibration.json"')
+        if self.source != "file" and self.path is not None:
+            raise ValueError(f'path is only used with source = "file", not {self.source!r}')
+        return self
 
 
 class ScenarioConfig(_Strict):
@@ -202,6 +294,9 @@ class ScenarioConfig(_Strict):
     controller: ControllerConfig = ControllerConfig()
     observer: ObserverConfig = ObserverConfig()
     sensing: SensingConfig = SensingConfig()
+    markers: MarkersConfig = MarkersConfig()
+    landmarks: list[LandmarkConfig] = []
+    calibration: CalibrationConfig = CalibrationConfig()
     run: RunConfig = RunConfig()
 
 
@@ -251,8 +346,10 @@ def _describe(err: Any) -> str:
         return f"must be one of {ctx.get('expected')}, got {got!r}"
     if kind in {"tuple_type", "list_type"}:
         return f"must be a list, got {got!r}"
-    if kind == "too_short" or kind == "too_long":
-        return f"must have {ctx.get('min_length', ctx.get('max_length'))} items, got {got!r}"
+    if kind == "too_short":
+        return f"must have at least {ctx.get('min_length')} items, got {got!r}"
+    if kind == "too_long":
+        return f"must have at most {ctx.get('max_length')} items, got {got!r}"
     if kind in {"model_type", "dict_type", "model_attributes_type"}:
         return f"must be a table, got {got!r}"
     msg = str(err["msg"])
@@ -268,6 +365,26 @@ def _config_error(exc: ValidationError, source: str) -> ConfigError:
 
 # ---------------------------------------------------------------------- resolved scenario
 @dataclass(frozen=True, slots=True)
+class LandmarkSpec:
+    """A resolved landmark: marker id, centre on the floor [m], side [m], yaw [rad] (ground frame)."""
+
+    marker_id: int
+    center_m: tuple[float, float]
+    size_m: float
+    yaw_rad: float
+
+    def corners_m(self) -> np.ndarray:
+        """Corners TL, TR, BR, BL on the floor [m], shape (4, 2) (as the renderer draws them)."""
+        fwd = np.array([math.cos(self.yaw_rad), math.sin(self.yaw_rad)])
+        right = np.array([math.sin(self.yaw_rad), -math.cos(self.yaw_rad)])
+        ab = np.array([[-1.0, 1.0], [1.0, 1.0], [1.0, -1.0], [-1.0, -1.0]])
+        half = 0.5 * self.size_m
+        c = np.asarray(self.center_m, dtype=np.float64)
+        out: np.ndarray = c + half * (ab[:, 0:1] * right + ab[:, 1:2] * fwd)
+        return out
+
+
+@dataclass(frozen=True, slots=True)
 class Scenario:
     """A validated scenario with its derived objects (camera, start pose, reference, image model)."""
 
@@ -279,10 +396,40 @@ class Scenario:
     reference: TimedReference | None
     path: QuadraticPath | None
     obstacles: tuple[np.ndarray, ...]
+    # vision in the loop (docs/vision.md)
+    landmarks: tuple[LandmarkSpec, ...] = ()
+    tracked_height_m: float = 0.0
+    tracked_plane_to_image: Homography | None = None
+    # a calibration loaded from [calibration] path (source = "file")
+    calibration_file: Any = None
 
     @property
     def is_path(self) -> bool:
         return self.path is not None
+
+    @property
+    def tracked_to_image(self) -> Homography:
+        """Homography of the plane of the tracked point (x, y in metres) to the reference image.
+
+        The floor (``ground_to_image``) in analytic sensing, where the camera measures the axle
+        centre; the marker plane ``z = markers.height_m`` in rendered sensing, where the detector
+        measures the marker centre. The image model, the start position, the field of view and the
+        error all use this plane.
+        """
+        if self.tracked_plane_to_image is None:
+            return self.ground_to_image
+        return self.tracked_plane_to_image
+
+    @property
+    def camera_moves(self) -> bool:
+        """Whether ``[camera.motion]`` is set."""
+        return self.config.camera.motion is not None
+
+    @property
+    def stabilizes(self) -> bool:
+        """Whether measurements are registered to the reference image through the landmarks."""
+        flag = self.config.sensing.stabilize
+        return self.camera_moves if flag is None else flag
 
     @property
     def width_px(self) -> int:
@@ -297,8 +444,12 @@ class Scenario:
         return ((self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0)
 
     def exact_image_model(self) -> ImageModel:
-        """The limited parameters of the true camera (the "exact calibration")."""
-        return ImageModel.from_ground_to_image(self.ground_to_image, self.image_center_px)
+        """The limited parameters of the true camera (the "exact calibration").
+
+        Those of the tracked point's plane (:attr:`tracked_to_image`): the floor in analytic
+        sensing, the marker plane in rendered sensing.
+        """
+        return ImageModel.from_ground_to_image(self.tracked_to_image, self.image_center_px)
 
 
 def _inside(points: np.ndarray, width: int, height: int, margin: float = 0.0) -> np.ndarray:
@@ -329,17 +480,155 @@ def _build_path(
 ) -> QuadraticPath:
     tangent = None
     if cfg.end == "tangent":
-        # the robot's start heading, seen in the image
-        start = np.array(robot.start_px) if robot.start_px is not None else None
-        start_m = g.inverse.apply(start) if start is not None else np.array(robot.start_m or (0, 0))
-        e = np.array([math.cos(math.radians(robot.heading_deg)), math.sin(math.radians(robot.heading_deg))])
-        tangent = g.apply(start_m + 1e-3 * e) - g.apply(start_m)
+        # the robot's start heading, seen in the image (start: start_px, start_m or the image centre)
+        if robot.start_m is not None:
+            start_m = np.array(robot.start_m, dtype=float)
+        else:
+            center = ((size[0] - 1) / 2.0, (size[1] - 1) / 2.0)
+            start_m = g.inverse.apply(np.array(robot.start_px if robot.start_px is not None else center))
+        a = math.radians(robot.heading_deg)
+        tangent = g.apply(start_m + 1e-3 * np.array([math.cos(a), math.sin(a)])) - g.apply(start_m)
     try:
-        return QuadraticPath.from_waypoints(
+        path = QuadraticPath.from_waypoints(
             cfg.waypoints_px, end=cfg.end, initial_tangent=tangent, image_size_px=size
         )
     except PathError as exc:
-        raise ConfigError(f"{source}: reference.{exc}") from None
+        msg = re.sub(r"^points_px", "waypoints_px", str(exc))
+        raise ConfigError(f"{source}: reference.{msg}") from None
+    # a path that doubles back has a cusp (|dc/ds| = 0): the robot would have to stop and reverse
+    s_grid = np.linspace(0.0, path.s_max, 4001)
+    speed = np.linalg.norm(path.tangent(s_grid), axis=-1)
+    if speed.min() < 0.05:
+        at = path.point(s_grid[int(np.argmin(speed))])
+        raise ConfigError(
+            f"{source}: reference.waypoints_px: the path doubles back on itself near "
+            f"[{at[0]:.0f}, {at[1]:.0f}] px (a cusp); a unicycle cannot follow it without reversing"
+        )
+    return path
+
+
+def _min_side_px(plane_to_image: Homography, points_m: np.ndarray, side_m: float) -> float:
+    """Smallest image side of a ``side_m`` square at ``points_m`` (N, 2), any orientation [px].
+
+    The shortest image of a small segment of length ``side_m`` is ``side_m`` times the smallest
+    singular value of the map's Jacobian there.
+    """
+    h = plane_to_image.matrix
+    q = np.concatenate([points_m, np.ones((len(points_m), 1))], axis=1) @ h.T
+    w = q[:, 2:3, None]
+    jac = (h[None, :2, :2] * w - q[:, :2, None] * h[None, 2:3, :2]) / w**2
+    return float(np.linalg.svd(jac, compute_uv=False)[:, -1].min() * side_m)
+
+
+def _resolve_vision(
+    config: ScenarioConfig,
+    camera: PinholeCamera | None,
+    floor_to_image: Homography,
+    tracked_to_image: Homography,
+    track_px: np.ndarray,
+    source: str,
+) -> tuple[LandmarkSpec, ...]:
+    """Check ``[markers]``, ``[[landmarks]]`` and the vision options; resolve the landmarks.
+
+    ``track_px`` (N, 2) are image points the robot's marker is expected to visit (the reference
+    and the start).
+    """
+    from pixelpath.sim.camera_motion import CameraMotion
+
+    sens, mk, cam_cfg = config.sensing, config.markers, config.camera
+    w, h = cam_cfg.width_px, cam_cfg.height_px
+    rendered = sens.mode == "rendered"
+    n_ids, bits = ARUCO_DICTIONARIES[mk.dictionary]
+    if mk.id >= n_ids:
+        raise ConfigError(
+            f"{source}: markers.id: must be < {n_ids} for {mk.dictionary}, got {mk.id}"
+        )
+    need = (mk.size_m / math.sqrt(2.0) + mk.size_m / (bits + 2)) / 0.9
+    if mk.body_radius_m <= need:
+        raise ConfigError(
+            f"{source}: markers.body_radius_m: must be > {need:.4f} m for a {mk.size_m:g} m "
+            f"marker (a quiet zone of one cell inside the plate's rim), got {mk.body_radius_m:g}"
+        )
+    if camera is not None and mk.height_m >= 0.5 * camera.height_m:
+        raise ConfigError(
+            f"{source}: markers.height_m: must be < half the camera height "
+            f"({0.5 * camera.height_m:g} m), got {mk.height_m:g}"
+        )
+    if rendered:
+        track_m = tracked_to_image.inverse.apply(track_px)
+        side = _min_side_px(tracked_to_image, track_m, mk.size_m)
+        if side < MIN_MARKER_PX:
+            raise ConfigError(
+                f"{source}: markers.size_m: the robot's marker is only {side:.1f} px wide in the "
+                f"image on parts of the reference; the detector needs >= {MIN_MARKER_PX:g} px, "
+                f"so use at least {mk.size_m * MIN_MARKER_PX / side:.3f} m"
+            )
+
+    landmarks: list[LandmarkSpec] = []
+    seen: dict[int, int] = {}
+    for i, lm in enumerate(config.landmarks):
+        where = f"{source}: landmarks[{i}]"
+        if lm.id == mk.id:
+            raise ConfigError(f"{where}.id: {lm.id} is the robot's marker id (markers.id)")
+        if lm.id >= n_ids:
+            raise ConfigError(f"{where}.id: must be < {n_ids} for {mk.dictionary}, got {lm.id}")
+        if lm.id in seen:
+            raise ConfigError(f"{where}.id: {lm.id} is already used by landmarks[{seen[lm.id]}]")
+        seen[lm.id] = i
+        if lm.center_px is not None:
+            center = floor_to_image.inverse.apply(np.array(lm.center_px, dtype=np.float64))
+        else:
+            center = np.array(lm.center_m, dtype=np.float64)
+        spec = LandmarkSpec(
+            lm.id, (float(center[0]), float(center[1])), lm.size_m, math.radians(lm.yaw_deg)
+        )
+        corners_px = floor_to_image.apply(spec.corners_m())
+        if not np.all(_inside(corners_px, w, h, margin=2.0)):
+            at = floor_to_image.apply(center)
+            raise ConfigError(
+                f"{where}: not wholly inside the {w}x{h} reference image "
+                f"(centre at [{at[0]:.0f}, {at[1]:.0f}] px)"
+            )
+        if rendered:
+            side = _min_side_px(floor_to_image, center[None], lm.size_m)
+            if side < MIN_MARKER_PX:
+                raise ConfigError(
+                    f"{where}.size_m: only {side:.1f} px wide in the image; the detector needs "
+                    f">= {MIN_MARKER_PX:g} px, so use at least "
+                    f"{lm.size_m * MIN_MARKER_PX / side:.3f} m"
+                )
+        landmarks.append(spec)
+
+    stabilizes = sens.stabilize if sens.stabilize is not None else cam_cfg.motion is not None
+    if stabilizes:
+        why = "camera.motion" if sens.stabilize is None else "sensing.stabilize = true"
+        if len(landmarks) < 4:
+            raise ConfigError(
+                f"{source}: landmarks: stabilisation ({why}) needs at least 4 landmarks, "
+                f"got {len(landmarks)}"
+            )
+        centers_px = floor_to_image.apply(np.array([lm.center_m for lm in landmarks]))
+        sv = np.linalg.svd(centers_px - centers_px.mean(axis=0), compute_uv=False)
+        if sv[1] < 0.05 * sv[0]:
+            raise ConfigError(
+                f"{source}: landmarks: their centres lie nearly on one line; spread them around "
+                "the work area (e.g. near the image corners)"
+            )
+    if cam_cfg.motion is not None and stabilizes:
+        assert camera is not None
+        motion = CameraMotion.from_config(camera, cam_cfg.motion)
+        corners_m = np.array([lm.corners_m() for lm in landmarks])
+        n_t = int(min(4000, max(50, 24 * config.run.duration_s / cam_cfg.motion.period_s)))
+        for t in np.linspace(0.0, config.run.duration_s, n_t):
+            px = motion.plane_to_image(float(t)).apply(corners_m)
+            n_in = int(np.all(_inside(px, w, h, margin=2.0), axis=-1).sum())
+            if n_in < 4:
+                raise ConfigError(
+                    f"{source}: landmarks: only {n_in} of the {len(landmarks)} landmarks stay "
+                    f"wholly in view while the camera moves (at t = {t:.1f} s); move them "
+                    "towards the image centre or reduce camera.motion"
+                )
+    return tuple(landmarks)
 
 
 def _resolve(config: ScenarioConfig, source: str) -> Scenario:
@@ -368,6 +657,29 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
             )
         g = camera.ground_to_image
     center = ((w - 1) / 2.0, (h - 1) / 2.0)
+    floor_to_image = g
+    if camera is None:
+        if cam_cfg.motion is not None:
+            raise ConfigError(
+                f"{source}: camera.motion: needs the physical camera (focal_px, height_m, "
+                "tilt_deg, ...), not camera.ground_to_image"
+            )
+        if config.sensing.mode == "rendered":
+            raise ConfigError(
+                f'{source}: sensing.mode: "rendered" needs the physical camera (focal_px, '
+                "height_m, tilt_deg, ...) to draw frames, not camera.ground_to_image"
+            )
+        if config.sensing.stabilize:
+            raise ConfigError(
+                f"{source}: sensing.stabilize: needs the physical camera (focal_px, height_m, "
+                "tilt_deg, ...), not camera.ground_to_image"
+            )
+    tracked_height_m = 0.0
+    if config.sensing.mode == "rendered":
+        assert camera is not None
+        # the detector measures the marker centre: from here on g is the marker plane's homography
+        tracked_height_m = config.markers.height_m
+        g = camera.plane_to_image(tracked_height_m)
 
     rob = config.robot
     ref_cfg = config.reference
@@ -448,25 +760,60 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
             f"controller.min_speed_mps = {ctrl.min_speed_mps:g}; {fix_lo} or lower the floor"
         )
     heading = math.radians(rob.heading_deg)
+    landmarks = _resolve_vision(
+        config, camera, floor_to_image, g, np.concatenate([pts[::10], start_px[None]]), source
+    )
     return Scenario(
         config=config,
         source=source,
-        ground_to_image=g,
+        ground_to_image=floor_to_image,
         camera=camera,
         start_pose=(float(start_xy[0]), float(start_xy[1]), heading),
         reference=reference,
         path=path,
         obstacles=obstacles,
+        landmarks=landmarks,
+        tracked_height_m=tracked_height_m,
+        tracked_plane_to_image=None if tracked_height_m == 0.0 else g,
     )
 
 
-def parse_scenario(data: dict[str, Any], source: str = "scenario") -> Scenario:
-    """Validate a parsed TOML document and resolve it; raises :class:`ConfigError`."""
+def _attach_calibration(scenario: Scenario, base_dir: Path | None) -> Scenario:
+    """Load ``[calibration] path`` (relative to the scenario file) for ``source = "file"``."""
+    cfg = scenario.config.calibration
+    if cfg.source != "file":
+        return scenario
+    from pixelpath.calibration import read_calibration
+
+    assert cfg.path is not None
+    path = Path(cfg.path)
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    if not path.is_file():
+        raise ConfigError(f"{scenario.source}: calibration.path: no such file {path}")
+    cal = read_calibration(path)
+    size = (scenario.width_px, scenario.height_px)
+    if tuple(cal.image_size_px) != size:
+        raise ConfigError(
+            f"{scenario.source}: calibration.path: {path.name} is for a "
+            f"{cal.image_size_px[0]}x{cal.image_size_px[1]} image, the camera is {size[0]}x{size[1]}"
+        )
+    return replace(scenario, calibration_file=cal)
+
+
+def parse_scenario(
+    data: dict[str, Any], source: str = "scenario", *, base_dir: Path | None = None
+) -> Scenario:
+    """Validate a parsed TOML document and resolve it; raises :class:`ConfigError`.
+
+    ``base_dir`` is where relative paths in the scenario (``calibration.path``) are found; by default
+    the current directory.
+    """
     try:
         config = ScenarioConfig.model_validate(data)
     except ValidationError as exc:
         raise _config_error(exc, source) from None
-    return _resolve(config, source)
+    return _attach_calibration(_resolve(config, source), base_dir)
 
 
 def _parse_toml(text: str, source: str) -> dict[str, Any]:
@@ -487,7 +834,7 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ConfigError(f"{p}: is a directory, not a scenario file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{p}: cannot read: {exc}") from None
-    return parse_scenario(_parse_toml(text, str(p)), source=p.name)
+    return parse_scenario(_parse_toml(text, p.name), source=p.name, base_dir=p.parent)
 
 
 def example_text(name: str) -> str:

@@ -78,6 +78,10 @@ def camera_json(result: RunResult) -> dict[str, Any]:
         "height_px": s.height_px,
         "ground_to_image": s.ground_to_image.tolist(),
     }
+    if s.tracked_plane_to_image is not None:
+        # rendered sensing tracks the marker centre, markers.height_m above the floor
+        out["tracked_height_m"] = s.tracked_height_m
+        out["tracked_to_image"] = s.tracked_plane_to_image.tolist()
     if s.camera is not None:
         c = s.camera
         out["pinhole"] = {

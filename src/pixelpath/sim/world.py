@@ -5,6 +5,12 @@ observer fuses that measurement, the reference is evaluated (a time-parameterise
 closest point of a path to the *estimated* position), the controller computes a command, and the
 robot integrates that command exactly until the next tick. The observer, the reference and the
 controller never see ground truth; only the evaluation (error, status, collisions) does.
+
+The sensor is chosen from the scenario by :func:`_make_sensor` (:mod:`pixelpath.sim.vision_sensing`):
+the analytic camera, the moving analytic camera, or the vision stack on rendered frames. Every
+sensor returns positions in the reference image (the camera at ``t = 0``), gated against the
+observer's prediction; the error and the field of view are judged there too, on the tracked point
+(the axle centre, or the marker centre in rendered sensing).
 """
 
 from __future__ import annotations
@@ -13,7 +19,8 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,6 +44,15 @@ from pixelpath.report.metrics import compute_metrics
 from pixelpath.scenario import Scenario, WaypointsConfig
 from pixelpath.sim.dynamics import step_unicycle
 from pixelpath.sim.sensing import AnalyticCamera, in_image
+from pixelpath.sim.vision_sensing import (
+    AnalyticSensor,
+    MovingAnalyticSensor,
+    RenderedSensor,
+    Sensor,
+)
+
+if TYPE_CHECKING:
+    from pixelpath.sim.video import RunVideo
 
 __all__ = ["TRACE_COLUMNS", "RunResult", "Trace", "make_controller", "simulate"]
 
@@ -128,11 +144,38 @@ def _batch1(ref: FlatReference) -> FlatReference:
     return FlatReference(ref.position_px[None], ref.velocity_px_s[None], ref.accel_px_s2[None])
 
 
+def _make_sensor(scenario: Scenario, camera: AnalyticCamera) -> Sensor:
+    """The sensor named by ``sensing.mode``, the camera's motion and ``sensing.stabilize``.
+
+    Analytic with a fixed camera and no stabilisation: ``camera`` itself, used exactly as before
+    (same random draws). Analytic with a moving camera (or stabilisation): the moving analytic
+    sensor. Rendered: the vision stack, its reference frame's noise drawn from its own generator.
+    """
+    cfg = scenario.config
+    if cfg.sensing.mode == "rendered":
+        reference_rng = np.random.default_rng([cfg.run.seed, 0x726566])
+        return RenderedSensor.from_scenario(scenario, reference_rng=reference_rng)
+    if scenario.camera_moves or scenario.stabilizes:
+        return MovingAnalyticSensor.from_scenario(scenario)
+    return AnalyticSensor(camera)
+
+
+def _prediction(observer: ImageObserver, dt: float) -> FloatArray | None:
+    """Where the next measurement should be: the observer's state at the last capture, advanced
+    one period at its velocity; None until the robot has been tracked."""
+    if not bool(observer.tracked[0]):
+        return None
+    state = observer.predicted()
+    out: FloatArray = state.position_px[0] + dt * state.velocity_px_s[0]
+    return out
+
+
 def simulate(
     scenario: Scenario,
     *,
     model: ImageModel | None = None,
     progress: Callable[[float], None] | None = None,
+    video: Path | None = None,
 ) -> RunResult:
     """Run ``scenario`` in closed loop.
 
@@ -140,18 +183,40 @@ def simulate(
     ----------
     scenario : Scenario
     model : ImageModel, optional
-        The controller's camera model; defaults to the exact limited parameters of the true camera.
+        The controller's camera model; defaults to the exact limited parameters of the true camera
+        (of the tracked point's plane, :meth:`Scenario.exact_image_model`).
     progress : callable, optional
         Called with the fraction done (0..1) about a hundred times during the run.
+    video : Path, optional
+        Also write the camera view with overlays here (mp4v, one frame per camera frame; see
+        :mod:`pixelpath.sim.video`). Written atomically: nothing is left behind on an error.
     """
+    if video is None:
+        return _run(scenario, model, progress, None)
+    from pixelpath.sim.video import RunVideo
+
+    cfg = scenario.config
+    with RunVideo(Path(video), scenario, fps=cfg.sensing.rate_hz, seed=cfg.run.seed) as out:
+        return _run(scenario, model, progress, out)
+
+
+def _run(
+    scenario: Scenario,
+    model: ImageModel | None,
+    progress: Callable[[float], None] | None,
+    video: RunVideo | None,
+) -> RunResult:
     cfg = scenario.config
     sens = cfg.sensing
     dt = 1.0 / sens.rate_hz
     n_steps = max(1, int(round(cfg.run.duration_s * sens.rate_hz)))
     rng = np.random.default_rng(cfg.run.seed)
-    g = scenario.ground_to_image
+    # the true image of the tracked point (axle centre, or marker centre when rendered) in the
+    # reference image: field of view, collisions and the error are judged on it
+    g = scenario.tracked_to_image
     w_px, h_px = scenario.width_px, scenario.height_px
     camera = AnalyticCamera(g, w_px, h_px, sens.noise_px, sens.dropout)
+    sensor = _make_sensor(scenario, camera)
     model = model if model is not None else scenario.exact_image_model()
     controller = make_controller(scenario, model, dt)
     obs_gains = ObserverGains.steady_state_kalman(
@@ -183,7 +248,9 @@ def simulate(
         t = k * dt
         pose = poses[-1]
         true_px = camera.project(pose)
-        meas = camera.measure(_pose_at(t - sens.latency_s, dt, poses, speeds, turns), rng)
+        t_cap = t - sens.latency_s
+        pose_cap = _pose_at(t_cap, dt, poses, speeds, turns)
+        meas = sensor.measure(t_cap, pose_cap, rng, predicted_px=_prediction(observer, dt))
         estimate: FlatState = observer.step(t, meas[None, :])
         last = observer.last_measurement_t_s[0]
         since = t - (last if np.isfinite(last) else 0.0)
@@ -225,6 +292,15 @@ def simulate(
         cols["u_px"][k], cols["v_px"][k] = true_px
         cols["u_meas_px"][k], cols["v_meas_px"][k] = meas
         cols["u_ref_px"][k], cols["v_ref_px"][k] = ref.position_px[0]
+        if video is not None:
+            video.add(
+                t_cap,
+                pose_cap,
+                frame=sensor.last_frame,
+                true_px=true_px,
+                reference_px=ref.position_px[0],
+                measured_px=meas,
+            )
         cols["speed_mps"][k], cols["turn_radps"][k] = speed, turn
         speeds.append(speed)
         turns.append(turn)
