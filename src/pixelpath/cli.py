@@ -100,6 +100,12 @@ def metrics_rows(metrics: dict[str, Any]) -> list[tuple[str, str]]:
         rows[4:4] = [("(errors are cross-track distances to the path)", "")]
     if "min_obstacle_clearance_px" in metrics:
         rows.append(("min obstacle clearance", _fmt(metrics["min_obstacle_clearance_px"], " px", 1)))
+    if "calibration_speed_error" in metrics:
+        rows.append((
+            f"calibration ({metrics['calibration_method']}): speed error",
+            f"{100 * metrics['calibration_speed_error']:.2f} % (predicted "
+            f"{100 * metrics['calibration_predicted_speed_error']:.2f} %)",
+        ))
     return rows
 
 
@@ -115,6 +121,9 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     scenario = load_example(args.example) if args.example else load_scenario(args.scenario)
     name = args.example if args.example else Path(args.scenario).stem
     out_dir = ensure_out_dir(args.out if args.out else Path("pixelpath-out") / name)
+    track_arg = getattr(args, "track_out", None)
+    if track_arg and (Path(track_arg).is_dir() or not Path(track_arg).parent.exists()):
+        raise ConfigError(f"--track-out: cannot write {track_arg} (a folder, or its folder is missing)")
     bar = _LazyProgress(f"simulating {name}", enabled=not args.quiet and sys.stderr.isatty())
     try:
         video = getattr(args, "video", None)
@@ -123,11 +132,19 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         bar.close()
     files = write_run_files(result, out_dir)
     files += write_figures(result, out_dir)
+    track_out = getattr(args, "track_out", None)
+    if track_out:
+        from pixelpath.calibration import write_motion_track
+
+        write_motion_track(Path(track_out), result.motion_track())
     if not args.quiet:
         _summary(f"pixelpath sim {name}", metrics_rows(result.metrics))
         print(f"wrote {', '.join(p.name for p in files)} to {out_dir}/")
         if getattr(args, "video", None):
             print(f"wrote the camera view to {args.video}")
+        if track_out:
+            what = "the calibration drive" if result.excitation is not None else "the run"
+            print(f"wrote the track of {what} to {track_out}")
     return EXIT_OK
 
 
@@ -201,6 +218,11 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--video", metavar="FILE.mp4",
         help="also write the camera view with overlays (path, reference, trail) as an mp4",
+    )
+    sim.add_argument(
+        "--track-out", metavar="TRACK.csv",
+        help="also write what the camera saw and what was commanded (t_s,u_px,v_px,speed_mps,"
+        "turn_radps): the input of 'pixelpath calibrate motion'",
     )
     sim.set_defaults(func=_cmd_sim)
 

@@ -35,6 +35,7 @@ from pixelpath.control import (
     RobotLimits,
     StanleyController,
 )
+from pixelpath.calibration import Calibration, MotionTrack
 from pixelpath.estimation.observer import ImageObserver, ObserverGains
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.geometry.polygons import polygon_contains, polygon_signed_distance
@@ -42,6 +43,7 @@ from pixelpath.path.follow import PathFollower, PathFrame
 from pixelpath.records import FlatReference, FlatState
 from pixelpath.report.metrics import compute_metrics
 from pixelpath.scenario import Scenario, WaypointsConfig
+from pixelpath.sim.calibration_run import ExcitationRun, calibrate_in_sim, calibration_metrics
 from pixelpath.sim.dynamics import step_unicycle
 from pixelpath.sim.sensing import AnalyticCamera, in_image
 from pixelpath.sim.vision_sensing import (
@@ -86,6 +88,16 @@ class RunResult:
     trace: Trace
     metrics: dict[str, Any] = field(default_factory=dict)
     wall_time_s: float = 0.0
+    excitation: ExcitationRun | None = None  # the calibration drive, with source = "motion"
+
+    def motion_track(self) -> MotionTrack:
+        """What the camera saw and what was commanded: the calibration drive if there was one,
+        otherwise the task itself (the ``pixelpath calibrate motion`` input format)."""
+        if self.excitation is not None:
+            return self.excitation.track
+        tr = self.trace
+        meas = np.stack([tr["u_meas_px"], tr["v_meas_px"]], axis=-1)
+        return MotionTrack(tr["t_s"], meas, tr["speed_mps"], tr["turn_radps"])
 
 
 def make_controller(s: Scenario, model: ImageModel, dt: float) -> ControllerBase:
@@ -217,6 +229,16 @@ def _run(
     w_px, h_px = scenario.width_px, scenario.height_px
     camera = AnalyticCamera(g, w_px, h_px, sens.noise_px, sens.dropout)
     sensor = _make_sensor(scenario, camera)
+    excitation: ExcitationRun | None = None
+    calibration: Calibration | None = None
+    if model is None and cfg.calibration.source == "motion":
+        # its own random stream: the task then sees the same noise as with the exact model
+        excitation = calibrate_in_sim(scenario, sensor, np.random.default_rng([cfg.run.seed, 0xCA1]))
+        calibration = excitation.calibration
+    elif model is None and cfg.calibration.source == "file":
+        calibration = scenario.calibration_file
+    if calibration is not None:
+        model = calibration.model
     model = model if model is not None else scenario.exact_image_model()
     controller = make_controller(scenario, model, dt)
     obs_gains = ObserverGains.steady_state_kalman(
@@ -338,6 +360,12 @@ def _run(
         clearance = min(float(polygon_signed_distance(p, true_track).min()) for p in obstacles)
         metrics["min_obstacle_clearance_px"] = clearance
     metrics["controller"] = cfg.controller.kind
+    if calibration is not None:
+        metrics.update(
+            calibration_metrics(calibration, scenario.exact_image_model(), (w_px, h_px))
+        )
     if progress is not None:
         progress(1.0)
-    return RunResult(scenario, status, trace, metrics, time.perf_counter() - started)
+    return RunResult(
+        scenario, status, trace, metrics, time.perf_counter() - started, excitation
+    )
