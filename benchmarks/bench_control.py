@@ -23,13 +23,19 @@ from pixelpath.scenario import load_example
 from pixelpath.sim.world import simulate
 
 
-def _setup(n: int, seed: int = 0) -> tuple[ImageObserver, FlatnessController, CircleReference, np.ndarray]:
+def _setup(
+    n: int, seed: int = 0
+) -> tuple[ImageObserver, FlatnessController, CircleReference, np.ndarray]:
     cam = PinholeCamera(1280, 720, 1000.0, 3.0, 20.0, 10.0, 2.0)
     model = ImageModel.from_ground_to_image(cam.ground_to_image, cam.principal)
     dt = 1.0 / 30.0
     observer = ImageObserver(ObserverGains.steady_state_kalman(dt, 10.0, 0.5), n_robots=n)
     controller = FlatnessController(
-        model, Gains.from_natural_frequency(1.5), RobotLimits(), dt, n_robots=n,
+        model,
+        Gains.from_natural_frequency(1.5),
+        RobotLimits(),
+        dt,
+        n_robots=n,
         probe=ProbeConfig(duration_s=0.0),
     )
     ref = CircleReference((640.0, 360.0), 30.0, radius_px=150.0)
@@ -69,9 +75,15 @@ def main() -> None:
         steps = 2000 if n < 1000 else 500
         med = statistics.median(time_update(n, steps) for _ in range(args.repeats))
         per_robot = med / n * 1e6
-        rows.append({"robots": n, "update_us": med * 1e6, "per_robot_us": per_robot,
-                     "target_per_robot_us": target_us if n > 1 else None,
-                     "target_update_us": target_us if n == 1 else None})
+        rows.append(
+            {
+                "robots": n,
+                "update_us": med * 1e6,
+                "per_robot_us": per_robot,
+                "target_per_robot_us": target_us if n > 1 else None,
+                "target_update_us": target_us if n == 1 else None,
+            }
+        )
     sim_rates = []
     scenario = load_example("circle")
     for _ in range(max(1, args.repeats // 2)):
@@ -81,18 +93,26 @@ def main() -> None:
     print(f"{'robots':>7} | {'update [us]':>12} | {'per robot [us]':>15} | target")
     print("-" * 60)
     for row in rows:
-        target = (f"<= {row['target_update_us']:g} us/update" if row["robots"] == 1
-                  else f"<= {row['target_per_robot_us']:g} us/robot")
+        target = (
+            f"<= {row['target_update_us']:g} us/update"
+            if row["robots"] == 1
+            else f"<= {row['target_per_robot_us']:g} us/robot"
+        )
         ok = (row["update_us"] <= 50.0) if row["robots"] == 1 else (row["per_robot_us"] <= 2.0)
-        print(f"{row['robots']:>7} | {row['update_us']:>12.1f} | {row['per_robot_us']:>15.3f} | "
-              f"{target} {'(met)' if ok else '(MISSED)'}")
+        print(
+            f"{row['robots']:>7} | {row['update_us']:>12.1f} | {row['per_robot_us']:>15.3f} | "
+            f"{target} {'(met)' if ok else '(MISSED)'}"
+        )
     print()
-    print(f"simulator (circle example, 30 Hz, 1 robot, with logging): "
-          f"{statistics.median(sim_rates):.0f}x real time (median of {len(sim_rates)})")
+    print(
+        f"simulator (circle example, 30 Hz, 1 robot, with logging): "
+        f"{statistics.median(sim_rates):.0f}x real time (median of {len(sim_rates)})"
+    )
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"updates": rows, "sim_realtime_factor": statistics.median(sim_rates)}, fh,
-                      indent=2)
+            json.dump(
+                {"updates": rows, "sim_realtime_factor": statistics.median(sim_rates)}, fh, indent=2
+            )
 
 
 if __name__ == "__main__":

@@ -28,13 +28,31 @@ from pixelpath.sim.world import simulate
 
 CAMERA = {"focal_px": 1000, "height_m": 3.0, "tilt_deg": 25, "yaw_deg": 10, "roll_deg": 2}
 EVAL_PATHS: dict[str, list[list[float]]] = {
-    "demo": [[150, 560], [270, 500], [420, 520], [560, 430], [610, 260], [760, 190], [920, 280],
-             [950, 470], [1060, 580], [1170, 560]],
+    "demo": [
+        [150, 560],
+        [270, 500],
+        [420, 520],
+        [560, 430],
+        [610, 260],
+        [760, 190],
+        [920, 280],
+        [950, 470],
+        [1060, 580],
+        [1170, 560],
+    ],
     "s_curve": [[150, 360], [350, 200], [550, 360], [750, 520], [950, 360], [1130, 200]],
     "zigzag": [[150, 300], [300, 420], [450, 300], [600, 420], [750, 300], [900, 420], [1050, 300]],
     "u_turn": [[200, 200], [900, 200], [1050, 360], [900, 520], [200, 520]],
-    "self_crossing": [[200, 500], [600, 300], [900, 200], [1050, 360], [900, 520], [600, 420],
-                      [400, 200], [250, 150]],
+    "self_crossing": [
+        [200, 500],
+        [600, 300],
+        [900, 200],
+        [1050, 360],
+        [900, 520],
+        [600, 420],
+        [400, 200],
+        [250, 150],
+    ],
     "corners": [[200, 600], [640, 600], [640, 150], [1100, 150]],
 }
 TUNE_PATHS: dict[str, list[list[float]]] = {
@@ -46,14 +64,22 @@ NOISES = (0.25, 0.5, 1.0)
 GRIDS: dict[str, list[dict[str, float]]] = {
     "flatness": [{"natural_freq_radps": w} for w in (0.7, 1.0, 1.5, 2.0, 3.0)],
     "pure_pursuit": [{"lookahead_px": L} for L in (8, 10, 12, 15, 20, 30, 40)],
-    "stanley": [{"cross_track_gain": k, "heading_gain_radps": hg}
-                for k, hg in itertools.product((0.5, 1.0, 2.0, 4.0, 8.0), (4.0, 8.0, 16.0))],
+    "stanley": [
+        {"cross_track_gain": k, "heading_gain_radps": hg}
+        for k, hg in itertools.product((0.5, 1.0, 2.0, 4.0, 8.0), (4.0, 8.0, 16.0))
+    ],
 }
 TRACKING_FROM_S = 15.0
 
 
-def scenario_dict(waypoints: list[list[float]], kind: str, params: dict[str, float], noise: float,
-                  seed: int, speed_px_s: float) -> dict[str, Any]:
+def scenario_dict(
+    waypoints: list[list[float]],
+    kind: str,
+    params: dict[str, float],
+    noise: float,
+    seed: int,
+    speed_px_s: float,
+) -> dict[str, Any]:
     from pixelpath.geometry import PinholeCamera
 
     cam = PinholeCamera(1280, 720, **CAMERA)
@@ -73,7 +99,9 @@ def scenario_dict(waypoints: list[list[float]], kind: str, params: dict[str, flo
     }
 
 
-def run_one(job: tuple[str, list[list[float]], str, dict[str, float], float, int, float]) -> dict[str, Any]:
+def run_one(
+    job: tuple[str, list[list[float]], str, dict[str, float], float, int, float],
+) -> dict[str, Any]:
     name, wps, kind, params, noise, seed, speed = job
     res = simulate(parse_scenario(scenario_dict(wps, kind, params, noise, seed, speed)))
     tr = res.trace
@@ -81,7 +109,11 @@ def run_one(job: tuple[str, list[list[float]], str, dict[str, float], float, int
     track = err[tr["t_s"] >= TRACKING_FROM_S]
     m = res.metrics
     return {
-        "path": name, "controller": kind, "params": params, "noise_px": noise, "seed": seed,
+        "path": name,
+        "controller": kind,
+        "params": params,
+        "noise_px": noise,
+        "seed": seed,
         "status": res.status,
         "rms_tracking_px": float(np.sqrt(np.mean(track**2))) if track.size else math.nan,
         "max_tracking_px": float(track.max()) if track.size else math.nan,
@@ -100,17 +132,26 @@ def _map(jobs: list[Any], n_jobs: int) -> list[dict[str, Any]]:
 
 def tune(n_jobs: int, speed: float) -> dict[str, dict[str, float]]:
     best: dict[str, dict[str, float]] = {}
-    print("tuning on", ", ".join(TUNE_PATHS), "at 0.5 px noise (objective: mean RMS cross-track, t >= 15 s;"
-          " a run that does not arrive scores infinity)")
+    print(
+        "tuning on",
+        ", ".join(TUNE_PATHS),
+        "at 0.5 px noise (objective: mean RMS cross-track, t >= 15 s;"
+        " a run that does not arrive scores infinity)",
+    )
     for kind, grid in GRIDS.items():
-        jobs = [(n, w, kind, p, 0.5, 100 + i, speed) for p in grid
-                for i, (n, w) in enumerate(TUNE_PATHS.items())]
+        jobs = [
+            (n, w, kind, p, 0.5, 100 + i, speed)
+            for p in grid
+            for i, (n, w) in enumerate(TUNE_PATHS.items())
+        ]
         rows = _map(jobs, n_jobs)
         scores = []
         for p in grid:
             mine = [r for r in rows if r["params"] == p]
             ok = all(r["status"] == "arrived" for r in mine)
-            scores.append((statistics.mean(r["rms_tracking_px"] for r in mine) if ok else math.inf, p))
+            scores.append(
+                (statistics.mean(r["rms_tracking_px"] for r in mine) if ok else math.inf, p)
+            )
         for s, p in scores:
             print(f"  {kind:13s} {json.dumps(p):55s} {s:8.3f} px")
         best[kind] = min(scores, key=lambda x: x[0])[1]
@@ -129,16 +170,27 @@ def main() -> None:
     params = tune(args.jobs, args.speed) if args.tune else {k: {} for k in GRIDS}
     paths = dict(list(EVAL_PATHS.items())[:3]) if args.quick else EVAL_PATHS
     noises = (0.5,) if args.quick else NOISES
-    jobs = [(n, w, kind, params[kind], noise, 7, args.speed)
-            for n, w in paths.items() for noise in noises for kind in GRIDS]
+    jobs = [
+        (n, w, kind, params[kind], noise, 7, args.speed)
+        for n, w in paths.items()
+        for noise in noises
+        for kind in GRIDS
+    ]
     rows = _map(jobs, args.jobs)
     print()
-    print(f"image speed {args.speed:g} px/s along the path, 30 Hz camera, start 40 px off the path;")
-    print(f"cross-track error over t >= {TRACKING_FROM_S:g} s; conv = error < 2 px for good; arr = arrival")
-    hdr = (f"{'path':14s} {'noise':>5s} | " + " | ".join(f"{k:^30s}" for k in GRIDS) + " | ratio")
+    print(
+        f"image speed {args.speed:g} px/s along the path, 30 Hz camera, start 40 px off the path;"
+    )
+    print(
+        f"cross-track error over t >= {TRACKING_FROM_S:g} s; conv = error < 2 px for good; arr = arrival"
+    )
+    hdr = f"{'path':14s} {'noise':>5s} | " + " | ".join(f"{k:^30s}" for k in GRIDS) + " | ratio"
     print(hdr)
-    print(f"{'':14s} {'px':>5s} | " + " | ".join(f"{'RMS':>6s} {'max':>6s} {'conv':>6s} {'arr':>7s}" for _ in GRIDS)
-          + " | best baseline / flatness (RMS)")
+    print(
+        f"{'':14s} {'px':>5s} | "
+        + " | ".join(f"{'RMS':>6s} {'max':>6s} {'conv':>6s} {'arr':>7s}" for _ in GRIDS)
+        + " | best baseline / flatness (RMS)"
+    )
     print("-" * len(hdr))
     ratios = []
     for n in paths:
@@ -149,14 +201,18 @@ def main() -> None:
                 r = by[kind]
                 conv = "—" if r["convergence_time_s"] is None else f"{r['convergence_time_s']:.1f}"
                 arr = "—" if r["arrival_time_s"] is None else f"{r['arrival_time_s']:.1f}"
-                cells.append(f"{r['rms_tracking_px']:6.3f} {r['max_tracking_px']:6.2f} {conv:>6s} {arr:>7s}")
+                cells.append(
+                    f"{r['rms_tracking_px']:6.3f} {r['max_tracking_px']:6.2f} {conv:>6s} {arr:>7s}"
+                )
             best_base = min(by["pure_pursuit"]["rms_tracking_px"], by["stanley"]["rms_tracking_px"])
             ratio = best_base / by["flatness"]["rms_tracking_px"]
             ratios.append(ratio)
             print(f"{n:14s} {noise:5.2f} | " + " | ".join(cells) + f" | {ratio:5.2f}x")
     print()
-    print(f"median ratio (best baseline RMS / flatness RMS): {statistics.median(ratios):.2f}x; "
-          f"min {min(ratios):.2f}x; max {max(ratios):.2f}x")
+    print(
+        f"median ratio (best baseline RMS / flatness RMS): {statistics.median(ratios):.2f}x; "
+        f"min {min(ratios):.2f}x; max {max(ratios):.2f}x"
+    )
     print("parameters:", json.dumps(params))
     if args.json:
         with open(args.json, "w") as fh:

@@ -46,8 +46,10 @@ class _LazyProgress:
             from rich.progress import BarColumn, Progress, TimeRemainingColumn
 
             self._progress = Progress(
-                "[progress.description]{task.description}", BarColumn(),
-                "[progress.percentage]{task.percentage:>3.0f}%", TimeRemainingColumn(),
+                "[progress.description]{task.description}",
+                BarColumn(),
+                "[progress.percentage]{task.percentage:>3.0f}%",
+                TimeRemainingColumn(),
                 transient=True,
             )
             self._progress.start()
@@ -99,13 +101,17 @@ def metrics_rows(metrics: dict[str, Any]) -> list[tuple[str, str]]:
         ]
         rows[4:4] = [("(errors are cross-track distances to the path)", "")]
     if "min_obstacle_clearance_px" in metrics:
-        rows.append(("min obstacle clearance", _fmt(metrics["min_obstacle_clearance_px"], " px", 1)))
+        rows.append(
+            ("min obstacle clearance", _fmt(metrics["min_obstacle_clearance_px"], " px", 1))
+        )
     if "calibration_speed_error" in metrics:
-        rows.append((
-            f"calibration ({metrics['calibration_method']}): speed error",
-            f"{100 * metrics['calibration_speed_error']:.2f} % (predicted "
-            f"{100 * metrics['calibration_predicted_speed_error']:.2f} %)",
-        ))
+        rows.append(
+            (
+                f"calibration ({metrics['calibration_method']}): speed error",
+                f"{100 * metrics['calibration_speed_error']:.2f} % (predicted "
+                f"{100 * metrics['calibration_predicted_speed_error']:.2f} %)",
+            )
+        )
     return rows
 
 
@@ -123,7 +129,9 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     out_dir = ensure_out_dir(args.out if args.out else Path("pixelpath-out") / name)
     track_arg = getattr(args, "track_out", None)
     if track_arg and (Path(track_arg).is_dir() or not Path(track_arg).parent.exists()):
-        raise ConfigError(f"--track-out: cannot write {track_arg} (a folder, or its folder is missing)")
+        raise ConfigError(
+            f"--track-out: cannot write {track_arg} (a folder, or its folder is missing)"
+        )
     bar = _LazyProgress(f"simulating {name}", enabled=not args.quiet and sys.stderr.isatty())
     try:
         video = getattr(args, "video", None)
@@ -212,15 +220,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     sim = sub.add_parser("sim", help="run a closed-loop simulation of a scenario")
     sim.add_argument("scenario", nargs="?", metavar="SCENARIO.toml", help="scenario file")
-    sim.add_argument("--example", choices=EXAMPLES, help="run a built-in scenario instead of a file")
+    sim.add_argument(
+        "--example", choices=EXAMPLES, help="run a built-in scenario instead of a file"
+    )
     sim.add_argument("--out", metavar="DIR", help="output directory (default pixelpath-out/NAME)")
     sim.add_argument("--quiet", action="store_true", help="print nothing on success")
     sim.add_argument(
-        "--video", metavar="FILE.mp4",
+        "--video",
+        metavar="FILE.mp4",
         help="also write the camera view with overlays (path, reference, trail) as an mp4",
     )
     sim.add_argument(
-        "--track-out", metavar="TRACK.csv",
+        "--track-out",
+        metavar="TRACK.csv",
         help="also write what the camera saw and what was commanded (t_s,u_px,v_px,speed_mps,"
         "turn_radps): the input of 'pixelpath calibrate motion'",
     )
@@ -238,25 +250,30 @@ def build_parser() -> argparse.ArgumentParser:
         "track", help="detect ArUco markers in a video, camera or image folder; write a CSV"
     )
     track.add_argument(
-        "source", metavar="SOURCE",
+        "source",
+        metavar="SOURCE",
         help="video file, image folder, single image, or camera index (e.g. 0)",
     )
     track.add_argument(
-        "--out", metavar="DIR", default="track_out",
+        "--out",
+        metavar="DIR",
+        default="track_out",
         help="output folder for detections.csv (default track_out)",
     )
     track.add_argument(
-        "--dictionary", metavar="D", default="DICT_4X4_50",
+        "--dictionary",
+        metavar="D",
+        default="DICT_4X4_50",
         help="ArUco dictionary (default DICT_4X4_50)",
     )
     track.add_argument(
-        "--fps", metavar="F", type=_positive_float,
+        "--fps",
+        metavar="F",
+        type=_positive_float,
         help="force t_s = frame / F (default: the video's timestamps, 30 fps for images)",
     )
     track.add_argument("--video", metavar="FILE.mp4", help="also write an annotated video")
-    track.add_argument(
-        "--max-frames", metavar="N", type=_positive_int, help="stop after N frames"
-    )
+    track.add_argument("--max-frames", metavar="N", type=_positive_int, help="stop after N frames")
     track.add_argument("--quiet", action="store_true", help="print nothing on success")
     track.set_defaults(func=_cmd_track)
 

@@ -15,7 +15,9 @@ def _image_size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(x) for x in text.lower().split("x"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be WIDTHxHEIGHT, e.g. 1280x720, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"must be WIDTHxHEIGHT, e.g. 1280x720, got {text!r}"
+        ) from None
     if w <= 0 or h <= 0:
         raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
     return w, h
@@ -26,7 +28,9 @@ def calibration_rows(cal: Any) -> list[tuple[str, str]]:
     names = ("l11", "l12", "l22", "p1", "p2")
     rows = [("method", cal.method)]
     if cal.duration_s is not None:
-        rows.append(("data", f"{cal.valid_samples} of {cal.samples} rows detected, {cal.duration_s:.1f} s"))
+        rows.append(
+            ("data", f"{cal.valid_samples} of {cal.samples} rows detected, {cal.duration_s:.1f} s")
+        )
     else:
         rows.append(("data", f"{cal.valid_samples} of {cal.samples} point pairs used"))
     for name, value, std in zip(names, cal.theta, cal.theta_std, strict=True):
@@ -34,8 +38,12 @@ def calibration_rows(cal: Any) -> list[tuple[str, str]]:
     rows.append(("normalisation", f"centre {cal.center_px.tolist()} px, scale {cal.scale_px:g} px"))
     rows.append(("residual RMS", f"{cal.residual_rms * 1000:.2f} mm"))
     err = cal.speed_map_error
-    rows.append(("predicted speed-map error (1σ)",
-                 f"{100 * err.work_area:.2f} % work area, {100 * err.full_image:.2f} % whole image"))
+    rows.append(
+        (
+            "predicted speed-map error (1σ)",
+            f"{100 * err.work_area:.2f} % work area, {100 * err.full_image:.2f} % whole image",
+        )
+    )
     rows.append(("handedness from", cal.mirror_source))
     w, h = cal.image_size_px
     rows.append(("image size", f"{w}x{h}"))
@@ -60,8 +68,11 @@ def _cmd_motion(args: argparse.Namespace) -> int:
     track = read_motion_track(args.track)
     w, h = args.image_size or (1280, 720)
     cal = calibrate_motion(
-        track, center_px=((w - 1) / 2.0, (h - 1) / 2.0), scale_px=args.scale_px,
-        image_size_px=(w, h), window_s=args.window_s,
+        track,
+        center_px=((w - 1) / 2.0, (h - 1) / 2.0),
+        scale_px=args.scale_px,
+        image_size_px=(w, h),
+        window_s=args.window_s,
     )
     out = Path(args.out)
     _check_out(out)
@@ -76,8 +87,13 @@ def _cmd_points(args: argparse.Namespace) -> int:
     image_px, ground_m = read_point_pairs(args.points)
     w, h = args.image_size or (1280, 720)
     cal = calibrate_points(
-        image_px, ground_m, center_px=((w - 1) / 2.0, (h - 1) / 2.0), scale_px=args.scale_px,
-        ransac=args.ransac, ransac_px=args.ransac_px, image_size_px=(w, h),
+        image_px,
+        ground_m,
+        center_px=((w - 1) / 2.0, (h - 1) / 2.0),
+        scale_px=args.scale_px,
+        ransac=args.ransac,
+        ransac_px=args.ransac_px,
+        image_size_px=(w, h),
     )
     out = Path(args.out)
     _check_out(out)
@@ -100,27 +116,53 @@ def add_calibrate_parser(sub: Any) -> None:
     kinds.required = True
 
     def common(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--out", metavar="FILE", default="calibration.json",
-                       help="where to write the calibration (default calibration.json)")
-        p.add_argument("--image-size", metavar="WxH", type=_image_size,
-                       help="image size in px (default 1280x720); sets the normalisation centre")
-        p.add_argument("--scale-px", metavar="PX", type=float, default=500.0,
-                       help="normalisation scale (default 500)")
+        p.add_argument(
+            "--out",
+            metavar="FILE",
+            default="calibration.json",
+            help="where to write the calibration (default calibration.json)",
+        )
+        p.add_argument(
+            "--image-size",
+            metavar="WxH",
+            type=_image_size,
+            help="image size in px (default 1280x720); sets the normalisation centre",
+        )
+        p.add_argument(
+            "--scale-px",
+            metavar="PX",
+            type=float,
+            default=500.0,
+            help="normalisation scale (default 500)",
+        )
         p.add_argument("--quiet", action="store_true", help="print nothing on success")
 
     motion = kinds.add_parser(
-        "motion", help="from an image track and the commanded speeds (t_s,u_px,v_px,speed_mps,turn_radps)"
+        "motion",
+        help="from an image track and the commanded speeds (t_s,u_px,v_px,speed_mps,turn_radps)",
     )
     motion.add_argument("track", metavar="TRACK.csv")
-    motion.add_argument("--window-s", metavar="S", type=float, default=1.5,
-                        help="pairs of samples at most this far apart are compared (default 1.5)")
+    motion.add_argument(
+        "--window-s",
+        metavar="S",
+        type=float,
+        default=1.5,
+        help="pairs of samples at most this far apart are compared (default 1.5)",
+    )
     common(motion)
     motion.set_defaults(func=_cmd_motion)
 
     points = kinds.add_parser("points", help="from measured floor points (u_px,v_px,x_m,y_m)")
     points.add_argument("points", metavar="POINTS.csv")
-    points.add_argument("--ransac", action="store_true", help="reject outliers with OpenCV's RANSAC")
-    points.add_argument("--ransac-px", metavar="PX", type=float, default=3.0,
-                        help="RANSAC reprojection threshold (default 3 px)")
+    points.add_argument(
+        "--ransac", action="store_true", help="reject outliers with OpenCV's RANSAC"
+    )
+    points.add_argument(
+        "--ransac-px",
+        metavar="PX",
+        type=float,
+        default=3.0,
+        help="RANSAC reprojection threshold (default 3 px)",
+    )
     common(points)
     points.set_defaults(func=_cmd_points)

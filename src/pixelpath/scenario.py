@@ -27,11 +27,10 @@ from pydantic import (
     model_validator,
 )
 
-from pixelpath.errors import ConfigError
+from pixelpath.errors import ConfigError, PathError
 from pixelpath.geometry.camera import PinholeCamera, sees_ground_everywhere
 from pixelpath.geometry.homography import Homography
 from pixelpath.geometry.image_model import ImageModel
-from pixelpath.errors import PathError
 from pixelpath.geometry.polygons import polygon_contains
 from pixelpath.path.quadratic import QuadraticPath
 from pixelpath.path.references import (
@@ -92,7 +91,13 @@ class CameraConfig(_Strict):
 
     @model_validator(mode="after")
     def _one_camera(self) -> CameraConfig:
-        physical = {"focal_px", "height_m", "tilt_deg", "yaw_deg", "roll_deg"} & self.model_fields_set
+        physical = {
+            "focal_px",
+            "height_m",
+            "tilt_deg",
+            "yaw_deg",
+            "roll_deg",
+        } & self.model_fields_set
         if self.ground_to_image is not None:
             if physical:
                 raise ValueError(
@@ -135,7 +140,10 @@ class CircleConfig(_ReferenceBase):
 
 class EllipseConfig(_ReferenceBase):
     kind: Literal["ellipse"]
-    semi_axes_px: tuple[Annotated[SFloat, Field(gt=0)], Annotated[SFloat, Field(gt=0)]] = (200.0, 120.0)
+    semi_axes_px: tuple[Annotated[SFloat, Field(gt=0)], Annotated[SFloat, Field(gt=0)]] = (
+        200.0,
+        120.0,
+    )
 
 
 class Figure8Config(_ReferenceBase):
@@ -320,8 +328,12 @@ def _describe(err: Any) -> str:
     kind = err["type"]
     ctx = err.get("ctx", {})
     got = err.get("input")
-    bounds = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<",
-              "less_than_equal": "<="}
+    bounds = {
+        "greater_than": ">",
+        "greater_than_equal": ">=",
+        "less_than": "<",
+        "less_than_equal": "<=",
+    }
     if kind in bounds:
         (limit,) = ctx.values()
         return f"must be {bounds[kind]} {limit:g}, got {got!r}"
@@ -455,8 +467,10 @@ class Scenario:
 def _inside(points: np.ndarray, width: int, height: int, margin: float = 0.0) -> np.ndarray:
     u, v = points[..., 0], points[..., 1]
     return np.asarray(
-        (u >= -0.5 + margin) & (u <= width - 0.5 - margin)
-        & (v >= -0.5 + margin) & (v <= height - 0.5 - margin)
+        (u >= -0.5 + margin)
+        & (u <= width - 0.5 - margin)
+        & (v >= -0.5 + margin)
+        & (v <= height - 0.5 - margin)
     )
 
 
@@ -485,7 +499,9 @@ def _build_path(
             start_m = np.array(robot.start_m, dtype=float)
         else:
             center = ((size[0] - 1) / 2.0, (size[1] - 1) / 2.0)
-            start_m = g.inverse.apply(np.array(robot.start_px if robot.start_px is not None else center))
+            start_m = g.inverse.apply(
+                np.array(robot.start_px if robot.start_px is not None else center)
+            )
         a = math.radians(robot.heading_deg)
         tangent = g.apply(start_m + 1e-3 * np.array([math.cos(a), math.sin(a)])) - g.apply(start_m)
     try:
@@ -639,7 +655,9 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
         try:
             g = Homography(np.array(cam_cfg.ground_to_image))
         except ConfigError as exc:
-            raise ConfigError(f"{source}: camera.ground_to_image: {exc}".replace("homography: ", "")) from None
+            raise ConfigError(
+                f"{source}: camera.ground_to_image: {exc}".replace("homography: ", "")
+            ) from None
         if not sees_ground_everywhere(g, w, h):
             raise ConfigError(
                 f"{source}: camera.ground_to_image: the horizon crosses the image "
@@ -647,7 +665,12 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
             )
     else:
         camera = PinholeCamera(
-            w, h, cam_cfg.focal_px, cam_cfg.height_m, cam_cfg.tilt_deg, cam_cfg.yaw_deg,
+            w,
+            h,
+            cam_cfg.focal_px,
+            cam_cfg.height_m,
+            cam_cfg.tilt_deg,
+            cam_cfg.yaw_deg,
             cam_cfg.roll_deg,
         )
         if not camera.sees_ground_everywhere():

@@ -45,8 +45,18 @@ def _track(tmp_path: Path, *, straight: bool = False, noise_px: float = 0.5) -> 
 
 def test_calibrate_motion_writes_a_file_the_controller_loads(tmp_path: Path) -> None:
     out = tmp_path / "cal.json"
-    code = main(["calibrate", "motion", str(_track(tmp_path)), "--out", str(out),
-                 "--image-size", "1280x720", "--quiet"])
+    code = main(
+        [
+            "calibrate",
+            "motion",
+            str(_track(tmp_path)),
+            "--out",
+            str(out),
+            "--image-size",
+            "1280x720",
+            "--quiet",
+        ]
+    )
     assert code == 0
     cal = read_calibration(out)
     assert cal.method == "motion"
@@ -89,8 +99,11 @@ def test_calibrate_refuses_with_one_line(
     }
     if "FEW" in args:
         few = tmp_path / "few.csv"
-        write_point_pairs(few, np.array([[1.0, 2.0], [300, 40], [500, 600]]),
-                          np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]))
+        write_point_pairs(
+            few,
+            np.array([[1.0, 2.0], [300, 40], [500, 600]]),
+            np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]),
+        )
         repl["FEW"] = str(few)
     argv = [repl.get(a, a) for a in args] + ["--out", str(tmp_path / "c.json")] * (len(args) > 1)
     with pytest.raises(SystemExit) if args == ["calibrate"] or "12x" in args else _nullcontext():
@@ -113,13 +126,30 @@ def test_sim_track_out_composes_with_calibrate(tmp_path: Path) -> None:
     """sim --track-out writes TRACK.csv; calibrate motion turns it into a calibration the sim loads."""
     track = tmp_path / "track.csv"
     out = tmp_path / "run"
-    assert main(["sim", "--example", "circle", "--out", str(out), "--track-out", str(track),
-                 "--quiet"]) == 0
+    assert (
+        main(
+            ["sim", "--example", "circle", "--out", str(out), "--track-out", str(track), "--quiet"]
+        )
+        == 0
+    )
     header = track.read_text().splitlines()[0]
     assert header == "t_s,u_px,v_px,speed_mps,turn_radps"
     cal = tmp_path / "cal.json"
-    assert main(["calibrate", "motion", str(track), "--out", str(cal), "--quiet",
-                 "--image-size", "1280x720"]) == 0
+    assert (
+        main(
+            [
+                "calibrate",
+                "motion",
+                str(track),
+                "--out",
+                str(cal),
+                "--quiet",
+                "--image-size",
+                "1280x720",
+            ]
+        )
+        == 0
+    )
     scen = tmp_path / "s.toml"
     scen.write_text(
         '[reference]\nkind = "circle"\n[calibration]\nsource = "file"\npath = "cal.json"\n'
@@ -136,7 +166,9 @@ def test_sim_track_out_composes_with_calibrate(tmp_path: Path) -> None:
 def test_calibrate_console_script(tmp_path: Path) -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "pixelpath.cli", "calibrate", "motion", str(tmp_path / "nope.csv")],
-        capture_output=True, text=True, check=False,
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr

@@ -16,10 +16,14 @@ from pixelpath.geometry import PinholeCamera, image_corners_px, sees_ground_ever
 
 @st.composite
 def cameras(draw: st.DrawFn, max_tilt: float = 45.0) -> PinholeCamera:
+    width = draw(st.sampled_from([640, 1280, 1920]))
+    height = draw(st.sampled_from([480, 720, 1080]))
+    # focal length from 0.9 to 2 times the longer side: half-diagonal field of view <= ~40 deg, so
+    # that a tilt of 45 deg still sees only ground (a wider lens at that tilt sees the horizon)
     return PinholeCamera(
-        width_px=draw(st.sampled_from([640, 1280, 1920])),
-        height_px=draw(st.sampled_from([480, 720, 1080])),
-        focal_px=draw(st.floats(600.0, 2000.0)),
+        width_px=width,
+        height_px=height,
+        focal_px=draw(st.floats(0.9, 2.0)) * max(width, height),
         height_m=draw(st.floats(1.5, 6.0)),
         tilt_deg=draw(st.floats(0.0, max_tilt)),
         yaw_deg=draw(st.floats(-180.0, 180.0)),

@@ -20,7 +20,9 @@ def _scenario(name: str, **sections: dict[str, Any]) -> Any:
 
 
 @pytest.mark.parametrize(("name", "duration"), [("circle", 60.0), ("demo", 120.0)])
-def test_motion_calibration_closed_loop_within_20_percent_of_exact(name: str, duration: float) -> None:
+def test_motion_calibration_closed_loop_within_20_percent_of_exact(
+    name: str, duration: float
+) -> None:
     exact = simulate(_scenario(name, run={"duration_s": duration})).metrics
     est = simulate(
         _scenario(name, run={"duration_s": duration}, calibration={"source": "motion"})
@@ -38,7 +40,9 @@ def test_exact_run_has_no_calibration_metrics() -> None:
 
 
 def test_a_too_short_excitation_is_lengthened_to_the_shortest_that_excites_everything() -> None:
-    s = _scenario("circle", run={"duration_s": 2.0}, calibration={"source": "motion", "duration_s": 1.0})
+    s = _scenario(
+        "circle", run={"duration_s": 2.0}, calibration={"source": "motion", "duration_s": 1.0}
+    )
     r = simulate(s)
     assert r.excitation is not None
     assert r.excitation.track.duration_s > 5.0
@@ -47,7 +51,9 @@ def test_a_too_short_excitation_is_lengthened_to_the_shortest_that_excites_every
 
 def test_no_detections_during_the_excitation_is_refused() -> None:
     s = _scenario(
-        "circle", run={"duration_s": 5.0}, sensing={"dropout": 1.0},
+        "circle",
+        run={"duration_s": 5.0},
+        sensing={"dropout": 1.0},
         calibration={"source": "motion"},
     )
     with pytest.raises(CalibrationError):
@@ -56,7 +62,8 @@ def test_no_detections_during_the_excitation_is_refused() -> None:
 
 def test_calibration_start_near_the_border_is_refused() -> None:
     s = _scenario(
-        "circle", run={"duration_s": 5.0},
+        "circle",
+        run={"duration_s": 5.0},
         calibration={"source": "motion", "start_px": [5.0, 5.0]},
     )
     with pytest.raises(CalibrationError, match="free floor"):

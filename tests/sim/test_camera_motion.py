@@ -96,7 +96,8 @@ def test_drift_moves_the_optical_centre_at_drift_mps(t: float, heading: float) -
     assert d[2] == 0.0
     assert np.linalg.norm(d) == pytest.approx(0.02 * t, abs=1e-12)
     if t > 1.0:
-        assert math.degrees(math.atan2(d[1], d[0])) == pytest.approx(heading, abs=1e-6)
+        diff = (math.degrees(math.atan2(d[1], d[0])) - heading + 180.0) % 360.0 - 180.0
+        assert diff == pytest.approx(0.0, abs=1e-6)  # equal as directions (+-180 deg are one)
 
 
 @settings(max_examples=50, deadline=None)

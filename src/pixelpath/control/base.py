@@ -109,8 +109,12 @@ class ControllerBase:
         speed = np.maximum(prev - lim.max_accel_mps2 * dt, 0.0)
         turn = np.zeros_like(speed)
         flat_accel = controls_to_flat_input(
-            self.model, estimate.position_px, estimate.velocity_px_s,
-            np.maximum(prev, lim.min_speed_mps), (speed - prev) / dt, turn,
+            self.model,
+            estimate.position_px,
+            estimate.velocity_px_s,
+            np.maximum(prev, lim.min_speed_mps),
+            (speed - prev) / dt,
+            turn,
         )
         self.speed_mps = speed
         none = np.zeros(self.n_robots, dtype=bool)

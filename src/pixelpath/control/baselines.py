@@ -68,7 +68,9 @@ class _ImageSteering(ControllerBase):
     ) -> ControlOutput:
         del t_s
         if not isinstance(reference, PathFrame):
-            raise ConfigError(f"{type(self).__name__} follows paths: it needs a PathFrame reference")
+            raise ConfigError(
+                f"{type(self).__name__} follows paths: it needs a PathFrame reference"
+            )
         n = self.n_robots
         ok = np.ones(n, dtype=bool) if tracked is None else np.asarray(tracked, dtype=bool)
         probing = self._start_probes(ok)
@@ -133,9 +135,11 @@ class StanleyController(_ImageSteering):
         **kwargs: object,
     ) -> None:
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
-        for name, value in (("cross_track_gain", cross_track_gain),
-                            ("heading_gain_radps", heading_gain_radps),
-                            ("softening_px_s", softening_px_s)):
+        for name, value in (
+            ("cross_track_gain", cross_track_gain),
+            ("heading_gain_radps", heading_gain_radps),
+            ("softening_px_s", softening_px_s),
+        ):
             if not value > 0:
                 raise ConfigError(f"controller.{name}: must be > 0, got {value}")
         self.cross_track_gain = float(cross_track_gain)

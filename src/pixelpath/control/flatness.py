@@ -74,8 +74,11 @@ class FlatnessController(ControllerBase):
         self._theta = (m._l11, m._l12, m._l22, m._p1, m._p2, m._cu, m._cv, m.scale_px)
         self._gains = (gains.k0, gains.k1)
         self._limits = (
-            limits.max_speed_mps, limits.max_turn_radps, limits.max_accel_mps2,
-            limits.min_speed_mps, self.probe_speed_mps,
+            limits.max_speed_mps,
+            limits.max_turn_radps,
+            limits.max_accel_mps2,
+            limits.min_speed_mps,
+            self.probe_speed_mps,
         )
 
     def step(
@@ -102,8 +105,15 @@ class FlatnessController(ControllerBase):
             rdu, rdv = np.reshape(reference.velocity_px_s, 2).tolist()
             rau, rav = np.reshape(reference.accel_px_s2, 2).tolist()
             out = flatness_update(
-                SCALAR, self._theta, self._gains, self._limits, self.dt_s, (u, v, du, dv),
-                (ru, rv, rdu, rdv, rau, rav), float(self.speed_mps[0]), bool(probing[0]),
+                SCALAR,
+                self._theta,
+                self._gains,
+                self._limits,
+                self.dt_s,
+                (u, v, du, dv),
+                (ru, rv, rdu, rdv, rau, rav),
+                float(self.speed_mps[0]),
+                bool(probing[0]),
                 bool(ok[0]),
             )
             speed = np.array([out[0]])
@@ -115,10 +125,16 @@ class FlatnessController(ControllerBase):
             rd = np.broadcast_to(reference.velocity_px_s, c.shape)
             ra = np.broadcast_to(reference.accel_px_s2, c.shape)
             out = flatness_update(
-                ARRAY, self._theta, self._gains, self._limits, self.dt_s,
+                ARRAY,
+                self._theta,
+                self._gains,
+                self._limits,
+                self.dt_s,
                 (c[..., 0], c[..., 1], cd[..., 0], cd[..., 1]),
                 (rp[..., 0], rp[..., 1], rd[..., 0], rd[..., 1], ra[..., 0], ra[..., 1]),
-                self.speed_mps, probing, ok,
+                self.speed_mps,
+                probing,
+                ok,
             )
             speed, turn, saturated = out[0], out[1], out[4]
             flat_accel = np.stack([out[2], out[3]], axis=-1)

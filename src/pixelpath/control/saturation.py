@@ -54,5 +54,7 @@ def saturate(
     speed_turn = np.where(over, np.maximum(wmax / np.maximum(np.abs(kappa), 1e-12), floor), speed)
     speed = np.minimum(speed, speed_turn)
     turn = np.clip(kappa * speed, -wmax, wmax)
-    saturated = (np.abs(a * dt_s) > da) | (speed_des != np.clip(speed_des, lo, limits.max_speed_mps)) | over
+    saturated = (
+        (np.abs(a * dt_s) > da) | (speed_des != np.clip(speed_des, lo, limits.max_speed_mps)) | over
+    )
     return speed, turn, saturated

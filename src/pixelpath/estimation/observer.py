@@ -52,9 +52,7 @@ class ObserverGains:
         ``beta = (l^2 + 4 l - l sqrt(l^2 + 8 l)) / 4``.
         """
         if not accel_noise_px_s2 > 0:
-            raise ConfigError(
-                f"observer.accel_noise_px_s2: must be > 0, got {accel_noise_px_s2}"
-            )
+            raise ConfigError(f"observer.accel_noise_px_s2: must be > 0, got {accel_noise_px_s2}")
         if not meas_noise_px > 0:
             raise ConfigError(f"observer: measurement noise must be > 0 px, got {meas_noise_px}")
         lam = accel_noise_px_s2 * dt_s**2 / meas_noise_px
@@ -86,9 +84,7 @@ class ImageObserver:
     ``observer.push_input(t_s, flat_accel_px_s2)``.
     """
 
-    def __init__(
-        self, gains: ObserverGains, *, n_robots: int = 1, latency_s: float = 0.0
-    ) -> None:
+    def __init__(self, gains: ObserverGains, *, n_robots: int = 1, latency_s: float = 0.0) -> None:
         if not latency_s >= 0:
             raise ConfigError(f"sensing.latency_s: must be >= 0, got {latency_s}")
         self.gains = gains

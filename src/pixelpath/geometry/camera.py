@@ -86,7 +86,9 @@ class PinholeCamera:
             raise ConfigError(f"camera.tilt_deg: must be in (-89, 89), got {self.tilt_deg}")
         for name in ("yaw_deg", "roll_deg"):
             if not np.isfinite(getattr(self, name)):
-                raise ConfigError(f"camera.{name}: must be a finite number, got {getattr(self, name)}")
+                raise ConfigError(
+                    f"camera.{name}: must be a finite number, got {getattr(self, name)}"
+                )
         if self.principal_px is not None and (
             np.shape(self.principal_px) != (2,) or not np.all(np.isfinite(self.principal_px))
         ):
@@ -129,7 +131,9 @@ class PinholeCamera:
     def _projection(self) -> FloatArray:
         r_wc = self.camera_to_world_rotation().T
         t = -r_wc @ self.center_m
-        p = np.asarray(self.intrinsics @ np.concatenate([r_wc, t[:, None]], axis=1), dtype=np.float64)
+        p = np.asarray(
+            self.intrinsics @ np.concatenate([r_wc, t[:, None]], axis=1), dtype=np.float64
+        )
         p.flags.writeable = False
         return p
 

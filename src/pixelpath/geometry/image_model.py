@@ -37,9 +37,7 @@ FloatArray = NDArray[np.float64]
 
 def _normalizer(center_px: FloatArray, scale_px: float) -> FloatArray:
     """S with ``c_px = S c_n`` (homogeneous)."""
-    return np.array(
-        [[scale_px, 0.0, center_px[0]], [0.0, scale_px, center_px[1]], [0.0, 0.0, 1.0]]
-    )
+    return np.array([[scale_px, 0.0, center_px[0]], [0.0, scale_px, center_px[1]], [0.0, 0.0, 1.0]])
 
 
 def canonicalize(image_to_ground_n: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:

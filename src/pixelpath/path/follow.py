@@ -85,7 +85,9 @@ class PathFollower:
         n_robots: int = 1,
     ) -> None:
         if not (speed_px_s > 0 and math.isfinite(speed_px_s)):
-            raise ConfigError(f"reference.speed_px_s: must be a finite number > 0, got {speed_px_s}")
+            raise ConfigError(
+                f"reference.speed_px_s: must be a finite number > 0, got {speed_px_s}"
+            )
         if not (decel_px_s2 > 0 and math.isfinite(decel_px_s2)):
             raise ConfigError(
                 f"reference.decel_px_s2: must be a finite number > 0, got {decel_px_s2}"
@@ -141,7 +143,9 @@ class PathFollower:
         speed, dspeed = self.speed_profile(remaining)
         if self.timing == "arc_length":
             s_dot = speed / norm
-            s_ddot = dspeed / norm - speed * speed * (d1[..., 0] * d2[..., 0] + d1[..., 1] * d2[..., 1]) / (norm2 * norm2)
+            s_ddot = dspeed / norm - speed * speed * (
+                d1[..., 0] * d2[..., 0] + d1[..., 1] * d2[..., 1]
+            ) / (norm2 * norm2)
         else:
             # kappa, scaled down by the stopping ramp V(l_rem): dV/dt = dV/dl_rem * (-|c'| s_dot)
             # = -decel |c'| (speed_profile's dV/dt = -decel assumes the image speed is V)
@@ -151,9 +155,7 @@ class PathFollower:
         acc = d2 * (s_dot * s_dot)[..., None] + d1 * s_ddot[..., None]
         travel = speed * self.dt_s if self.timing == "arc_length" else speed * norm * self.dt_s
         done = (remaining <= travel) | (s >= path.s_max)
-        return PathFrame(
-            point, vel, acc, s, arc, remaining, d1 / norm[..., None], np.asarray(done)
-        )
+        return PathFrame(point, vel, acc, s, arc, remaining, d1 / norm[..., None], np.asarray(done))
 
     def at(self, t_s: float, position_px: ArrayLike) -> PathFrame:
         """Advance each robot's progress to its closest point and return the references.

@@ -66,9 +66,7 @@ class TimedReference:
         au, av = (r00 * a0 + r01 * a1) * w2, (r10 * a0 + r11 * a1) * w2
         if scalar:
             return FlatReference(np.array([pu, pv]), np.array([vu, vv]), np.array([au, av]))
-        return FlatReference(
-            np.stack([pu, pv], -1), np.stack([vu, vv], -1), np.stack([au, av], -1)
-        )
+        return FlatReference(np.stack([pu, pv], -1), np.stack([vu, vv], -1), np.stack([au, av], -1))
 
     def sample(self, n: int = 721) -> FloatArray:
         """``n`` points over one period, ``(n, 2)`` (for drawing and view checks)."""

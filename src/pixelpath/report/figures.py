@@ -39,11 +39,22 @@ def path_figure(result: RunResult, path: Path) -> None:
     tr = result.trace
     w, h = s.width_px, s.height_px
     fig, ax = plt.subplots(figsize=(9, 9 * h / w + 0.6))
-    ax.plot([-0.5, w - 0.5, w - 0.5, -0.5, -0.5], [-0.5, -0.5, h - 0.5, h - 0.5, -0.5],
-            color="0.3", lw=1.0, label="image border")
+    ax.plot(
+        [-0.5, w - 0.5, w - 0.5, -0.5, -0.5],
+        [-0.5, -0.5, h - 0.5, h - 0.5, -0.5],
+        color="0.3",
+        lw=1.0,
+        label="image border",
+    )
     for i, poly in enumerate(s.obstacles):
-        ax.fill(poly[:, 0], poly[:, 1], color="0.55", alpha=0.6, lw=0,
-                label="obstacles" if i == 0 else None)
+        ax.fill(
+            poly[:, 0],
+            poly[:, 1],
+            color="0.55",
+            alpha=0.6,
+            lw=0,
+            label="obstacles" if i == 0 else None,
+        )
     if s.path is not None:
         ref = s.path.point(np.linspace(0.0, s.path.s_max, 2000))
         wp = s.path.waypoints_px
@@ -56,8 +67,16 @@ def path_figure(result: RunResult, path: Path) -> None:
     ax.plot(tr["u_px"], tr["v_px"], "-", color="tab:red", lw=1.2, label="robot")
     ax.plot(tr["u_px"][0], tr["v_px"][0], "o", color="tab:red", ms=7, label="start")
     end_label = "arrival" if result.status == "arrived" else "end"
-    ax.plot(tr["u_px"][-1], tr["v_px"][-1], "s", color="tab:red", ms=8, mfc="none",
-            mew=1.5, label=end_label)
+    ax.plot(
+        tr["u_px"][-1],
+        tr["v_px"][-1],
+        "s",
+        color="tab:red",
+        ms=8,
+        mfc="none",
+        mew=1.5,
+        label=end_label,
+    )
     ax.set_xlim(-0.5 - 0.02 * w, w - 0.5 + 0.02 * w)
     ax.set_ylim(h - 0.5 + 0.02 * h, -0.5 - 0.02 * h)
     ax.set_aspect("equal")

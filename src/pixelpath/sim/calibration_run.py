@@ -77,8 +77,12 @@ def calibrate_in_sim(scenario: Scenario, sensor: Any, rng: np.random.Generator) 
             f"{start_px.tolist()}; move it away from the image border"
         )
     man = excitation_manoeuvre(
-        free_radius_m=radius, max_speed_mps=rob.max_speed_mps, max_turn_radps=rob.max_turn_radps,
-        max_accel_mps2=rob.max_accel_mps2, duration_s=cal_cfg.duration_s, rate_hz=cfg.sensing.rate_hz,
+        free_radius_m=radius,
+        max_speed_mps=rob.max_speed_mps,
+        max_turn_radps=rob.max_turn_radps,
+        max_accel_mps2=rob.max_accel_mps2,
+        duration_s=cal_cfg.duration_s,
+        rate_hz=cfg.sensing.rate_hz,
     )
     start_xy = to_image.inverse.apply(start_px)
     pose = np.array([start_xy[0], start_xy[1], math.radians(rob.heading_deg)])

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pixelpath.calibration import Calibration, MotionTrack
 from pixelpath.control import (
     ControllerBase,
     ControlOutput,
@@ -35,7 +36,6 @@ from pixelpath.control import (
     RobotLimits,
     StanleyController,
 )
-from pixelpath.calibration import Calibration, MotionTrack
 from pixelpath.estimation.observer import ImageObserver, ObserverGains
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.geometry.polygons import polygon_contains, polygon_signed_distance
@@ -61,8 +61,19 @@ __all__ = ["TRACE_COLUMNS", "RunResult", "Trace", "make_controller", "simulate"]
 FloatArray = NDArray[np.float64]
 
 TRACE_COLUMNS = (
-    "t_s", "x_m", "y_m", "heading_rad", "u_px", "v_px", "u_meas_px", "v_meas_px",
-    "u_ref_px", "v_ref_px", "speed_mps", "turn_radps", "error_px",
+    "t_s",
+    "x_m",
+    "y_m",
+    "heading_rad",
+    "u_px",
+    "v_px",
+    "u_meas_px",
+    "v_meas_px",
+    "u_ref_px",
+    "v_ref_px",
+    "speed_mps",
+    "turn_radps",
+    "error_px",
 )
 
 
@@ -114,8 +125,14 @@ def make_controller(s: Scenario, model: ImageModel, dt: float) -> ControllerBase
             model, limits, dt, s.path, probe=probe, lookahead_px=c.lookahead_px
         )
     return StanleyController(
-        model, limits, dt, s.path, probe=probe, cross_track_gain=c.cross_track_gain,
-        heading_gain_radps=c.heading_gain_radps, softening_px_s=c.softening_px_s,
+        model,
+        limits,
+        dt,
+        s.path,
+        probe=probe,
+        cross_track_gain=c.cross_track_gain,
+        heading_gain_radps=c.heading_gain_radps,
+        softening_px_s=c.softening_px_s,
     )
 
 
@@ -132,8 +149,13 @@ def _make_follower(s: Scenario, model: ImageModel, dt: float) -> PathFollower:
     end_speed = 2.0 * s.config.controller.min_speed_mps / float(m_per_px[-1])
     speed = cfg.speed_px_s
     return PathFollower(
-        path, speed_px_s=speed, dt_s=dt, window_forward_px=window, timing=cfg.timing,
-        decel_px_s2=cfg.decel_px_s2, end_speed_px_s=min(end_speed, speed),
+        path,
+        speed_px_s=speed,
+        dt_s=dt,
+        window_forward_px=window,
+        timing=cfg.timing,
+        decel_px_s2=cfg.decel_px_s2,
+        end_speed_px_s=min(end_speed, speed),
     )
 
 
@@ -143,7 +165,7 @@ def _pose_at(
     """True pose at a past time, from the logged tick poses and the commands held between them."""
     if t_s <= 0.0:
         return poses[0]
-    j = min(int(math.floor(t_s / dt + 1e-9)), len(speeds) - 1)
+    j = min(math.floor(t_s / dt + 1e-9), len(speeds) - 1)
     rem = t_s - j * dt
     if rem <= 1e-12:
         return poses[j]
@@ -221,7 +243,7 @@ def _run(
     cfg = scenario.config
     sens = cfg.sensing
     dt = 1.0 / sens.rate_hz
-    n_steps = max(1, int(round(cfg.run.duration_s * sens.rate_hz)))
+    n_steps = max(1, round(cfg.run.duration_s * sens.rate_hz))
     rng = np.random.default_rng(cfg.run.seed)
     # the true image of the tracked point (axle centre, or marker centre when rendered) in the
     # reference image: field of view, collisions and the error are judged on it
@@ -233,7 +255,9 @@ def _run(
     calibration: Calibration | None = None
     if model is None and cfg.calibration.source == "motion":
         # its own random stream: the task then sees the same noise as with the exact model
-        excitation = calibrate_in_sim(scenario, sensor, np.random.default_rng([cfg.run.seed, 0xCA1]))
+        excitation = calibrate_in_sim(
+            scenario, sensor, np.random.default_rng([cfg.run.seed, 0xCA1])
+        )
         calibration = excitation.calibration
     elif model is None and cfg.calibration.source == "file":
         calibration = scenario.calibration_file
@@ -361,11 +385,7 @@ def _run(
         metrics["min_obstacle_clearance_px"] = clearance
     metrics["controller"] = cfg.controller.kind
     if calibration is not None:
-        metrics.update(
-            calibration_metrics(calibration, scenario.exact_image_model(), (w_px, h_px))
-        )
+        metrics.update(calibration_metrics(calibration, scenario.exact_image_model(), (w_px, h_px)))
     if progress is not None:
         progress(1.0)
-    return RunResult(
-        scenario, status, trace, metrics, time.perf_counter() - started, excitation
-    )
+    return RunResult(scenario, status, trace, metrics, time.perf_counter() - started, excitation)
