@@ -14,6 +14,7 @@ PUBLIC = {
         "apply_homography",
         "canonicalize",
         "dehomogenize",
+        "dlt_homography",
         "ground_velocity_jacobian",
         "homogenize",
         "image_corners_px",

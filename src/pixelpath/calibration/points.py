@@ -26,7 +26,7 @@ from pixelpath.calibration.result import (
     predicted_speed_map_error,
 )
 from pixelpath.errors import CalibrationError, ConfigError
-from pixelpath.geometry.homography import Homography, apply_homography
+from pixelpath.geometry.homography import Homography, apply_homography, dlt_homography
 from pixelpath.geometry.image_model import ImageModel, canonicalize
 
 __all__ = ["calibrate_points", "dlt_homography"]
@@ -36,50 +36,6 @@ FloatArray = NDArray[np.float64]
 #: A triple of points counts as collinear when its height is below this fraction of its longest side.
 COLLINEAR_TOL = 0.02
 _ADD = "mark points spread over the floor, e.g. the four corners of the work area"
-
-
-def _hartley(points: FloatArray) -> FloatArray:
-    """T with ``T [p; 1]`` centred and of mean distance sqrt(2)."""
-    mean = points.mean(axis=0)
-    dist = float(np.mean(np.linalg.norm(points - mean, axis=1)))
-    s = np.sqrt(2.0) / dist if dist > 0 else 1.0
-    return np.array([[s, 0.0, -s * mean[0]], [0.0, s, -s * mean[1]], [0.0, 0.0, 1.0]])
-
-
-def dlt_homography(source: ArrayLike, target: ArrayLike) -> FloatArray:
-    """Hartley-normalised DLT: the matrix ``H`` with ``target ~ H source``.
-
-    Parameters
-    ----------
-    source, target : array_like, shape (N, 2), N >= 4
-        Corresponding points (any units; no checks here, see :func:`calibrate_points`).
-
-    Returns
-    -------
-    ndarray, shape (3, 3)
-        Scaled to ``det H = 1`` when possible.
-    """
-    src = np.asarray(source, dtype=np.float64)
-    dst = np.asarray(target, dtype=np.float64)
-    t_src, t_dst = _hartley(src), _hartley(dst)
-    c = np.concatenate([src, np.ones((src.shape[0], 1))], axis=1) @ t_src.T
-    w = np.concatenate([dst, np.ones((dst.shape[0], 1))], axis=1) @ t_dst.T
-    zero = np.zeros_like(c)
-    x, y, z = w[:, 0:1], w[:, 1:2], w[:, 2:3]
-    rows = np.concatenate(
-        [
-            np.concatenate([zero, -z * c, y * c], axis=1),
-            np.concatenate([z * c, zero, -x * c], axis=1),
-        ],
-        axis=0,
-    )
-    _, _, vt = np.linalg.svd(rows)
-    h_n = vt[-1].reshape(3, 3)
-    h = np.linalg.inv(t_dst) @ h_n @ t_src
-    det = float(np.linalg.det(h))
-    if det != 0.0 and np.isfinite(det):
-        h = h / np.cbrt(det)
-    return np.asarray(h)
 
 
 def _collinearity(a: FloatArray, b: FloatArray, c: FloatArray) -> float:

@@ -1,7 +1,13 @@
 """Geometry: homographies, the pinhole camera over the floor, and the limited-parameter image model."""
 
 from pixelpath.geometry.camera import PinholeCamera, image_corners_px, sees_ground_everywhere
-from pixelpath.geometry.homography import Homography, apply_homography, dehomogenize, homogenize
+from pixelpath.geometry.homography import (
+    Homography,
+    apply_homography,
+    dehomogenize,
+    dlt_homography,
+    homogenize,
+)
 from pixelpath.geometry.image_model import (
     ImageModel,
     canonicalize,
@@ -16,6 +22,7 @@ __all__ = [
     "apply_homography",
     "canonicalize",
     "dehomogenize",
+    "dlt_homography",
     "ground_velocity_jacobian",
     "homogenize",
     "image_corners_px",

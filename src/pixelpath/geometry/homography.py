@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pixelpath.errors import ConfigError
 
-__all__ = ["Homography", "apply_homography", "dehomogenize", "homogenize"]
+__all__ = ["Homography", "apply_homography", "dehomogenize", "dlt_homography", "homogenize"]
 
 FloatArray = NDArray[np.float64]
 
@@ -60,6 +60,56 @@ def apply_homography(matrix: ArrayLike, points: ArrayLike) -> FloatArray:
     return np.stack([q0 / q2, q1 / q2], axis=-1)
 
 
+def _hartley(points: FloatArray) -> FloatArray:
+    """T with ``T [p; 1]`` centred on the points and at mean distance sqrt(2) from the origin."""
+    mean = points.mean(axis=0)
+    dist = float(np.mean(np.linalg.norm(points - mean, axis=1)))
+    s = np.sqrt(2.0) / dist if dist > 0 else 1.0
+    return np.array([[s, 0.0, -s * mean[0]], [0.0, s, -s * mean[1]], [0.0, 0.0, 1.0]])
+
+
+def dlt_homography(source: ArrayLike, target: ArrayLike) -> FloatArray:
+    """Hartley-normalised DLT: the least-squares ``H`` with ``target ~ H source`` (no outlier test).
+
+    Two rows per correspondence, ``[0, -w c^T, y c^T; w c^T, 0, -x c^T]``, in Hartley-normalised
+    coordinates; the SVD null vector, denormalised.
+
+    Parameters
+    ----------
+    source, target : array_like, shape (N, 2), N >= 4
+        Corresponding points (any units), not three of every four on a line.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Scaled to ``det H = 1`` (when the determinant is finite and non-zero).
+    """
+    src = np.asarray(source, dtype=np.float64).reshape(-1, 2)
+    dst = np.asarray(target, dtype=np.float64).reshape(-1, 2)
+    if src.shape != dst.shape or src.shape[0] < 4:
+        raise ConfigError(
+            f"dlt_homography: need N >= 4 matching points, got {src.shape} and {dst.shape}"
+        )
+    t_src, t_dst = _hartley(src), _hartley(dst)
+    c = homogenize(src) @ t_src.T
+    w = homogenize(dst) @ t_dst.T
+    zero = np.zeros_like(c)
+    x, y, z = w[:, 0:1], w[:, 1:2], w[:, 2:3]
+    rows = np.concatenate(
+        [
+            np.concatenate([zero, -z * c, y * c], axis=1),
+            np.concatenate([z * c, zero, -x * c], axis=1),
+        ],
+        axis=0,
+    )
+    _, _, vt = np.linalg.svd(rows)
+    h = np.linalg.inv(t_dst) @ vt[-1].reshape(3, 3) @ t_src
+    det = float(np.linalg.det(h))
+    if det != 0.0 and np.isfinite(det):
+        h = h / np.cbrt(det)
+    return np.asarray(h, dtype=np.float64)
+
+
 def _readonly(a: ArrayLike) -> FloatArray:
     out = np.array(a, dtype=np.float64, copy=True)
     out.flags.writeable = False
@@ -90,6 +140,11 @@ class Homography:
     @classmethod
     def identity(cls) -> Homography:
         return cls(np.eye(3))
+
+    @classmethod
+    def from_correspondences(cls, source: ArrayLike, target: ArrayLike) -> Homography:
+        """The homography mapping ``source`` points onto ``target`` (normalised DLT, >= 4 pairs)."""
+        return cls(dlt_homography(source, target))
 
     def apply(self, points: ArrayLike) -> FloatArray:
         """Map points ``(..., 2) -> (..., 2)``."""

@@ -55,7 +55,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.camera import PinholeCamera
-from pixelpath.geometry.homography import apply_homography
+from pixelpath.geometry.homography import apply_homography, dlt_homography
 from pixelpath.sim.camera_motion import CameraMotion, camera_world_to_image
 from pixelpath.sim.render import Landmark, Renderer, plane_to_image
 from pixelpath.sim.sensing import AnalyticCamera, in_image
@@ -119,51 +119,6 @@ class SensorStats:
     unstabilised: int = 0
     gated: int = 0
     dropped: int = 0
-
-
-def dlt_homography(source_px: ArrayLike, target_px: ArrayLike) -> FloatArray:
-    """Hartley-normalised DLT: ``H`` with ``target ~ H source`` (least squares, no outlier test).
-
-    Parameters
-    ----------
-    source_px, target_px : array_like, shape (N, 2), N >= 4
-        Corresponding points, not all on one line.
-
-    Returns
-    -------
-    ndarray, shape (3, 3)
-        Scaled so that ``H[2, 2] = 1``.
-    """
-    src = np.asarray(source_px, dtype=np.float64).reshape(-1, 2)
-    dst = np.asarray(target_px, dtype=np.float64).reshape(-1, 2)
-    if src.shape != dst.shape or src.shape[0] < 4:
-        raise ConfigError(
-            f"dlt_homography: need N >= 4 matching points, got {src.shape} and {dst.shape}"
-        )
-
-    def normalizer(p: FloatArray) -> FloatArray:
-        mean = p.mean(axis=0)
-        dist = float(np.mean(np.linalg.norm(p - mean, axis=1)))
-        s = np.sqrt(2.0) / dist if dist > 0 else 1.0
-        return np.array([[s, 0.0, -s * mean[0]], [0.0, s, -s * mean[1]], [0.0, 0.0, 1.0]])
-
-    t_src, t_dst = normalizer(src), normalizer(dst)
-    a = apply_homography(t_src, src)
-    b = apply_homography(t_dst, dst)
-    n = len(a)
-    one, zero = np.ones((n, 1)), np.zeros((n, 3))
-    ah = np.concatenate([a, one], axis=1)
-    rows = np.concatenate(
-        [
-            np.concatenate([zero, -ah, b[:, 1:2] * ah], axis=1),
-            np.concatenate([ah, zero, -b[:, 0:1] * ah], axis=1),
-        ]
-    )
-    _, _, vt = np.linalg.svd(rows)
-    h_n = vt[-1].reshape(3, 3)
-    h: FloatArray = np.linalg.inv(t_dst) @ h_n @ t_src
-    out: FloatArray = h / h[2, 2]
-    return out
 
 
 # ---------------------------------------------------------------------- analytic, fixed camera
