@@ -283,6 +283,22 @@ def test_cli_sim_video(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     assert str(video) in capsys.readouterr().out
 
 
+def test_the_run_video_stays_trackable(tmp_path: Path) -> None:
+    """The overlays never cover the robot's marker: `pixelpath track` reads the sim's own video."""
+    scenario = tmp_path / "short.toml"
+    text = example_text("circle").replace("duration_s = 60", "duration_s = 8")
+    assert "duration_s = 8\n" in text
+    scenario.write_text(text)
+    video = tmp_path / "view.mp4"
+    assert (
+        main(["sim", str(scenario), "--out", str(tmp_path / "o"), "--video", str(video), "--quiet"])
+        == 0
+    )
+    assert main(["track", str(video), "--out", str(tmp_path / "t"), "--quiet"]) == 0
+    rows = (tmp_path / "t" / "detections.csv").read_text().splitlines()[1:]
+    assert len(rows) >= 0.95 * 240  # one detection in (nearly) every one of the 240 frames
+
+
 # ---------------------------------------------------------------------- scenario validation
 def _error(data: dict[str, Any]) -> str:
     with pytest.raises(ConfigError) as info:

@@ -28,13 +28,11 @@ the file, the line (1-based, the header is line 1) and the column.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 import math
 import os
 import re
-import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -46,6 +44,7 @@ from pixelpath import __version__
 from pixelpath.calibration.motion import MotionTrack
 from pixelpath.calibration.result import Calibration, SpeedMapError
 from pixelpath.errors import ConfigError, PixelpathError
+from pixelpath.fileio import atomic_write_text
 from pixelpath.geometry.image_model import ImageModel, canonicalize
 
 __all__ = [
@@ -84,18 +83,7 @@ POINT_COLUMNS = ("u_px", "v_px", "x_m", "y_m")
 
 # --------------------------------------------------------------------------- atomic writes
 def _atomic_write(path: str | os.PathLike[str], text: str) -> None:
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent or ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    atomic_write_text(path, text)
 
 
 # --------------------------------------------------------------------------- calibration.json

@@ -11,11 +11,11 @@ import io
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pixelpath.errors import ConfigError
+from pixelpath.fileio import atomic_write_bytes, atomic_write_text
 from pixelpath.report.metrics import FORMAT_VERSION
 
 if TYPE_CHECKING:
@@ -36,22 +36,6 @@ def ensure_out_dir(path: str | Path) -> Path:
     if not os.access(p, os.W_OK):
         raise ConfigError(f"--out: {p} is not writable")
     return p
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file and ``os.replace``."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def _cell(x: float) -> str:

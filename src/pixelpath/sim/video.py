@@ -103,6 +103,9 @@ class RunVideo:
         self._rng = np.random.default_rng([seed, 0x766964656F])
         self._trail: list[FloatArray] = []
         self.frames = 0
+        # overlays never cover the robot's top plate, so that the video stays trackable
+        self._model = scenario.exact_image_model()
+        self._plate_m = scenario.config.markers.body_radius_m
         # the static overlays, in the reference image
         if scenario.path is not None:
             s = np.linspace(0.0, scenario.path.s_max, 600)
@@ -183,6 +186,7 @@ class RunVideo:
         q = np.asarray(pose, dtype=np.float64)
         img = self._frame_image(t_capture_s, q, frame)
         out = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_GRAY2BGR)
+        raw = out.copy()
         self._trail.append(np.asarray(true_px, dtype=np.float64).reshape(2))
         h = self._scenario.tracked_height_m
         to_frame = (
@@ -215,6 +219,15 @@ class RunVideo:
             d = 6 * _SCALE
             cv2.line(out, (u - d, v - d), (u + d, v + d), _MEASURED_BGR, 1, aa, _SHIFT)
             cv2.line(out, (u - d, v + d), (u + d, v - d), _MEASURED_BGR, 1, aa, _SHIFT)
+        # put the robot's top plate back as the camera saw it (the marker stays detectable)
+        centre = apply_homography(to_frame, np.asarray(true_px, dtype=np.float64).reshape(2))
+        if np.all(np.isfinite(centre)):
+            m_per_px = float(self._model.speed_scale(np.asarray(true_px, dtype=np.float64)))
+            radius = int(np.ceil(1.15 * self._plate_m / max(m_per_px, 1e-9))) + 2
+            mask = np.zeros(out.shape[:2], dtype=np.uint8)
+            cv2.circle(mask, (round(float(centre[0])), round(float(centre[1]))), radius, 255, -1)
+            keep = mask > 0
+            out[keep] = raw[keep]
         cv2.putText(
             out,
             f"t = {t_capture_s:6.2f} s",

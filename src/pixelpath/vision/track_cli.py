@@ -18,9 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import os
 import sys
-import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -31,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pixelpath.errors import ConfigError, VisionError
+from pixelpath.fileio import atomic_path
 from pixelpath.vision._cv import require_cv2
 from pixelpath.vision.detect import Detections, MarkerDetector
 from pixelpath.vision.markers import marker_center_px, marker_heading_img_rad
@@ -168,22 +167,6 @@ def _rows(frame: int, t_s: float, detections: Detections) -> Iterator[list[str]]
         yield row
 
 
-@contextlib.contextmanager
-def _atomic_path(final: Path, suffix: str) -> Iterator[Path]:
-    """A temporary path beside ``final``, moved onto it on success and removed on failure."""
-    fd, name = tempfile.mkstemp(
-        prefix=f".{final.stem}.", suffix=f".partial{suffix}", dir=final.parent
-    )
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        yield tmp
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    os.replace(tmp, final)
-
-
 class _VideoOut:
     def __init__(self, path: Path, fps: float) -> None:
         self._cv2 = require_cv2()
@@ -273,12 +256,12 @@ def run_track(
         total = frames_in.frame_count
         if max_frames is not None:
             total = max_frames if total is None else min(total, max_frames)
-        tmp_csv = stack.enter_context(_atomic_path(csv_path, ".csv"))
+        tmp_csv = stack.enter_context(atomic_path(csv_path, ".csv"))
         video: _VideoOut | None = None
         if video_out is not None:
             video_out = Path(video_out)
             video_out.parent.mkdir(parents=True, exist_ok=True)
-            tmp_video = stack.enter_context(_atomic_path(video_out, video_out.suffix or ".mp4"))
+            tmp_video = stack.enter_context(atomic_path(video_out, video_out.suffix or ".mp4"))
             video = _VideoOut(tmp_video, frames_in.nominal_fps or DEFAULT_FPS)
             stack.callback(video.close)  # released before the file is moved into place
         bar = _progress_bar(stack, total) if progress else None
