@@ -23,7 +23,9 @@ def main() -> None:
     waypoints = [[150, 560], [420, 520], [610, 260], [950, 470]]
     path = QuadraticPath.from_waypoints(waypoints, image_size_px=(1280, 720))
     hit = path.closest(np.array([[400.0, 500.0], [700.0, 300.0]]))
-    print(f"path length {path.length_px:.1f} px; closest points {np.round(hit.point_px, 1).tolist()}")
+    print(
+        f"path length {path.length_px:.1f} px; closest points {np.round(hit.point_px, 1).tolist()}"
+    )
 
     scenario = parse_scenario(
         {
