@@ -19,6 +19,7 @@ PUBLIC = {
         "homogenize",
         "image_corners_px",
         "image_velocity_jacobian",
+        "in_image",
         "sees_ground_everywhere",
     ],
     "pixelpath.flatness": [

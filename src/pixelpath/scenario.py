@@ -28,7 +28,7 @@ from pydantic import (
 )
 
 from pixelpath.errors import ConfigError, PathError
-from pixelpath.geometry.camera import PinholeCamera, sees_ground_everywhere
+from pixelpath.geometry.camera import PinholeCamera, in_image, sees_ground_everywhere
 from pixelpath.geometry.homography import Homography
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.geometry.polygons import polygon_contains
@@ -464,16 +464,6 @@ class Scenario:
         return ImageModel.from_ground_to_image(self.tracked_to_image, self.image_center_px)
 
 
-def _inside(points: np.ndarray, width: int, height: int, margin: float = 0.0) -> np.ndarray:
-    u, v = points[..., 0], points[..., 1]
-    return np.asarray(
-        (u >= -0.5 + margin)
-        & (u <= width - 0.5 - margin)
-        & (v >= -0.5 + margin)
-        & (v <= height - 0.5 - margin)
-    )
-
-
 def _build_reference(cfg: Any, center: tuple[float, float]) -> TimedReference:
     common = {
         "center_px": cfg.center_px if cfg.center_px is not None else center,
@@ -599,7 +589,7 @@ def _resolve_vision(
             lm.id, (float(center[0]), float(center[1])), lm.size_m, math.radians(lm.yaw_deg)
         )
         corners_px = floor_to_image.apply(spec.corners_m())
-        if not np.all(_inside(corners_px, w, h, margin=2.0)):
+        if not np.all(in_image(corners_px, w, h, margin_px=2.0)):
             at = floor_to_image.apply(center)
             raise ConfigError(
                 f"{where}: not wholly inside the {w}x{h} reference image "
@@ -637,7 +627,7 @@ def _resolve_vision(
         n_t = int(min(4000, max(50, 24 * config.run.duration_s / cam_cfg.motion.period_s)))
         for t in np.linspace(0.0, config.run.duration_s, n_t):
             px = motion.plane_to_image(float(t)).apply(corners_m)
-            n_in = int(np.all(_inside(px, w, h, margin=2.0), axis=-1).sum())
+            n_in = int(np.all(in_image(px, w, h, margin_px=2.0), axis=-1).sum())
             if n_in < 4:
                 raise ConfigError(
                     f"{source}: landmarks: only {n_in} of the {len(landmarks)} landmarks stay "
@@ -714,8 +704,8 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
     else:
         reference = _build_reference(ref_cfg, center)
         pts = reference.sample()
-    if not np.all(_inside(pts, w, h, margin=1.0)):
-        bad = pts[~_inside(pts, w, h, margin=1.0)][0]
+    if not np.all(in_image(pts, w, h, margin_px=1.0)):
+        bad = pts[~in_image(pts, w, h, margin_px=1.0)][0]
         raise ConfigError(
             f"{source}: reference: leaves the {w}x{h} image (e.g. at [{bad[0]:.0f}, {bad[1]:.0f}] px)"
         )
@@ -742,7 +732,7 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
         start_px = np.array(rob.start_px if rob.start_px is not None else center)
         start_xy = g.inverse.apply(start_px)
         field = "robot.start_px"
-    if not _inside(start_px, w, h, margin=1.0):
+    if not in_image(start_px, w, h, margin_px=1.0):
         raise ConfigError(
             f"{source}: {field}: the start is outside the {w}x{h} image "
             f"(at [{start_px[0]:.1f}, {start_px[1]:.1f}] px)"

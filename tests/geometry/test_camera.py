@@ -167,3 +167,12 @@ def test_image_corners() -> None:
     np.testing.assert_array_equal(
         image_corners_px(4, 3), [[-0.5, -0.5], [3.5, -0.5], [3.5, 2.5], [-0.5, 2.5]]
     )
+
+
+def test_in_image_bounds_margin_and_nan() -> None:
+    from pixelpath.geometry import in_image
+
+    pts = np.array([[-0.5, -0.5], [1279.5, 719.5], [-0.6, 10.0], [10.0, 719.6], [np.nan, 5.0]])
+    assert in_image(pts, 1280, 720).tolist() == [True, True, False, False, False]
+    assert in_image(pts, 1280, 720, margin_px=1.0).tolist() == [False] * 5
+    assert in_image([[1.0, 1.0]], 1280, 720, margin_px=1.0).tolist() == [True]

@@ -1,6 +1,11 @@
 """Geometry: homographies, the pinhole camera over the floor, and the limited-parameter image model."""
 
-from pixelpath.geometry.camera import PinholeCamera, image_corners_px, sees_ground_everywhere
+from pixelpath.geometry.camera import (
+    PinholeCamera,
+    image_corners_px,
+    in_image,
+    sees_ground_everywhere,
+)
 from pixelpath.geometry.homography import (
     Homography,
     apply_homography,
@@ -27,5 +32,6 @@ __all__ = [
     "homogenize",
     "image_corners_px",
     "image_velocity_jacobian",
+    "in_image",
     "sees_ground_everywhere",
 ]

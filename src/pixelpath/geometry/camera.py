@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.homography import Homography, homogenize
 
-__all__ = ["PinholeCamera", "image_corners_px", "sees_ground_everywhere"]
+__all__ = ["PinholeCamera", "image_corners_px", "in_image", "sees_ground_everywhere"]
 
 FloatArray = NDArray[np.float64]
 
@@ -29,6 +29,24 @@ def image_corners_px(width_px: int, height_px: int) -> FloatArray:
     """The outer corners of the image, shape (4, 2): TL, TR, BR, BL (pixel-edge positions)."""
     w, h = width_px - 0.5, height_px - 0.5
     return np.array([[-0.5, -0.5], [w, -0.5], [w, h], [-0.5, h]], dtype=np.float64)
+
+
+def in_image(
+    points_px: ArrayLike, width_px: int, height_px: int, *, margin_px: float = 0.0
+) -> NDArray[np.bool_]:
+    """Whether points lie on the image at least ``margin_px`` from its outer edge, shape (...).
+
+    The image covers ``[-0.5, W - 0.5] x [-0.5, H - 0.5]`` (pixel centres at integers); NaN is out.
+    """
+    p = np.asarray(points_px, dtype=np.float64)
+    u, v = p[..., 0], p[..., 1]
+    lo = -0.5 + margin_px
+    return np.asarray(
+        (u >= lo)
+        & (u <= width_px - 0.5 - margin_px)
+        & (v >= lo)
+        & (v <= height_px - 0.5 - margin_px)
+    )
 
 
 def sees_ground_everywhere(ground_to_image: Homography, width_px: int, height_px: int) -> bool:

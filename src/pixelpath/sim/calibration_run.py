@@ -31,10 +31,10 @@ from pixelpath.calibration import (
     speed_map_error,
 )
 from pixelpath.errors import CalibrationError
+from pixelpath.geometry.camera import in_image
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.scenario import Scenario
 from pixelpath.sim.dynamics import step_unicycle
-from pixelpath.sim.sensing import in_image
 
 __all__ = ["ExcitationRun", "calibrate_in_sim", "calibration_metrics"]
 

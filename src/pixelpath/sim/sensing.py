@@ -11,18 +11,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath.geometry.camera import in_image
 from pixelpath.geometry.homography import Homography
 
 __all__ = ["AnalyticCamera", "in_image"]
 
 FloatArray = NDArray[np.float64]
-
-
-def in_image(points_px: ArrayLike, width_px: int, height_px: int) -> NDArray[np.bool_]:
-    """Whether points lie on the image, ``[-0.5, W - 0.5] x [-0.5, H - 0.5]``, shape (...)."""
-    p = np.asarray(points_px, dtype=np.float64)
-    u, v = p[..., 0], p[..., 1]
-    return np.asarray((u >= -0.5) & (u <= width_px - 0.5) & (v >= -0.5) & (v <= height_px - 0.5))
 
 
 @dataclass(frozen=True, slots=True)

@@ -54,11 +54,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pixelpath.errors import ConfigError
-from pixelpath.geometry.camera import PinholeCamera
+from pixelpath.geometry.camera import PinholeCamera, in_image
 from pixelpath.geometry.homography import apply_homography, dlt_homography
 from pixelpath.sim.camera_motion import CameraMotion, camera_world_to_image
 from pixelpath.sim.render import Landmark, Renderer, plane_to_image
-from pixelpath.sim.sensing import AnalyticCamera, in_image
+from pixelpath.sim.sensing import AnalyticCamera
 
 if TYPE_CHECKING:
     from pixelpath.scenario import Scenario
@@ -233,10 +233,7 @@ class MovingAnalyticSensor:
         w, h = self.reference.width_px, self.reference.height_px
         corners = apply_homography(floor, self.landmark_corners_m)
         corners = corners + self.noise_px * rng.normal(0.0, 1.0, corners.shape)
-        u, v = corners[..., 0], corners[..., 1]
-        inside = (u >= -0.5 + BORDER_PX) & (u <= w - 0.5 - BORDER_PX)
-        inside &= (v >= -0.5 + BORDER_PX) & (v <= h - 0.5 - BORDER_PX)
-        seen = np.all(inside, axis=-1)
+        seen = np.all(in_image(corners, w, h, margin_px=BORDER_PX), axis=-1)
         if int(seen.sum()) < 4:
             return None
         return dlt_homography(corners[seen], self._reference_corners_px[seen])

@@ -37,6 +37,7 @@ from pixelpath.control import (
     StanleyController,
 )
 from pixelpath.estimation.observer import ImageObserver, ObserverGains
+from pixelpath.geometry.camera import in_image
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.geometry.polygons import polygon_contains, polygon_signed_distance
 from pixelpath.path.follow import PathFollower, PathFrame
@@ -45,7 +46,7 @@ from pixelpath.report.metrics import compute_metrics
 from pixelpath.scenario import Scenario, WaypointsConfig
 from pixelpath.sim.calibration_run import ExcitationRun, calibrate_in_sim, calibration_metrics
 from pixelpath.sim.dynamics import step_unicycle
-from pixelpath.sim.sensing import AnalyticCamera, in_image
+from pixelpath.sim.sensing import AnalyticCamera
 from pixelpath.sim.vision_sensing import (
     AnalyticSensor,
     MovingAnalyticSensor,

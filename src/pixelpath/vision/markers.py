@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pixelpath.errors import ConfigError
+from pixelpath.geometry.camera import in_image
 
 __all__ = [
     "marker_center_and_heading",
@@ -240,14 +241,8 @@ def touches_border(
         raise ConfigError(f"image size must be positive, got {width_px}x{height_px}")
     if not margin_px >= 0:
         raise ConfigError(f"margin_px must be >= 0, got {margin_px}")
-    c = _corners(corners_px)
-    lo = -0.5 + margin_px
-    u, v = c[..., 0], c[..., 1]
-    inside = (
-        (u.min(axis=-1) >= lo)
-        & (u.max(axis=-1) <= width_px - 0.5 - margin_px)
-        & (v.min(axis=-1) >= lo)
-        & (v.max(axis=-1) <= height_px - 0.5 - margin_px)
+    inside = np.all(
+        in_image(_corners(corners_px), width_px, height_px, margin_px=margin_px), axis=-1
     )
     out: BoolArray = ~inside  # NaN compares False, so non-finite corners count as touching
     return out
