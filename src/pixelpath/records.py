@@ -1,7 +1,8 @@
 """The small immutable records that flow around the control loop, defined once.
 
 Each field broadcasts over leading axes (robots), so the same record carries one robot or a thousand.
-These sit on the hot path, so their arrays are not copied: treat them as read-only values.
+The flat state, reference and command sit on the hot path, so their arrays are not copied: treat them
+as read-only values. A :class:`Measurement` (one robot's detection) is copied and made read-only.
 """
 
 from __future__ import annotations
@@ -11,20 +12,45 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Command", "FlatReference", "FlatState", "Measurement"]
+from pixelpath.errors import ConfigError
+
+__all__ = ["Command", "FlatReference", "FlatState", "Measurement", "RobotId"]
 
 FloatArray = NDArray[np.float64]
 
 
+RobotId = int | str
+
+
 @dataclass(frozen=True, slots=True)
 class Measurement:
-    """Image positions of robots captured at ``t_s`` (NaN rows: no detection).
+    """One robot's marker seen in one frame (what the tracker hands the observer).
 
-    position_px : (..., 2)
+    Attributes
+    ----------
+    t_s : float
+        Time of the frame [s].
+    robot : int or str
+        The robot the marker belongs to.
+    position_px : ndarray, shape (2,)
+        Image of the marker centre [px] (in the reference image when stabilised); read-only copy.
+    heading_img_rad : float
+        ``atan2(dv, du)`` of the robot's forward axis at that point in the image [rad].
     """
 
     t_s: float
+    robot: RobotId
     position_px: FloatArray
+    heading_img_rad: float
+
+    def __post_init__(self) -> None:
+        p = np.array(self.position_px, dtype=np.float64, copy=True)
+        if p.shape != (2,):
+            raise ConfigError(f"measurement.position_px must have shape (2,), got {p.shape}")
+        p.flags.writeable = False
+        object.__setattr__(self, "position_px", p)
+        object.__setattr__(self, "t_s", float(self.t_s))
+        object.__setattr__(self, "heading_img_rad", float(self.heading_img_rad))
 
 
 @dataclass(frozen=True, slots=True)

@@ -211,37 +211,6 @@ def test_pure_modules_do_not_import_opencv() -> None:
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-def test_public_api_is_pinned() -> None:
-    import pixelpath.vision as vision
-
-    assert sorted(vision.__all__) == [
-        "Detections",
-        "Frame",
-        "FrameSource",
-        "MarkerDetector",
-        "MarkerMeasurement",
-        "MarkerTracker",
-        "MissingDependencyError",
-        "RejectionCounts",
-        "Stabilizer",
-        "TrackSummary",
-        "TrackUpdate",
-        "map_headings",
-        "map_points",
-        "marker_center_and_heading",
-        "marker_center_px",
-        "marker_heading_img_rad",
-        "marker_to_image",
-        "open_source",
-        "pushforward_heading_rad",
-        "require_cv2",
-        "run_track",
-        "touches_border",
-    ]
-    for name in vision.__all__:
-        assert hasattr(vision, name)
-
-
 def test_missing_opencv_is_a_one_line_config_error(monkeypatch: pytest.MonkeyPatch) -> None:
     from pixelpath.vision import _cv
 

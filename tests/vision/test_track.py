@@ -8,7 +8,7 @@ import pytest
 from pixelpath.errors import ConfigError
 from pixelpath.vision.detect import Detections
 from pixelpath.vision.markers import marker_center_px, marker_heading_img_rad
-from pixelpath.vision.track import MarkerMeasurement, MarkerTracker, RejectionCounts
+from pixelpath.vision.track import MarkerTracker, Measurement, RejectionCounts
 
 SIZE = (640, 480)
 
@@ -45,7 +45,7 @@ def test_measurements_are_marker_centre_and_heading(tracker: MarkerTracker) -> N
     up = tracker.update(dets((2, c2), (1, c1)), 1.5)
     assert [m.robot for m in up.measurements] == ["a", "b"]  # order of id_to_robot
     a, b = up.measurements
-    assert isinstance(a, MarkerMeasurement)
+    assert isinstance(a, Measurement)
     np.testing.assert_allclose(a.position_px, marker_center_px(c1))
     assert a.heading_img_rad == pytest.approx(0.4)
     assert b.heading_img_rad == pytest.approx(-2.0)

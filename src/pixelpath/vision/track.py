@@ -1,7 +1,7 @@
 """From marker detections to per-robot measurements in the image (numpy only, no OpenCV).
 
 :class:`MarkerTracker` maps marker ids to robots and turns one frame's :class:`Detections` into
-:class:`MarkerMeasurement` records: the image of the marker centre (the diagonal intersection) and
+:class:`Measurement` records: the image of the marker centre (the diagonal intersection) and
 the image heading of the marker's up axis, which is the robot's forward axis. Detections are
 rejected, and counted, when
 
@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.homography import apply_homography
+from pixelpath.records import Measurement, RobotId
 from pixelpath.vision.detect import Detections
 from pixelpath.vision.markers import (
     marker_center_and_heading,
@@ -52,41 +53,9 @@ from pixelpath.vision.markers import (
     touches_border,
 )
 
-__all__ = ["MarkerMeasurement", "MarkerTracker", "RejectionCounts", "TrackUpdate"]
+__all__ = ["MarkerTracker", "Measurement", "RejectionCounts", "TrackUpdate"]
 
 FloatArray = NDArray[np.float64]
-RobotId = int | str
-
-
-@dataclass(frozen=True, slots=True)
-class MarkerMeasurement:
-    """One robot's marker seen in one frame.
-
-    Attributes
-    ----------
-    t_s : float
-        Time of the frame [s].
-    robot : int or str
-        The robot the marker belongs to.
-    position_px : ndarray, shape (2,)
-        Image of the marker centre [px] (in the reference image when stabilised); read-only.
-    heading_img_rad : float
-        ``atan2(dv, du)`` of the robot's forward axis at that point in the image [rad].
-    """
-
-    t_s: float
-    robot: RobotId
-    position_px: FloatArray
-    heading_img_rad: float
-
-    def __post_init__(self) -> None:
-        p = np.array(self.position_px, dtype=np.float64, copy=True)
-        if p.shape != (2,):
-            raise ConfigError(f"measurement.position_px must have shape (2,), got {p.shape}")
-        p.flags.writeable = False
-        object.__setattr__(self, "position_px", p)
-        object.__setattr__(self, "t_s", float(self.t_s))
-        object.__setattr__(self, "heading_img_rad", float(self.heading_img_rad))
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,7 +86,7 @@ class TrackUpdate:
 
     Attributes
     ----------
-    measurements : tuple of MarkerMeasurement
+    measurements : tuple of Measurement
         At most one per robot, in the order robots first appear in ``id_to_robot``.
     rejected : RejectionCounts
         Detections dropped in this frame.
@@ -125,11 +94,11 @@ class TrackUpdate:
         Robots with no measurement in this frame.
     """
 
-    measurements: tuple[MarkerMeasurement, ...]
+    measurements: tuple[Measurement, ...]
     rejected: RejectionCounts
     missing: tuple[RobotId, ...] = field(default=())
 
-    def by_robot(self) -> dict[RobotId, MarkerMeasurement]:
+    def by_robot(self) -> dict[RobotId, Measurement]:
         """The measurements keyed by robot."""
         return {m.robot: m for m in self.measurements}
 
@@ -284,7 +253,7 @@ class MarkerTracker:
         for j, k in enumerate(keep):
             candidates.setdefault(owners[k], []).append(j)  # type: ignore[arg-type]
 
-        measurements: list[MarkerMeasurement] = []
+        measurements: list[Measurement] = []
         missing: list[RobotId] = []
         for robot in self._robots:
             js = candidates.get(robot, [])
@@ -306,7 +275,7 @@ class MarkerTracker:
             if js:
                 j = js[0]
                 measurements.append(
-                    MarkerMeasurement(float(t_s), robot, np.array(centers[j]), headings[j])
+                    Measurement(float(t_s), robot, np.array(centers[j]), headings[j])
                 )
                 self._last_seen[robot] = float(t_s)
                 self._frames_since[robot] = 0
