@@ -12,8 +12,6 @@ Observed when these tests were written (30 Hz camera, 0.5 px noise, exact camera
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 import time
 from pathlib import Path
@@ -23,10 +21,8 @@ import numpy as np
 import pytest
 
 from pixelpath.errors import ConfigError
-from pixelpath.geometry import Homography, PinholeCamera
-from pixelpath.report.files import write_run_files
+from pixelpath.geometry import PinholeCamera
 from pixelpath.scenario import Scenario, example_text, load_example, parse_scenario
-from pixelpath.sim.dynamics import step_unicycle
 from pixelpath.sim.world import TRACE_COLUMNS, RunResult, simulate
 
 TRACKING_FROM_S = 15.0
@@ -306,18 +302,7 @@ def test_driving_into_an_obstacle_ends_the_run_collided_with_a_zero_command() ->
 # ----------------------------------------------------------------------------- traces
 
 
-def _read_trace(path: Path) -> tuple[list[str], dict[str, np.ndarray]]:
-    with path.open(newline="") as fh:
-        rows = list(csv.reader(fh))
-    header, body = rows[0], rows[1:]
-    cols = {
-        name: np.array([float(r[i]) if r[i] != "" else np.nan for r in body])
-        for i, name in enumerate(header)
-    }
-    return header, cols
-
-
-def test_path_trace_is_consistent_and_within_limits(tmp_path: Path) -> None:
+def test_path_trace_is_consistent_and_within_limits(tmp_path: Path, trace_checker: Any) -> None:
     # tight limits, latency and dropout: the limits are exercised and the run still arrives
     data = _path_dict(
         PATHS["zigzag"][:4],
@@ -331,29 +316,10 @@ def test_path_trace_is_consistent_and_within_limits(tmp_path: Path) -> None:
     result = simulate(scenario)
     assert time.perf_counter() - started < 10.0
     assert result.status == "arrived", result.metrics
-    write_run_files(result, tmp_path)
-    header, tr = _read_trace(tmp_path / "trace.csv")
-    assert header[: len(TRACE_COLUMNS)] == list(TRACE_COLUMNS)
+    header, tr = trace_checker(result, tmp_path)  # poses, commands and limits (conftest.py)
     assert "progress_px" in header
-    cam = json.loads((tmp_path / "camera.json").read_text())
-    g = Homography(np.array(cam["ground_to_image"]))
     dt = 1.0 / scenario.config.sensing.rate_hz
-    pose = np.stack([tr["x_m"], tr["y_m"], tr["heading_rad"]], axis=-1)
-    # pose -> logged true image position
-    np.testing.assert_allclose(
-        g.apply(pose[:, :2]), np.stack([tr["u_px"], tr["v_px"]], -1), rtol=0, atol=1e-9
-    )
-    # next pose = exact unicycle step of this row's command
-    nxt = step_unicycle(pose[:-1], tr["speed_mps"][:-1], tr["turn_radps"][:-1], dt)
-    np.testing.assert_allclose(nxt, pose[1:], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(np.diff(tr["t_s"]), dt, rtol=1e-9)
-    # the limits (speed 0 before the first row), through the probe, tracking and the stop
     rob = scenario.config.robot
-    assert np.all(tr["speed_mps"] >= 0.0)
-    assert np.all(tr["speed_mps"] <= rob.max_speed_mps + 1e-9)
-    assert np.all(np.abs(tr["turn_radps"]) <= rob.max_turn_radps + 1e-9)
-    dv = np.diff(np.concatenate([[0.0], tr["speed_mps"]]))
-    assert np.all(np.abs(dv) / dt <= rob.max_accel_mps2 + 1e-9)
     assert result.metrics["saturated_fraction"] > 0.0
     assert np.abs(tr["turn_radps"]).max() == pytest.approx(rob.max_turn_radps)
     # the stop: straight, decelerating at the limit to exactly zero in the last row

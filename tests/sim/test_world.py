@@ -10,8 +10,6 @@ Observed when these tests were written (30 Hz, 0.5 px noise, 60 s):
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -19,10 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from pixelpath.geometry import Homography
-from pixelpath.report.files import write_run_files
 from pixelpath.scenario import Scenario, load_example, parse_scenario
-from pixelpath.sim.dynamics import step_unicycle
 from pixelpath.sim.world import TRACE_COLUMNS, RunResult, simulate
 
 
@@ -126,17 +121,6 @@ def test_leaving_the_view_stops_the_robot() -> None:
     assert result.metrics["final_error_px"] == pytest.approx(tr["error_px"][-1])
 
 
-def _read_trace(path: Path) -> tuple[list[str], dict[str, np.ndarray]]:
-    with path.open(newline="") as fh:
-        rows = list(csv.reader(fh))
-    header, body = rows[0], rows[1:]
-    cols = {
-        name: np.array([float(r[i]) if r[i] != "" else np.nan for r in body])
-        for i, name in enumerate(header)
-    }
-    return header, cols
-
-
 @pytest.mark.parametrize(
     "sections",
     [
@@ -159,34 +143,18 @@ def _read_trace(path: Path) -> tuple[list[str], dict[str, np.ndarray]]:
     ],
     ids=["latency-dropout", "100hz-no-probe", "limits"],
 )
-def test_trace_is_consistent_and_within_limits(sections: dict[str, Any], tmp_path: Path) -> None:
+def test_trace_is_consistent_and_within_limits(
+    sections: dict[str, Any], tmp_path: Path, trace_checker: Any
+) -> None:
     scenario = _circle(**sections)
     result = simulate(scenario)
     assert result.status == "completed"
-    write_run_files(result, tmp_path)
-    header, tr = _read_trace(tmp_path / "trace.csv")
+    header, tr = trace_checker(result, tmp_path)  # poses, commands and limits (conftest.py)
     assert header == list(TRACE_COLUMNS)
-    cam = json.loads((tmp_path / "camera.json").read_text())
-    g = Homography(np.array(cam["ground_to_image"]))
     dt = 1.0 / scenario.config.sensing.rate_hz
-    pose = np.stack([tr["x_m"], tr["y_m"], tr["heading_rad"]], axis=-1)
-    # each pose projects to the logged true image position
-    np.testing.assert_allclose(
-        g.apply(pose[:, :2]), np.stack([tr["u_px"], tr["v_px"]], -1), rtol=0, atol=1e-9
-    )
-    # the next pose is the exact unicycle step of this row's command
-    nxt = step_unicycle(pose[:-1], tr["speed_mps"][:-1], tr["turn_radps"][:-1], dt)
-    np.testing.assert_allclose(nxt, pose[1:], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(np.diff(tr["t_s"]), dt, rtol=1e-9)
     # the error column is the distance from the true position to the reference
     err = np.hypot(tr["u_px"] - tr["u_ref_px"], tr["v_px"] - tr["v_ref_px"])
     np.testing.assert_allclose(tr["error_px"], err, rtol=1e-12, atol=1e-12)
-    # the limits: speed, turn rate, and acceleration from rest (speed 0 before the first row)
-    rob = scenario.config.robot
-    assert np.all(np.abs(tr["speed_mps"]) <= rob.max_speed_mps + 1e-9)
-    assert np.all(np.abs(tr["turn_radps"]) <= rob.max_turn_radps + 1e-9)
-    dv = np.diff(np.concatenate([[0.0], tr["speed_mps"]]))
-    assert np.all(np.abs(dv) / dt <= rob.max_accel_mps2 + 1e-9)
     # measurements: empty cells exactly where a frame was dropped, else within noise of the truth
     meas = np.stack([tr["u_meas_px"], tr["v_meas_px"]], -1)
     seen = ~np.isnan(meas[:, 0])
@@ -205,7 +173,7 @@ def test_trace_is_consistent_and_within_limits(sections: dict[str, Any], tmp_pat
         assert np.std((meas - true_px)[seen]) > 1.5 * scenario.config.sensing.noise_px
     if "robot" in sections:
         assert result.metrics["saturated_fraction"] > 0.0  # the limits were really exercised
-        assert np.abs(tr["turn_radps"]).max() == pytest.approx(rob.max_turn_radps)
+        assert np.abs(tr["turn_radps"]).max() == pytest.approx(scenario.config.robot.max_turn_radps)
 
 
 def test_same_seed_same_trace_different_seed_different_trace() -> None:
