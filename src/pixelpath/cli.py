@@ -126,12 +126,12 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         raise ConfigError("sim: give a SCENARIO.toml or --example NAME (exactly one)")
     scenario = load_example(args.example) if args.example else load_scenario(args.scenario)
     name = args.example if args.example else Path(args.scenario).stem
-    out_dir = ensure_out_dir(args.out if args.out else Path("pixelpath-out") / name)
     track_arg = getattr(args, "track_out", None)
     if track_arg and (Path(track_arg).is_dir() or not Path(track_arg).parent.exists()):
         raise ConfigError(
             f"--track-out: cannot write {track_arg} (a folder, or its folder is missing)"
         )
+    out_dir = ensure_out_dir(args.out if args.out else Path("pixelpath-out") / name)
     bar = _LazyProgress(f"simulating {name}", enabled=not args.quiet and sys.stderr.isatty())
     try:
         video = getattr(args, "video", None)

@@ -172,3 +172,23 @@ def test_calibrate_console_script(tmp_path: Path) -> None:
     )
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+
+
+def test_track_out_into_a_missing_folder_is_refused_before_running(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main(
+        [
+            "sim",
+            "--example",
+            "circle",
+            "--out",
+            str(tmp_path / "run"),
+            "--track-out",
+            str(tmp_path / "no" / "such" / "t.csv"),
+        ]
+    )
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--track-out" in err[0]
+    assert not (tmp_path / "run").exists()  # refused before anything was created
