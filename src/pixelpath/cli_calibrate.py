@@ -65,6 +65,8 @@ def _print(cal: Any, out: Path, quiet: bool, assumed_size: bool) -> None:
 def _cmd_motion(args: argparse.Namespace) -> int:
     from pixelpath.calibration import calibrate_motion, read_motion_track, write_calibration
 
+    out = Path(args.out)
+    _check_out(out)
     track = read_motion_track(args.track)
     w, h = args.image_size or (1280, 720)
     cal = calibrate_motion(
@@ -74,8 +76,6 @@ def _cmd_motion(args: argparse.Namespace) -> int:
         image_size_px=(w, h),
         window_s=args.window_s,
     )
-    out = Path(args.out)
-    _check_out(out)
     write_calibration(out, cal)
     _print(cal, out, args.quiet, args.image_size is None)
     return 0
@@ -84,6 +84,8 @@ def _cmd_motion(args: argparse.Namespace) -> int:
 def _cmd_points(args: argparse.Namespace) -> int:
     from pixelpath.calibration import calibrate_points, read_point_pairs, write_calibration
 
+    out = Path(args.out)
+    _check_out(out)
     image_px, ground_m = read_point_pairs(args.points)
     w, h = args.image_size or (1280, 720)
     cal = calibrate_points(
@@ -95,8 +97,6 @@ def _cmd_points(args: argparse.Namespace) -> int:
         ransac_px=args.ransac_px,
         image_size_px=(w, h),
     )
-    out = Path(args.out)
-    _check_out(out)
     write_calibration(out, cal)
     _print(cal, out, args.quiet, args.image_size is None)
     return 0
