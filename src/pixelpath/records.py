@@ -7,14 +7,27 @@ as read-only values. A :class:`Measurement` (one robot's detection) is copied an
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from pixelpath.errors import ConfigError
 
-__all__ = ["Command", "FlatReference", "FlatState", "Measurement", "RobotId"]
+__all__ = [
+    "EVENT_KINDS",
+    "Command",
+    "EventKind",
+    "FlatReference",
+    "FlatState",
+    "LoopOutput",
+    "Measurement",
+    "RobotId",
+    "RobotState",
+    "SupervisorEvent",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -35,13 +48,17 @@ class Measurement:
     position_px : ndarray, shape (2,)
         Image of the marker centre [px] (in the reference image when stabilised); read-only copy.
     heading_img_rad : float
-        ``atan2(dv, du)`` of the robot's forward axis at that point in the image [rad].
+        ``atan2(dv, du)`` of the robot's forward axis at that point in the image [rad]; NaN when
+        the sensor does not measure it (the analytic camera).
+
+    A measurement is what a sensor claims it saw: the loop's supervisor, not this record, decides
+    what a non-finite value means (a broken sensor: that robot is stopped and faulted).
     """
 
     t_s: float
     robot: RobotId
     position_px: FloatArray
-    heading_img_rad: float
+    heading_img_rad: float = math.nan
 
     def __post_init__(self) -> None:
         p = np.array(self.position_px, dtype=np.float64, copy=True)
@@ -89,3 +106,110 @@ class Command:
     @classmethod
     def zeros(cls, shape: tuple[int, ...] = ()) -> Command:
         return cls(np.zeros(shape), np.zeros(shape))
+
+
+EventKind = Literal[
+    "task",
+    "started",
+    "paused",
+    "arrived",
+    "lost",
+    "reacquired",
+    "stalled",
+    "resumed",
+    "nonfinite_measurement",
+    "nonfinite_state",
+    "nonfinite_command",
+    "emergency_stop",
+    "stopped",
+    "reset",
+    "link_failed",
+    "safety_infeasible",
+]
+#: Every :data:`EventKind`, in the order of the literal.
+EVENT_KINDS: tuple[str, ...] = EventKind.__args__  # type: ignore[attr-defined]
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorEvent:
+    """Something the loop's supervisor did or saw, for the trace, the metrics, the console and
+    recordings.
+
+    Attributes
+    ----------
+    t_s : float
+        Loop time of the step in which it happened [s].
+    robot : int or str or None
+        The robot concerned; None for an event about every robot (an emergency stop, a stall).
+    kind : EventKind
+        What happened (``docs/runtime.md`` lists them and what each does to the commands).
+    reason : str
+        One line for a person.
+    """
+
+    t_s: float
+    robot: RobotId | None
+    kind: EventKind
+    reason: str = ""
+
+
+RobotState = Literal[
+    "idle",
+    "ready",
+    "running",
+    "braking",
+    "arrived",
+    "paused",
+    "lost",
+    "stalled",
+    "fault",
+    "stopped",
+]
+"""A robot's state in the loop (``docs/runtime.md``): only ``running`` and ``braking`` move it."""
+
+
+@dataclass(frozen=True, slots=True)
+class LoopOutput:
+    """What one step of the loop produced, for every robot (arrays of shape (R, ...)).
+
+    Attributes
+    ----------
+    t_s : float
+        Loop time of the step [s].
+    robots : tuple
+        The robots, in the loop's order (the order of every array).
+    command : Command
+        The commands to send now, ``(R,)``: finite and within limits.
+    estimate : FlatState
+        The observer's flat state at ``t_s``, ``(R, 2)``.
+    reference_px : ndarray, shape (R, 2)
+        The reference point; NaN for a robot without an active task.
+    measured_px : ndarray, shape (R, 2)
+        The measurement fused in this step; NaN where there was none.
+    progress_px : ndarray, shape (R,)
+        Arc length travelled along the path; NaN for curves and idle robots.
+    state : tuple of RobotState
+    saturated, probing, clamped, halted : ndarray of bool, shape (R,)
+        A controller limit was active; in the start-up probe; the supervisor clamped the command;
+        the supervisor zeroed it (fault, watchdog, stop).
+    events : tuple of SupervisorEvent
+        What happened in this step.
+    """
+
+    t_s: float
+    robots: tuple[RobotId, ...]
+    command: Command
+    estimate: FlatState
+    reference_px: FloatArray
+    measured_px: FloatArray
+    progress_px: FloatArray
+    state: tuple[RobotState, ...]
+    saturated: NDArray[np.bool_]
+    probing: NDArray[np.bool_]
+    clamped: NDArray[np.bool_]
+    halted: NDArray[np.bool_]
+    events: tuple[SupervisorEvent, ...] = ()
+
+    def index(self, robot: RobotId) -> int:
+        """Position of ``robot`` in the arrays."""
+        return self.robots.index(robot)

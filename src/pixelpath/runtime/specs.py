@@ -1,0 +1,93 @@
+"""How a loop is configured: the robots, their controllers, the observer.
+
+Plain frozen values, built by the simulator from a scenario and by the live system from its config;
+the loop never reads a file.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+from pixelpath.control.base import ProbeConfig
+from pixelpath.control.gains import Gains, RobotLimits
+from pixelpath.errors import ConfigError
+from pixelpath.records import RobotId
+from pixelpath.runtime.tasks import Task
+
+__all__ = ["ControllerKind", "ControllerSpec", "ObserverSpec", "RobotSpec"]
+
+ControllerKind = Literal["flatness", "pure_pursuit", "stanley"]
+CONTROLLER_KINDS: tuple[ControllerKind, ...] = ("flatness", "pure_pursuit", "stanley")
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerSpec:
+    """Which controller drives a robot, and its parameters (``docs/scenario.md``, ``[controller]``).
+
+    Robots whose specs (and limits) are equal share one batched flatness controller.
+    """
+
+    kind: ControllerKind = "flatness"
+    natural_freq_radps: float = 1.5
+    damping: float = 1.0
+    probe: ProbeConfig = field(default_factory=ProbeConfig)
+    lookahead_px: float = 15.0
+    cross_track_gain: float = 4.0
+    heading_gain_radps: float = 16.0
+    softening_px_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in CONTROLLER_KINDS:
+            raise ConfigError(
+                f"controller.kind: must be one of {', '.join(CONTROLLER_KINDS)}, got {self.kind!r}"
+            )
+
+    @property
+    def gains(self) -> Gains:
+        return Gains.from_natural_frequency(self.natural_freq_radps, self.damping)
+
+
+@dataclass(frozen=True, slots=True)
+class ObserverSpec:
+    """The image observer: white-noise acceleration and measurement noise, and the latency.
+
+    Attributes
+    ----------
+    accel_noise_px_s2 : float
+        Process noise of the double integrator per image axis [px/s²].
+    meas_noise_px : float
+        Detection noise [px] (standard deviation per axis).
+    latency_s : float
+        Time from capture to arrival of a measurement [s].
+    """
+
+    accel_noise_px_s2: float = 10.0
+    meas_noise_px: float = 0.5
+    latency_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.latency_s) and 0.0 <= self.latency_s < 1.0):
+            raise ConfigError(f"observer: latency_s must be in [0, 1) s, got {self.latency_s!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class RobotSpec:
+    """One robot of the loop.
+
+    Attributes
+    ----------
+    name : int or str
+        Its identity in measurements, commands and events (the sim and live configs use the
+        robot's name; the tracker maps marker ids to it).
+    limits : RobotLimits
+    controller : ControllerSpec
+    task : Task or None
+        What it does from the start; None: hold still until a task arrives.
+    """
+
+    name: RobotId
+    limits: RobotLimits = field(default_factory=RobotLimits)
+    controller: ControllerSpec = field(default_factory=ControllerSpec)
+    task: Task | None = None

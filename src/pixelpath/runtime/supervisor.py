@@ -1,0 +1,221 @@
+"""The supervisor: the last line of defence between the controllers and any actuator.
+
+It sees every robot's final command, estimated state and measurement time, and guarantees, whatever
+the controllers (or the safety filter) did:
+
+* **finite commands** — a NaN or infinite value in a command, a state or a measurement gives that
+  robot a zero command and a *latched* fault with its reason, cleared only by :meth:`reset`;
+* **limits** — speed in ``[0, max_speed]``, ``|turn| <= max_turn`` and ``|speed change| <=
+  max_accel * dt`` on the final command (a clamp, counted per robot). Zero is always allowed: a stop
+  is never delayed by the acceleration limit;
+* **watchdogs** — no measurement of a robot for longer than ``lost_after_s`` gives that robot zero in
+  the same step (within one camera period); no frame at all for longer than ``frame_timeout_s``
+  gives every robot zero. Both clear by themselves when measurements (frames) come back; the robot
+  then restarts from rest;
+* **emergency stop** — latched, every robot zero at once, cleared only by :meth:`reset`.
+
+Each change of condition is a :class:`~pixelpath.records.SupervisorEvent`. The supervisor is plain
+arithmetic on arrays: the same code runs in the simulator, on a recording and live.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pixelpath._types import BoolArray, FloatArray
+from pixelpath.control.gains import RobotLimits
+from pixelpath.errors import ConfigError
+from pixelpath.records import EventKind, RobotId, SupervisorEvent
+
+__all__ = ["Supervisor", "SupervisorConfig", "SupervisorVerdict"]
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorConfig:
+    """Watchdog timeouts.
+
+    Attributes
+    ----------
+    lost_after_s : float
+        A robot with no measurement for longer than this is stopped [s] (default 0.2).
+    frame_timeout_s : float
+        With no frame at all for longer than this, every robot is stopped [s] (default 0.5).
+    """
+
+    lost_after_s: float = 0.2
+    frame_timeout_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("lost_after_s", "frame_timeout_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0.0 < value <= 60.0):
+                raise ConfigError(f"supervisor.{name}: must be in (0, 60] s, got {value!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorVerdict:
+    """What :meth:`Supervisor.check` decided for one step (arrays of shape (R,)).
+
+    speed_mps, turn_radps : the commands to send; clamped : a limit changed the command;
+    halted : the robot was given zero by the supervisor (fault, watchdog or emergency stop).
+    """
+
+    speed_mps: FloatArray
+    turn_radps: FloatArray
+    clamped: BoolArray
+    halted: BoolArray
+
+
+def _limit_arrays(limits: list[RobotLimits]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    return (
+        np.array([lim.max_speed_mps for lim in limits], dtype=np.float64),
+        np.array([lim.max_turn_radps for lim in limits], dtype=np.float64),
+        np.array([lim.max_accel_mps2 for lim in limits], dtype=np.float64),
+    )
+
+
+class Supervisor:
+    """Per-robot latched faults, watchdogs, an emergency stop and the final clamp.
+
+    Parameters
+    ----------
+    robots : sequence of RobotId
+        The robots, in the loop's order.
+    limits : sequence of RobotLimits
+        Each robot's actuator limits.
+    config : SupervisorConfig
+    dt_s : float
+        The control period [s] (for the acceleration limit).
+    """
+
+    def __init__(
+        self,
+        robots: list[RobotId],
+        limits: list[RobotLimits],
+        config: SupervisorConfig,
+        dt_s: float,
+    ) -> None:
+        if len(robots) != len(limits):
+            raise ConfigError(f"supervisor: {len(robots)} robots but {len(limits)} limit sets")
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise ConfigError(f"supervisor: dt_s must be a finite number > 0, got {dt_s!r}")
+        self.robots = list(robots)
+        self.config = config
+        self.dt_s = float(dt_s)
+        self.max_speed_mps, self.max_turn_radps, self.max_accel_mps2 = _limit_arrays(list(limits))
+        n = len(self.robots)
+        self.fault: list[str | None] = [None] * n  # latched reason per robot
+        self.emergency = False
+        self.lost = np.zeros(n, dtype=bool)
+        self.stalled = False
+        self.applied_speed_mps: FloatArray = np.zeros(n)
+        self.clamp_count = np.zeros(n, dtype=np.int64)
+        self.halt_count = np.zeros(n, dtype=np.int64)
+        self.events: list[SupervisorEvent] = []
+
+    # ------------------------------------------------------------------ latched conditions
+    def record(self, t_s: float, robot: RobotId | None, kind: EventKind, reason: str) -> None:
+        """Add an event (the loop records task changes and arrivals through here too)."""
+        self.events.append(SupervisorEvent(float(t_s), robot, kind, reason))
+
+    def latch(self, t_s: float, index: int, kind: EventKind, reason: str) -> None:
+        """Fault robot ``index`` (kept until :meth:`reset`); the first reason is kept."""
+        if self.fault[index] is None:
+            self.fault[index] = reason
+            self.record(t_s, self.robots[index], kind, reason)
+
+    def emergency_stop(self, t_s: float, reason: str = "emergency stop") -> None:
+        """Every robot zero, now and until :meth:`reset`."""
+        if not self.emergency:
+            self.emergency = True
+            self.record(t_s, None, "emergency_stop", reason)
+
+    def reset(self, t_s: float, index: int | None = None) -> None:
+        """Clear the latched fault of one robot, or of every robot and the emergency stop."""
+        if index is None:
+            cleared = self.emergency or any(f is not None for f in self.fault)
+            self.emergency = False
+            self.fault = [None] * len(self.robots)
+            if cleared:
+                self.record(t_s, None, "reset", "faults and emergency stop cleared")
+        elif self.fault[index] is not None:
+            self.fault[index] = None
+            self.record(t_s, self.robots[index], "reset", "fault cleared")
+
+    def blocked(self) -> BoolArray:
+        """Robots that must be at zero now: faulted, lost, stalled or emergency-stopped."""
+        faulted = np.array([f is not None for f in self.fault], dtype=bool)
+        return np.asarray(faulted | self.lost | self.stalled | self.emergency)
+
+    # ------------------------------------------------------------------ watchdogs
+    def watch(
+        self,
+        t_s: float,
+        since_measurement_s: FloatArray,
+        since_frame_s: float,
+        expected: BoolArray,
+    ) -> None:
+        """Update the watchdogs at loop time ``t_s``.
+
+        ``since_measurement_s`` (R,) is the time since each robot's last measurement (inf if never);
+        ``expected`` (R,) says which robots should be seen (a robot that has never been seen and has
+        no task is not lost); ``since_frame_s`` is the time since the last frame.
+        """
+        cfg = self.config
+        stalled = not (since_frame_s <= cfg.frame_timeout_s)
+        if stalled and not self.stalled:
+            self.record(t_s, None, "stalled", f"no camera frame for {since_frame_s:.2f} s")
+        elif self.stalled and not stalled:
+            self.record(t_s, None, "resumed", "camera frames are back")
+        self.stalled = stalled
+        lost = expected & ~(since_measurement_s <= cfg.lost_after_s)
+        for i in np.flatnonzero(lost & ~self.lost):
+            gap = since_measurement_s[i]
+            what = "never seen" if not math.isfinite(gap) else f"not seen for {gap:.2f} s"
+            self.record(t_s, self.robots[i], "lost", what)
+        for i in np.flatnonzero(~lost & self.lost):
+            self.record(t_s, self.robots[i], "reacquired", "seen again")
+        self.lost = lost
+
+    # ------------------------------------------------------------------ the final check
+    def check(self, t_s: float, speed_mps: FloatArray, turn_radps: FloatArray) -> SupervisorVerdict:
+        """Limit, and where needed zero, the final commands ``(R,)`` of this step.
+
+        A non-finite command latches a fault. The result is finite and inside every limit by
+        construction: NaN never survives a comparison here because every test is written so that
+        NaN fails it.
+        """
+        speed = np.asarray(speed_mps, dtype=np.float64)
+        turn = np.asarray(turn_radps, dtype=np.float64)
+        bad = ~(np.isfinite(speed) & np.isfinite(turn))
+        for i in np.flatnonzero(bad):
+            self.latch(
+                t_s, int(i), "nonfinite_command", f"command ({speed[i]!r}, {turn[i]!r}) m/s, rad/s"
+            )
+        halted = self.blocked() | bad
+        prev = self.applied_speed_mps
+        step = self.max_accel_mps2 * self.dt_s
+        lo = np.maximum(prev - step, 0.0)
+        hi = np.minimum(prev + step, self.max_speed_mps)
+        # NaN-proof clamps: where() picks the bound whenever the comparison is not True
+        s = np.where(speed >= lo, speed, lo)
+        s = np.where(s <= hi, s, hi)
+        w = np.where(turn >= -self.max_turn_radps, turn, -self.max_turn_radps)
+        w = np.where(w <= self.max_turn_radps, w, self.max_turn_radps)
+        stop = (speed == 0.0) & (turn == 0.0)  # a stop is always allowed at once
+        s = np.where(stop, 0.0, s)
+        clamped = ~halted & ~stop & ((s != speed) | (w != turn))
+        s = np.where(halted, 0.0, s)
+        w = np.where(halted, 0.0, w)
+        self.clamp_count += clamped
+        self.halt_count += halted
+        self.applied_speed_mps = s
+        return SupervisorVerdict(s, w, clamped, halted)
+
+    def take_events(self) -> list[SupervisorEvent]:
+        """The events since the last call (and forget them)."""
+        out, self.events = self.events, []
+        return out
