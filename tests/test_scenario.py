@@ -11,7 +11,7 @@ import pytest
 
 from pixelpath import scenario as scenario_mod
 from pixelpath.errors import ConfigError
-from pixelpath.geometry import PinholeCamera
+from pixelpath.geometry import ImageModel, PinholeCamera
 from pixelpath.scenario import EXAMPLES, example_text, load_example, load_scenario, parse_scenario
 from pixelpath.sim.world import simulate
 
@@ -173,7 +173,7 @@ def test_file_errors(tmp_path: Path) -> None:
     bad.write_bytes(b'[reference]\nkind = "circle"\n# caf\xe9\n')
     with pytest.raises(ConfigError, match="cannot read"):
         load_scenario(bad)
-    with pytest.raises(ConfigError, match="--example"):
+    with pytest.raises(ConfigError, match="example: must be one of"):
         example_text("nope")
 
 
@@ -190,7 +190,7 @@ def test_ground_to_image_camera_works() -> None:
     # the image model comes from the matrix alone and equals the physical camera's
     np.testing.assert_allclose(
         s.exact_image_model().theta,
-        scenario_mod.ImageModel.from_ground_to_image(cam.ground_to_image, s.image_center_px).theta,
+        ImageModel.from_ground_to_image(cam.ground_to_image, s.image_center_px).theta,
         rtol=1e-12,
     )
     result = simulate(s)

@@ -1,0 +1,76 @@
+"""Pydantic's ``ValidationError`` as one ``ConfigError`` line that names the field."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import ValidationError
+
+from pixelpath.errors import ConfigError
+
+__all__: list[str] = []
+
+_KINDS = {"circle", "ellipse", "figure8", "waypoints"}
+
+
+def _field_name(loc: tuple[Any, ...]) -> str:
+    parts: list[str] = []
+    for i, item in enumerate(loc):
+        if i == 1 and loc[0] == "reference" and isinstance(item, str) and item in _KINDS:
+            continue  # the discriminated union's tag
+        if isinstance(item, int):
+            parts[-1:] = [f"{parts[-1]}[{item}]"] if parts else [f"[{item}]"]
+        else:
+            parts.append(str(item))
+    return ".".join(parts) if parts else "scenario"
+
+
+def _describe(err: Any) -> str:
+    kind = err["type"]
+    ctx = err.get("ctx", {})
+    got = err.get("input")
+    bounds = {
+        "greater_than": ">",
+        "greater_than_equal": ">=",
+        "less_than": "<",
+        "less_than_equal": "<=",
+    }
+    if kind in bounds:
+        (limit,) = ctx.values()
+        return f"must be {bounds[kind]} {limit:g}, got {got!r}"
+    if kind == "finite_number":
+        return f"must be a finite number, got {got!r}"
+    if kind == "extra_forbidden":
+        return "unknown key"
+    if kind == "missing":
+        return "required, but missing"
+    if kind == "union_tag_invalid":
+        return f"must be one of {ctx.get('expected_tags')}, got {ctx.get('tag')!r}"
+    if kind == "union_tag_not_found":
+        return "missing 'kind' (one of circle, ellipse, figure8, waypoints)"
+    if kind in {"float_type", "float_parsing", "int_type", "int_parsing", "int_from_float"}:
+        what = "an integer" if kind.startswith("int") else "a number"
+        return f"must be {what}, got {got!r}"
+    if kind in {"bool_type", "bool_parsing"}:
+        return f"must be true or false, got {got!r}"
+    if kind in {"string_type"}:
+        return f"must be a string, got {got!r}"
+    if kind == "literal_error":
+        return f"must be one of {ctx.get('expected')}, got {got!r}"
+    if kind in {"tuple_type", "list_type"}:
+        return f"must be a list, got {got!r}"
+    if kind == "too_short":
+        return f"must have at least {ctx.get('min_length')} items, got {got!r}"
+    if kind == "too_long":
+        return f"must have at most {ctx.get('max_length')} items, got {got!r}"
+    if kind in {"model_type", "dict_type", "model_attributes_type"}:
+        return f"must be a table, got {got!r}"
+    msg = str(err["msg"])
+    return msg.removeprefix("Value error, ")
+
+
+def _config_error(exc: ValidationError, source: str) -> ConfigError:
+    errors = exc.errors()
+    first = errors[0]
+    more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+    return ConfigError(f"{source}: {_field_name(tuple(first['loc']))}: {_describe(first)}{more}")

@@ -1,0 +1,296 @@
+"""The scenario file's schema: strict pydantic models, one per TOML table (``docs/scenario.md``).
+
+Unknown keys are errors, NaN and infinity are errors, and scalars are strict (no silent conversion).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    field_validator,
+    model_validator,
+)
+
+__all__ = [
+    "ARUCO_DICTIONARIES",
+    "CONTROLLER_KINDS",
+    "MIN_MARKER_PX",
+    "CalibrationConfig",
+    "CameraConfig",
+    "CameraMotionConfig",
+    "CircleConfig",
+    "ControllerConfig",
+    "EllipseConfig",
+    "Figure8Config",
+    "LandmarkConfig",
+    "MarkersConfig",
+    "ObserverConfig",
+    "ObstacleConfig",
+    "ReferenceConfig",
+    "RobotConfig",
+    "RunConfig",
+    "ScenarioConfig",
+    "SensingConfig",
+    "WaypointsConfig",
+]
+
+# Scalars are strict: TOML's types are already right, so a string, a boolean where a number belongs,
+# or a float where an integer belongs is the user's mistake, not something to convert silently.
+SFloat = Annotated[float, Strict()]
+SInt = Annotated[int, Strict()]
+SBool = Annotated[bool, Strict()]
+SStr = Annotated[str, Strict()]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+Pair = tuple[SFloat, SFloat]
+
+
+class CameraMotionConfig(_Strict):
+    """``[camera.motion]``: the camera sways about its optical centre (see ``docs/vision.md``)."""
+
+    kind: Literal["sway"] = "sway"
+    sway_amplitude_deg: SFloat = Field(2.0, ge=0, le=20)
+    roll_amplitude_deg: SFloat = Field(0.0, ge=0, le=20)
+    period_s: SFloat = Field(8.0, gt=0)
+    drift_mps: SFloat = Field(0.0, ge=0, le=1)
+    drift_heading_deg: SFloat = 0.0
+
+
+class CameraConfig(_Strict):
+    width_px: SInt = Field(1280, gt=0, le=16384)
+    height_px: SInt = Field(720, gt=0, le=16384)
+    focal_px: SFloat = Field(1000.0, gt=0)
+    height_m: SFloat = Field(3.0, gt=0)
+    tilt_deg: SFloat = Field(20.0, gt=-89, lt=89)
+    yaw_deg: SFloat = 0.0
+    roll_deg: SFloat = 0.0
+    ground_to_image: list[list[SFloat]] | None = None
+    motion: CameraMotionConfig | None = None
+
+    @model_validator(mode="after")
+    def _one_camera(self) -> CameraConfig:
+        physical = {
+            "focal_px",
+            "height_m",
+            "tilt_deg",
+            "yaw_deg",
+            "roll_deg",
+        } & self.model_fields_set
+        if self.ground_to_image is not None:
+            if physical:
+                raise ValueError(
+                    "give either ground_to_image or the physical camera "
+                    f"({', '.join(sorted(physical))}), not both"
+                )
+            g = self.ground_to_image
+            if len(g) != 3 or any(len(row) != 3 for row in g):
+                raise ValueError("ground_to_image: must be a 3x3 matrix [[..], [..], [..]]")
+        return self
+
+
+class RobotConfig(_Strict):
+    start_px: Pair | None = None
+    start_m: Pair | None = None
+    heading_deg: SFloat = 90.0
+    max_speed_mps: SFloat = Field(0.5, gt=0)
+    max_turn_radps: SFloat = Field(2.0, gt=0)
+    max_accel_mps2: SFloat = Field(1.0, gt=0)
+
+    @model_validator(mode="after")
+    def _one_start(self) -> RobotConfig:
+        if self.start_px is not None and self.start_m is not None:
+            raise ValueError("give exactly one of start_px and start_m, not both")
+        return self
+
+
+class _ReferenceBase(_Strict):
+    center_px: Pair | None = None
+    rotation_deg: SFloat = 0.0
+    phase_deg: SFloat = 0.0
+    period_s: SFloat = Field(30.0, gt=0)
+    clockwise: SBool = False
+
+
+class CircleConfig(_ReferenceBase):
+    kind: Literal["circle"]
+    radius_px: SFloat = Field(150.0, gt=0)
+
+
+class EllipseConfig(_ReferenceBase):
+    kind: Literal["ellipse"]
+    semi_axes_px: tuple[Annotated[SFloat, Field(gt=0)], Annotated[SFloat, Field(gt=0)]] = (
+        200.0,
+        120.0,
+    )
+
+
+class Figure8Config(_ReferenceBase):
+    kind: Literal["figure8"]
+    size_px: tuple[Annotated[SFloat, Field(gt=0)], Annotated[SFloat, Field(gt=0)]] = (400.0, 200.0)
+
+
+class WaypointsConfig(_Strict):
+    kind: Literal["waypoints"]
+    waypoints_px: list[Pair] = Field(min_length=2)
+    speed_px_s: SFloat = Field(30.0, gt=0)
+    end: Literal["midpoint", "linear", "tangent", "min_energy"] = "midpoint"
+    timing: Literal["arc_length", "parameter"] = "arc_length"
+    arrive_px: SFloat = Field(3.0, gt=0)
+    decel_px_s2: SFloat = Field(20.0, gt=0)
+
+
+ReferenceConfig = Annotated[
+    CircleConfig | EllipseConfig | Figure8Config | WaypointsConfig, Field(discriminator="kind")
+]
+
+
+class ObstacleConfig(_Strict):
+    name: SStr | None = None
+    rect_px: tuple[SFloat, SFloat, SFloat, SFloat] | None = None
+    polygon_px: list[Pair] | None = Field(None, min_length=3)
+
+    @model_validator(mode="after")
+    def _one_shape(self) -> ObstacleConfig:
+        if (self.rect_px is None) == (self.polygon_px is None):
+            raise ValueError("give exactly one of rect_px = [u0, v0, u1, v1] and polygon_px")
+        if self.rect_px is not None:
+            u0, v0, u1, v1 = self.rect_px
+            if not (u1 > u0 and v1 > v0):
+                raise ValueError(f"rect_px: need u1 > u0 and v1 > v0, got {list(self.rect_px)}")
+        return self
+
+    def polygon(self) -> np.ndarray:
+        if self.rect_px is not None:
+            u0, v0, u1, v1 = self.rect_px
+            return np.array([[u0, v0], [u1, v0], [u1, v1], [u0, v1]], dtype=np.float64)
+        return np.array(self.polygon_px, dtype=np.float64)
+
+
+CONTROLLER_KINDS = ("flatness", "pure_pursuit", "stanley")
+
+
+class ControllerConfig(_Strict):
+    kind: Literal["flatness", "pure_pursuit", "stanley"] = "flatness"
+    natural_freq_radps: SFloat = Field(1.5, gt=0)
+    damping: SFloat = Field(1.0, gt=0)
+    min_speed_mps: SFloat = Field(0.02, gt=0)
+    probe_speed_mps: SFloat = Field(0.1, gt=0)
+    probe_duration_s: SFloat = Field(1.0, ge=0)
+    # baselines (see docs/baselines.md)
+    lookahead_px: SFloat = Field(15.0, gt=0)
+    cross_track_gain: SFloat = Field(4.0, gt=0)
+    heading_gain_radps: SFloat = Field(16.0, gt=0)
+    softening_px_s: SFloat = Field(5.0, gt=0)
+
+
+class ObserverConfig(_Strict):
+    accel_noise_px_s2: SFloat = Field(10.0, gt=0)
+    min_noise_px: SFloat = Field(0.1, gt=0)
+
+
+class SensingConfig(_Strict):
+    rate_hz: SFloat = Field(30.0, gt=0, le=1000)
+    noise_px: SFloat = Field(0.5, ge=0)
+    latency_s: SFloat = Field(0.0, ge=0, lt=1.0)
+    dropout: SFloat = Field(0.0, ge=0, le=1)
+    lost_after_s: SFloat = Field(0.2, gt=0)
+    # vision in the loop (docs/vision.md)
+    mode: Literal["analytic", "rendered"] = "analytic"
+    stabilize: SBool | None = None  # None: on exactly when the camera moves
+    blur_px: SFloat = Field(0.6, ge=0, le=10)
+    image_noise_grey: SFloat = Field(2.0, ge=0, le=50)
+    jpeg_quality: SInt = Field(90, ge=1, le=100)
+
+
+#: OpenCV's predefined ArUco dictionaries: name -> (number of ids, bits per side).
+ARUCO_DICTIONARIES: dict[str, tuple[int, int]] = {
+    **{f"DICT_{b}X{b}_{n}": (n, b) for b in (4, 5, 6, 7) for n in (50, 100, 250, 1000)},
+    "DICT_ARUCO_ORIGINAL": (1024, 5),
+    "DICT_APRILTAG_16h5": (30, 4),
+    "DICT_APRILTAG_25h9": (35, 5),
+    "DICT_APRILTAG_36h10": (2320, 6),
+    "DICT_APRILTAG_36h11": (587, 6),
+    "DICT_ARUCO_MIP_36h12": (250, 6),
+}
+
+#: Smallest side a marker may have in the image for the detector to find it reliably [px].
+MIN_MARKER_PX = 12.0
+
+
+class MarkersConfig(_Strict):
+    """``[markers]``: the robot's ArUco marker, on a top plate ``height_m`` above the floor."""
+
+    id: SInt = Field(0, ge=0)
+    size_m: SFloat = Field(0.08, gt=0)
+    height_m: SFloat = Field(0.05, ge=0)
+    body_radius_m: SFloat = Field(0.1, gt=0)
+    dictionary: SStr = "DICT_4X4_50"
+
+    @field_validator("dictionary")
+    @classmethod
+    def _known_dictionary(cls, value: str) -> str:
+        if value not in ARUCO_DICTIONARIES:
+            raise ValueError(f"must be one of {', '.join(ARUCO_DICTIONARIES)}, got {value!r}")
+        return value
+
+
+class LandmarkConfig(_Strict):
+    """``[[landmarks]]``: a fixed ArUco marker lying on the floor, for stabilisation."""
+
+    id: SInt = Field(ge=0)
+    center_m: Pair | None = None
+    center_px: Pair | None = None
+    size_m: SFloat = Field(0.12, gt=0)
+    yaw_deg: SFloat = 0.0
+
+    @model_validator(mode="after")
+    def _one_center(self) -> LandmarkConfig:
+        if (self.center_m is None) == (self.center_px is None):
+            raise ValueError("give exactly one of center_m and center_px")
+        return self
+
+
+class RunConfig(_Strict):
+    duration_s: SFloat = Field(60.0, gt=0, le=3600)
+    seed: SInt = Field(0, ge=0)
+
+
+class CalibrationConfig(_Strict):
+    source: Literal["exact", "motion", "file"] = "exact"
+    path: SStr | None = None
+    duration_s: SFloat = Field(30.0, gt=0, le=600)
+    speed_noise: SFloat = Field(0.01, ge=0, lt=0.5)
+    free_radius_m: SFloat | None = Field(None, gt=0)
+    start_px: Pair | None = None
+
+    @model_validator(mode="after")
+    def _path_for_file(self) -> CalibrationConfig:
+        if self.source == "file" and self.path is None:
+            raise ValueError('source = "file" needs path = "calibration.json"')
+        if self.source != "file" and self.path is not None:
+            raise ValueError(f'path is only used with source = "file", not {self.source!r}')
+        return self
+
+
+class ScenarioConfig(_Strict):
+    camera: CameraConfig = CameraConfig()
+    robot: RobotConfig = RobotConfig()
+    reference: ReferenceConfig
+    obstacles: list[ObstacleConfig] = []
+    controller: ControllerConfig = ControllerConfig()
+    observer: ObserverConfig = ObserverConfig()
+    sensing: SensingConfig = SensingConfig()
+    markers: MarkersConfig = MarkersConfig()
+    landmarks: list[LandmarkConfig] = []
+    calibration: CalibrationConfig = CalibrationConfig()
+    run: RunConfig = RunConfig()
