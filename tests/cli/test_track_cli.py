@@ -17,7 +17,7 @@ import pytest
 from pixelpath.cli import main
 from pixelpath.geometry import PinholeCamera
 from pixelpath.sim.render import RenderedFrame, Renderer
-from pixelpath.vision.track_cli import CSV_HEADER
+from pixelpath.vision.track_run import CSV_HEADER
 
 cv2 = pytest.importorskip("cv2")
 

@@ -13,7 +13,7 @@ cv2 = pytest.importorskip("cv2")
 from pixelpath.errors import ConfigError, VisionError  # noqa: E402
 from pixelpath.sim.render import Renderer  # noqa: E402
 from pixelpath.vision.sources import open_source  # noqa: E402
-from pixelpath.vision.track_cli import CSV_HEADER, run_track  # noqa: E402
+from pixelpath.vision.track_run import CSV_HEADER, run_track  # noqa: E402
 
 N_FRAMES = 24
 FPS = 30.0
@@ -232,9 +232,9 @@ def test_run_track_with_progress_bar(image_folder, tmp_path, capsys):
 
 
 def test_ctrl_c_keeps_the_rows_so_far(image_folder, tmp_path, monkeypatch):
-    from pixelpath.vision import track_cli
+    from pixelpath.vision import track_run
 
-    real = track_cli.MarkerDetector.detect
+    real = track_run.MarkerDetector.detect
     calls = {"n": 0}
 
     def detect(self, image):  # type: ignore[no-untyped-def]
@@ -243,7 +243,7 @@ def test_ctrl_c_keeps_the_rows_so_far(image_folder, tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(self, image)
 
-    monkeypatch.setattr(track_cli.MarkerDetector, "detect", detect)
+    monkeypatch.setattr(track_run.MarkerDetector, "detect", detect)
     summary = run_track(str(image_folder), out_dir=tmp_path)
     assert summary.interrupted
     assert summary.frames == 3

@@ -21,7 +21,7 @@ from pixelpath.vision.markers import (
 from pixelpath.vision.sources import Frame, FrameSource, open_source
 from pixelpath.vision.stabilize import Stabilizer, map_headings, map_points
 from pixelpath.vision.track import MarkerTracker, Measurement, RejectionCounts, TrackUpdate
-from pixelpath.vision.track_cli import TrackSummary, run_track
+from pixelpath.vision.track_run import TrackSummary, run_track
 
 __all__ = [
     "Detections",

@@ -1,4 +1,4 @@
-"""``pixelpath track``: detect markers in a video, camera or image folder and write them to CSV.
+"""Detect markers in a video, camera or image folder and write them to CSV (``pixelpath track``).
 
 :func:`run_track` is the whole command minus argument parsing. It writes ``out_dir/detections.csv``,
 one row per detected marker per frame::

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from pixelpath.cli._console import EXIT_OK, summary
 from pixelpath.errors import ConfigError
 
 __all__ = ["add_calibrate_parser", "calibration_rows"]
@@ -53,12 +54,10 @@ def calibration_rows(cal: Any) -> list[tuple[str, str]]:
 def _print(cal: Any, out: Path, quiet: bool, assumed_size: bool) -> None:
     if quiet:
         return
-    from pixelpath.cli import _summary
-
     rows = calibration_rows(cal)
     if assumed_size:
         rows[-1] = (rows[-1][0], rows[-1][1] + " (assumed: pass --image-size)")
-    _summary(f"pixelpath calibrate {cal.method}", rows)
+    summary(f"pixelpath calibrate {cal.method}", rows)
     print(f"wrote {out}")
 
 
@@ -78,7 +77,7 @@ def _cmd_motion(args: argparse.Namespace) -> int:
     )
     write_calibration(out, cal)
     _print(cal, out, args.quiet, args.image_size is None)
-    return 0
+    return EXIT_OK
 
 
 def _cmd_points(args: argparse.Namespace) -> int:
@@ -99,7 +98,7 @@ def _cmd_points(args: argparse.Namespace) -> int:
     )
     write_calibration(out, cal)
     _print(cal, out, args.quiet, args.image_size is None)
-    return 0
+    return EXIT_OK
 
 
 def _check_out(out: Path) -> None:

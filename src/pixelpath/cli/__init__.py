@@ -1,0 +1,68 @@
+"""The ``pixelpath`` command line.
+
+Exit codes: 0 success, 2 bad input (one clear line on stderr, no traceback), 1 internal error.
+
+One module per command (:mod:`~pixelpath.cli.sim` for ``sim`` and ``demo``,
+:mod:`~pixelpath.cli.track`, :mod:`~pixelpath.cli.calibrate`); what they share (the summary table,
+the progress bar, argparse types) is in :mod:`~pixelpath.cli._console`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+from pixelpath import __version__
+from pixelpath.cli._console import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OK
+from pixelpath.cli.calibrate import add_calibrate_parser
+from pixelpath.cli.sim import add_demo_parser, add_sim_parser
+from pixelpath.cli.track import add_track_parser
+from pixelpath.errors import PixelpathError
+
+__all__ = ["EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_OK", "build_parser", "main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports errors in pixelpath's one-line style (exit code 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_BAD_INPUT, f"pixelpath: error: {message} (see '{self.prog} --help')\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="pixelpath",
+        description="Plan and control ground robots in the image of an overhead camera.",
+    )
+    parser.add_argument("--version", action="version", version=f"pixelpath {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    add_sim_parser(sub)
+    add_demo_parser(sub)
+    add_track_parser(sub)
+    add_calibrate_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``pixelpath`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] | None = getattr(args, "func", None)
+    if func is None:
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    try:
+        return func(args)
+    except PixelpathError as exc:
+        print(f"pixelpath: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("pixelpath: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: say so, with the traceback for the report
+        import traceback
+
+        traceback.print_exc()
+        print(f"pixelpath: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_INTERNAL

@@ -1,0 +1,128 @@
+"""What the CLI shows and parses: the rich summary table, the lazy progress bar, argparse types."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+__all__ = [
+    "EXIT_BAD_INPUT",
+    "EXIT_INTERNAL",
+    "EXIT_OK",
+    "LazyProgress",
+    "fmt",
+    "metrics_rows",
+    "positive_float",
+    "positive_int",
+    "summary",
+]
+
+#: Exit codes (re-exported by :mod:`pixelpath.cli`): success, internal error (a bug), bad input.
+EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class LazyProgress:
+    """A progress bar that only appears once a run has taken more than a second."""
+
+    def __init__(self, description: str, enabled: bool) -> None:
+        self.description = description
+        self.enabled = enabled
+        self.started = time.perf_counter()
+        self._progress: Any = None
+        self._task: Any = None
+
+    def __call__(self, fraction: float) -> None:
+        if not self.enabled:
+            return
+        if self._progress is None:
+            if time.perf_counter() - self.started < 1.0 or fraction >= 1.0:
+                return
+            from rich.progress import BarColumn, Progress, TimeRemainingColumn
+
+            self._progress = Progress(
+                "[progress.description]{task.description}",
+                BarColumn(),
+                "[progress.percentage]{task.percentage:>3.0f}%",
+                TimeRemainingColumn(),
+                transient=True,
+            )
+            self._progress.start()
+            self._task = self._progress.add_task(self.description, total=1.0)
+        self._progress.update(self._task, completed=fraction)
+
+    def close(self) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+
+
+def summary(title: str, rows: list[tuple[str, str]]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=title, show_header=False, title_justify="left")
+    table.add_column("metric", style="bold")
+    table.add_column("value", justify="right")
+    for k, v in rows:
+        table.add_row(k, v)
+    Console().print(table)
+
+
+def fmt(value: Any, unit: str = "", digits: int = 3) -> str:
+    if value is None:
+        return "—"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}{unit}"
+    return f"{value}{unit}"
+
+
+def metrics_rows(metrics: dict[str, Any]) -> list[tuple[str, str]]:
+    rows = [
+        ("status", str(metrics["status"])),
+        ("duration", fmt(metrics["duration_s"], " s", 2)),
+        ("convergence time (< 2 px)", fmt(metrics["convergence_time_s"], " s", 2)),
+        ("RMS error after convergence", fmt(metrics["rms_error_after_convergence_px"], " px")),
+        ("max error after convergence", fmt(metrics["max_error_after_convergence_px"], " px")),
+        ("final error", fmt(metrics["final_error_px"], " px")),
+        ("RMS error (whole run)", fmt(metrics["rms_error_px"], " px", 2)),
+        ("saturated fraction", fmt(metrics["saturated_fraction"], "", 3)),
+        ("max speed", fmt(metrics["max_speed_mps"], " m/s")),
+        ("max turn rate", fmt(metrics["max_turn_radps"], " rad/s")),
+    ]
+    if "arrival_time_s" in metrics:
+        rows[2:2] = [
+            ("arrival time", fmt(metrics["arrival_time_s"], " s", 2)),
+            ("distance to goal at the end", fmt(metrics["final_goal_distance_px"], " px")),
+        ]
+        rows[4:4] = [("(errors are cross-track distances to the path)", "")]
+    if "min_obstacle_clearance_px" in metrics:
+        rows.append(("min obstacle clearance", fmt(metrics["min_obstacle_clearance_px"], " px", 1)))
+    if "calibration_speed_error" in metrics:
+        rows.append(
+            (
+                f"calibration ({metrics['calibration_method']}): speed error",
+                f"{100 * metrics['calibration_speed_error']:.2f} % (predicted "
+                f"{100 * metrics['calibration_predicted_speed_error']:.2f} %)",
+            )
+        )
+    return rows
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
