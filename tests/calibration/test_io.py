@@ -17,6 +17,9 @@ from pixelpath.calibration import (
     MotionTrack,
     calibrate_motion,
     calibrate_points,
+)
+from pixelpath.errors import ConfigError
+from pixelpath.io import (
     calibration_from_dict,
     calibration_to_dict,
     read_calibration,
@@ -26,7 +29,6 @@ from pixelpath.calibration import (
     write_motion_track,
     write_point_pairs,
 )
-from pixelpath.errors import ConfigError
 
 from ._sim import CENTER, SIZE, excite, random_camera
 

@@ -10,15 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pixelpath.calibration import (
-    MotionTrack,
-    excitation_manoeuvre,
-    read_calibration,
-    write_motion_track,
-    write_point_pairs,
-)
+from pixelpath.calibration import MotionTrack, excitation_manoeuvre
 from pixelpath.cli import main
 from pixelpath.geometry import ImageModel, PinholeCamera
+from pixelpath.io import read_calibration, write_motion_track, write_point_pairs
 from pixelpath.kinematics import integrate_commands
 
 CAM = PinholeCamera(1280, 720, 1000.0, 3.0, 25.0, 10.0, 2.0)

@@ -16,8 +16,8 @@ import pytest
 
 from pixelpath.cli import main
 from pixelpath.geometry import PinholeCamera
+from pixelpath.io.detections_csv import CSV_HEADER
 from pixelpath.sim.render import RenderedFrame, Renderer
-from pixelpath.vision.track_run import CSV_HEADER
 
 cv2 = pytest.importorskip("cv2")
 

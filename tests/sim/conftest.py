@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from pixelpath.geometry import Homography
-from pixelpath.report.files import write_run_files
+from pixelpath.io.run_files import write_run_files
 from pixelpath.sim.dynamics import step_unicycle
 from pixelpath.sim.world import TRACE_COLUMNS, RunResult
 

@@ -27,7 +27,7 @@ import pytest
 from pixelpath.cli import main
 from pixelpath.errors import ConfigError, VisionError
 from pixelpath.geometry import ImageModel, apply_homography
-from pixelpath.report.files import camera_json
+from pixelpath.io.run_files import camera_json
 from pixelpath.scenario import Scenario, example_text, parse_scenario
 from pixelpath.sim import world
 from pixelpath.sim.world import RunResult, simulate

@@ -11,9 +11,10 @@ import pytest
 cv2 = pytest.importorskip("cv2")
 
 from pixelpath.errors import ConfigError, VisionError  # noqa: E402
+from pixelpath.io.detections_csv import CSV_HEADER  # noqa: E402
 from pixelpath.sim.render import Renderer  # noqa: E402
 from pixelpath.vision.sources import open_source  # noqa: E402
-from pixelpath.vision.track_run import CSV_HEADER, run_track  # noqa: E402
+from pixelpath.vision.track_run import run_track  # noqa: E402
 
 N_FRAMES = 24
 FPS = 30.0

@@ -62,7 +62,8 @@ def _print(cal: Any, out: Path, quiet: bool, assumed_size: bool) -> None:
 
 
 def _cmd_motion(args: argparse.Namespace) -> int:
-    from pixelpath.calibration import calibrate_motion, read_motion_track, write_calibration
+    from pixelpath.calibration import calibrate_motion
+    from pixelpath.io import read_motion_track, write_calibration
 
     out = Path(args.out)
     _check_out(out)
@@ -81,7 +82,8 @@ def _cmd_motion(args: argparse.Namespace) -> int:
 
 
 def _cmd_points(args: argparse.Namespace) -> int:
-    from pixelpath.calibration import calibrate_points, read_point_pairs, write_calibration
+    from pixelpath.calibration import calibrate_points
+    from pixelpath.io import read_point_pairs, write_calibration
 
     out = Path(args.out)
     _check_out(out)

@@ -15,8 +15,8 @@ __all__ = ["add_demo_parser", "add_sim_parser"]
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
+    from pixelpath.io.run_files import ensure_out_dir, write_run_files
     from pixelpath.report.figures import write_figures
-    from pixelpath.report.files import ensure_out_dir, write_run_files
     from pixelpath.scenario import load_example, load_scenario
     from pixelpath.sim.world import simulate
 
@@ -40,7 +40,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     files += write_figures(result, out_dir)
     track_out = getattr(args, "track_out", None)
     if track_out:
-        from pixelpath.calibration import write_motion_track
+        from pixelpath.io.track_csv import write_motion_track
 
         write_motion_track(Path(track_out), result.motion_track())
     if not args.quiet:

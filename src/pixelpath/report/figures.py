@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from pixelpath.report.files import atomic_write_bytes
+from pixelpath.io.atomic import atomic_write_bytes
 from pixelpath.report.metrics import CONVERGED_PX
 
 if TYPE_CHECKING:

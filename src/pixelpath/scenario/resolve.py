@@ -454,7 +454,7 @@ def _attach_calibration(scenario: Scenario, base_dir: Path | None) -> Scenario:
     cfg = scenario.config.calibration
     if cfg.source != "file":
         return scenario
-    from pixelpath.calibration import read_calibration
+    from pixelpath.io.calibration_json import read_calibration
 
     assert cfg.path is not None
     path = Path(cfg.path)

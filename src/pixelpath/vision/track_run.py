@@ -1,26 +1,18 @@
 """Detect markers in a video, camera or image folder and write them to CSV (``pixelpath track``).
 
 :func:`run_track` is the whole command minus argument parsing. It writes ``out_dir/detections.csv``,
-one row per detected marker per frame::
-
-    frame,t_s,marker_id,u_px,v_px,heading_rad,c0_u_px,c0_v_px,c1_u_px,c1_v_px,c2_u_px,c2_v_px,c3_u_px,c3_v_px
-
-``u_px, v_px`` is the image of the marker centre (the intersection of the diagonals),
-``heading_rad`` the image heading of the marker's up axis at that point (``atan2(dv, du)``, v down,
-so positive is clockwise on screen), ``c0 .. c3`` the corners TL, TR, BR, BL; pixel origin at the
-centre of the top-left pixel. Every detection is written (no id filtering, no border test): this is
-the raw detector output for offline analysis. The CSV (and the optional annotated video) are written
-to a temporary file in the same folder and moved into place only when the run succeeds, so an error
-never leaves a half-written file behind.
+one row per detected marker per frame (the format: :mod:`pixelpath.io.detections_csv`). Every
+detection is written (no id filtering, no border test): this is the raw detector output for offline
+analysis. The CSV (and the optional annotated video) are written to a temporary file in the same
+folder and moved into place only when the run succeeds, so an error never leaves a half-written file
+behind.
 """
 
 from __future__ import annotations
 
 import contextlib
-import csv
 import sys
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,30 +21,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pixelpath.errors import ConfigError, VisionError
-from pixelpath.fileio import atomic_path
+from pixelpath.io.atomic import atomic_path
+from pixelpath.io.detections_csv import open_detections_csv
 from pixelpath.vision._cv import require_cv2
 from pixelpath.vision.detect import Detections, MarkerDetector
 from pixelpath.vision.markers import marker_center_px, marker_heading_img_rad
 from pixelpath.vision.sources import DEFAULT_FPS, open_source
 
-__all__ = ["CSV_HEADER", "TrackSummary", "annotate", "run_track"]
-
-CSV_HEADER = (
-    "frame",
-    "t_s",
-    "marker_id",
-    "u_px",
-    "v_px",
-    "heading_rad",
-    "c0_u_px",
-    "c0_v_px",
-    "c1_u_px",
-    "c1_v_px",
-    "c2_u_px",
-    "c2_v_px",
-    "c3_u_px",
-    "c3_v_px",
-)
+__all__ = ["TrackSummary", "annotate", "run_track"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,24 +123,6 @@ def annotate(image: NDArray[np.uint8], detections: Detections) -> NDArray[np.uin
         )
     result = out
     return result
-
-
-def _rows(frame: int, t_s: float, detections: Detections) -> Iterator[list[str]]:
-    centers = marker_center_px(detections.corners_px)
-    headings = marker_heading_img_rad(detections.corners_px)
-    for marker_id, corners, c, h in zip(
-        detections.ids, detections.corners_px, centers, headings, strict=True
-    ):
-        row = [
-            str(frame),
-            f"{t_s:.6f}",
-            str(int(marker_id)),
-            f"{c[0]:.4f}",
-            f"{c[1]:.4f}",
-            f"{h:.6f}",
-        ]
-        row.extend(f"{x:.4f}" for x in corners.reshape(-1))
-        yield row
 
 
 class _VideoOut:
@@ -265,13 +223,18 @@ def run_track(
             video = _VideoOut(tmp_video, frames_in.nominal_fps or DEFAULT_FPS)
             stack.callback(video.close)  # released before the file is moved into place
         bar = _progress_bar(stack, total) if progress else None
-        with tmp_csv.open("w", newline="", encoding="utf-8") as fh:
-            writer = csv.writer(fh, lineterminator="\n")
-            writer.writerow(CSV_HEADER)
+        with open_detections_csv(tmp_csv) as writer:
             try:
                 for frame in frames_in:
                     det = detector.detect(frame.image)
-                    writer.writerows(_rows(frame.frame_index, frame.t_s, det))
+                    writer.write(
+                        frame.frame_index,
+                        frame.t_s,
+                        det.ids,
+                        det.corners_px,
+                        marker_center_px(det.corners_px),
+                        marker_heading_img_rad(det.corners_px),
+                    )
                     frames += 1
                     n_det += len(det)
                     with_det += int(len(det) > 0)

@@ -15,13 +15,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pixelpath.errors import ConfigError
-from pixelpath.fileio import atomic_write_bytes, atomic_write_text
+from pixelpath.io.atomic import atomic_write_text
 from pixelpath.report.metrics import FORMAT_VERSION
 
 if TYPE_CHECKING:
     from pixelpath.sim.world import RunResult
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "ensure_out_dir", "write_run_files"]
+__all__ = ["camera_json", "ensure_out_dir", "trace_csv", "write_run_files"]
 
 
 def ensure_out_dir(path: str | Path) -> Path:

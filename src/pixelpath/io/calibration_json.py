@@ -1,4 +1,4 @@
-"""Files of the calibration: calibration.json, motion-track CSV and point-pair CSV.
+"""calibration.json: writing and strict reading of a :class:`~pixelpath.calibration.Calibration`.
 
 ``calibration.json`` (format_version 1; documented in docs/calibration.md)::
 
@@ -21,42 +21,33 @@ Writing is atomic (a temporary file in the same directory, then ``os.replace``).
 unknown or missing keys, wrong shapes or types, NaN/infinity, a wrong ``format_version`` or
 ``image_to_ground`` inconsistent with the limited parameters raise :class:`ConfigError` naming the
 field, e.g. ``calibration.json: limited_parameters.l22: must be a nonzero number, got 0``.
-
-CSV files have a header row; columns may come in any order, unknown columns are an error. Errors name
-the file, the line (1-based, the header is line 1) and the column.
 """
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
 import re
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from pixelpath import __version__
-from pixelpath.calibration.motion import MotionTrack
 from pixelpath.calibration.result import Calibration, SpeedMapError
 from pixelpath.errors import ConfigError, PixelpathError
-from pixelpath.fileio import atomic_write_text
 from pixelpath.geometry.image_model import ImageModel, canonicalize
+from pixelpath.io.atomic import atomic_write_text
 
 __all__ = [
     "FORMAT_VERSION",
     "calibration_from_dict",
     "calibration_to_dict",
     "read_calibration",
-    "read_motion_track",
-    "read_point_pairs",
     "write_calibration",
-    "write_motion_track",
-    "write_point_pairs",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -77,16 +68,8 @@ _TOP_KEYS = (
     "image_size_px",
     "created_by",
 )
-MOTION_COLUMNS = ("t_s", "u_px", "v_px", "speed_mps", "turn_radps")
-POINT_COLUMNS = ("u_px", "v_px", "x_m", "y_m")
 
 
-# --------------------------------------------------------------------------- atomic writes
-def _atomic_write(path: str | os.PathLike[str], text: str) -> None:
-    atomic_write_text(path, text)
-
-
-# --------------------------------------------------------------------------- calibration.json
 def calibration_to_dict(calibration: Calibration) -> dict[str, Any]:
     """The JSON document of a calibration (plain Python types)."""
     theta = calibration.theta
@@ -126,7 +109,7 @@ def write_calibration(path: str | os.PathLike[str], calibration: Calibration) ->
         lambda m: "[" + ", ".join(x.strip() for x in m.group(1).split(",")) + "]",
         text,
     )
-    _atomic_write(path, text + "\n")
+    atomic_write_text(path, text + "\n")
 
 
 class _Reader:
@@ -330,174 +313,3 @@ def read_calibration(path: str | os.PathLike[str]) -> Calibration:
     except ValueError as exc:
         raise ConfigError(f"{source}: not valid JSON: {exc}") from exc
     return calibration_from_dict(doc, source=source)
-
-
-# --------------------------------------------------------------------------- CSV
-def _rows(
-    path: str | os.PathLike[str], columns: Sequence[str]
-) -> Iterator[tuple[int, dict[str, str]]]:
-    """Yield (line number, {column: cell}) of a CSV with exactly ``columns`` (any order)."""
-    source = Path(path).name
-    try:
-        fh = open(path, encoding="utf-8-sig", newline="")  # noqa: SIM115 - closed below
-    except OSError as exc:
-        raise ConfigError(f"{source}: cannot read: {exc.strerror or exc}") from exc
-    with fh:
-        reader = csv.reader(fh)
-        header: list[str] | None = None
-        for row in reader:
-            line = reader.line_num
-            if not row or all(not cell.strip() for cell in row):
-                continue
-            if header is None:
-                header = [cell.strip() for cell in row]
-                unknown = [c for c in header if c not in columns]
-                if unknown:
-                    raise ConfigError(
-                        f"{source}: line {line}: unknown column {unknown[0]!r} "
-                        f"(expected {', '.join(columns)})"
-                    )
-                missing = [c for c in columns if c not in header]
-                if missing:
-                    raise ConfigError(f"{source}: line {line}: missing column {missing[0]!r}")
-                dup = [c for c in header if header.count(c) > 1]
-                if dup:
-                    raise ConfigError(f"{source}: line {line}: duplicate column {dup[0]!r}")
-                continue
-            if len(row) != len(header):
-                raise ConfigError(
-                    f"{source}: line {line}: expected {len(header)} cells, got {len(row)}"
-                )
-            yield line, {name: cell.strip() for name, cell in zip(header, row, strict=True)}
-        if header is None:
-            raise ConfigError(f"{source}: empty file (expected a header {', '.join(columns)})")
-
-
-def _cell(source: str, line: int, column: str, text: str) -> float:
-    if text == "":
-        raise ConfigError(f"{source}: line {line}, column {column}: empty cell")
-    try:
-        value = float(text)
-    except ValueError:
-        raise ConfigError(
-            f"{source}: line {line}, column {column}: not a number: {text!r}"
-        ) from None
-    if not math.isfinite(value):
-        raise ConfigError(f"{source}: line {line}, column {column}: must be finite, got {text!r}")
-    return value
-
-
-def read_motion_track(path: str | os.PathLike[str]) -> MotionTrack:
-    """Read a motion track CSV with columns ``t_s, u_px, v_px, speed_mps, turn_radps``.
-
-    Empty ``u_px`` and ``v_px`` (both) mark a row without a detection. Every other cell must be a
-    finite number and ``t_s`` must increase strictly.
-
-    Returns
-    -------
-    MotionTrack
-
-    Raises
-    ------
-    ConfigError
-        Naming the line and column.
-    """
-    source = Path(path).name
-    t: list[float] = []
-    pos: list[tuple[float, float]] = []
-    v: list[float] = []
-    w: list[float] = []
-    for line, row in _rows(path, MOTION_COLUMNS):
-        time = _cell(source, line, "t_s", row["t_s"])
-        if t and time <= t[-1]:
-            raise ConfigError(
-                f"{source}: line {line}, column t_s: time must increase, got {time:g} after "
-                f"{t[-1]:g}"
-            )
-        if row["u_px"] == "" and row["v_px"] == "":
-            pos.append((math.nan, math.nan))
-        elif row["u_px"] == "" or row["v_px"] == "":
-            empty = "u_px" if row["u_px"] == "" else "v_px"
-            raise ConfigError(
-                f"{source}: line {line}, column {empty}: empty cell (leave both u_px and v_px "
-                "empty for a missing detection)"
-            )
-        else:
-            pos.append(
-                (_cell(source, line, "u_px", row["u_px"]), _cell(source, line, "v_px", row["v_px"]))
-            )
-        t.append(time)
-        v.append(_cell(source, line, "speed_mps", row["speed_mps"]))
-        w.append(_cell(source, line, "turn_radps", row["turn_radps"]))
-    if not t:
-        raise ConfigError(f"{source}: no data rows")
-    return MotionTrack(
-        t_s=np.array(t),
-        position_px=np.array(pos, dtype=np.float64).reshape(-1, 2),
-        speed_mps=np.array(v),
-        turn_radps=np.array(w),
-    )
-
-
-def _fmt(value: float) -> str:
-    return "" if math.isnan(value) else repr(float(value))
-
-
-def write_motion_track(path: str | os.PathLike[str], track: MotionTrack) -> None:
-    """Write a motion track CSV (atomic; missing detections as empty ``u_px, v_px``)."""
-    lines = [",".join(MOTION_COLUMNS)]
-    for k in range(len(track)):
-        u, v = track.position_px[k]
-        lines.append(
-            ",".join(
-                [
-                    repr(float(track.t_s[k])),
-                    _fmt(u),
-                    _fmt(v),
-                    repr(float(track.speed_mps[k])),
-                    repr(float(track.turn_radps[k])),
-                ]
-            )
-        )
-    _atomic_write(path, "\n".join(lines) + "\n")
-
-
-def read_point_pairs(path: str | os.PathLike[str]) -> tuple[FloatArray, FloatArray]:
-    """Read image/ground point pairs from a CSV with columns ``u_px, v_px, x_m, y_m``.
-
-    Returns
-    -------
-    image_px : ndarray, shape (N, 2)
-    ground_m : ndarray, shape (N, 2)
-
-    Raises
-    ------
-    ConfigError
-        Naming the line and column of an empty, non-numeric or non-finite cell.
-    """
-    source = Path(path).name
-    image: list[tuple[float, float]] = []
-    ground: list[tuple[float, float]] = []
-    for line, row in _rows(path, POINT_COLUMNS):
-        u, v, x, y = (_cell(source, line, c, row[c]) for c in POINT_COLUMNS)
-        image.append((u, v))
-        ground.append((x, y))
-    if not image:
-        raise ConfigError(f"{source}: no data rows")
-    return np.array(image, dtype=np.float64), np.array(ground, dtype=np.float64)
-
-
-def write_point_pairs(
-    path: str | os.PathLike[str], image_px: ArrayLike, ground_m: ArrayLike
-) -> None:
-    """Write image/ground point pairs as CSV (atomic)."""
-    img = np.asarray(image_px, dtype=np.float64)
-    gr = np.asarray(ground_m, dtype=np.float64)
-    if img.ndim != 2 or img.shape[1] != 2 or gr.shape != img.shape:
-        raise ConfigError(
-            f"write_point_pairs: need two (N, 2) arrays, got {img.shape} and {gr.shape}"
-        )
-    lines = [",".join(POINT_COLUMNS)]
-    for (u, v), (x, y) in zip(img, gr, strict=True):
-        lines.append(",".join(repr(float(a)) for a in (u, v, x, y)))
-    _atomic_write(path, "\n".join(lines) + "\n")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from pixelpath.fileio import atomic_path, atomic_write_text
+from pixelpath.io.atomic import atomic_path, atomic_write_text
 
 
 def test_written_files_get_the_umask_permissions(tmp_path: Path) -> None:
