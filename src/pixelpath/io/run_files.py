@@ -19,7 +19,7 @@ from pixelpath.io.atomic import atomic_write_text
 from pixelpath.report.metrics import FORMAT_VERSION
 
 if TYPE_CHECKING:
-    from pixelpath.sim.world import RunResult
+    from pixelpath.sim.result import RunResult
 
 __all__ = ["camera_json", "ensure_out_dir", "trace_csv", "write_run_files"]
 

@@ -12,7 +12,7 @@ from pixelpath.io.atomic import atomic_write_bytes
 from pixelpath.report.metrics import CONVERGED_PX
 
 if TYPE_CHECKING:
-    from pixelpath.sim.world import RunResult
+    from pixelpath.sim.result import RunResult
 
 __all__ = ["write_figures"]
 

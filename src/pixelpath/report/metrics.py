@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from pixelpath.sim.world import Trace
+    from pixelpath.sim.result import Trace
 
 __all__ = ["CONVERGED_PX", "FORMAT_VERSION", "compute_metrics", "convergence_index"]
 

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,10 +41,7 @@ from pixelpath.errors import ConfigError
 from pixelpath.geometry.camera import PinholeCamera
 from pixelpath.geometry.homography import Homography
 
-if TYPE_CHECKING:
-    from pixelpath.scenario import CameraMotionConfig
-
-__all__ = ["CameraMotion", "camera_world_to_image"]
+__all__ = ["CameraMotion", "CameraMotionParameters", "camera_world_to_image"]
 
 FloatArray = NDArray[np.float64]
 
@@ -66,6 +63,22 @@ def _rot_y(a: float) -> FloatArray:
 def _rot_z(a: float) -> FloatArray:
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class CameraMotionParameters(Protocol):
+    """What :meth:`CameraMotion.from_config` reads: a scenario's ``[camera.motion]`` table
+    (:class:`pixelpath.scenario.CameraMotionConfig`) or anything with these attributes."""
+
+    @property
+    def sway_amplitude_deg(self) -> float: ...
+    @property
+    def roll_amplitude_deg(self) -> float: ...
+    @property
+    def period_s(self) -> float: ...
+    @property
+    def drift_mps(self) -> float: ...
+    @property
+    def drift_heading_deg(self) -> float: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,7 +119,7 @@ class CameraMotion:
             )
 
     @classmethod
-    def from_config(cls, reference: PinholeCamera, config: CameraMotionConfig) -> CameraMotion:
+    def from_config(cls, reference: PinholeCamera, config: CameraMotionParameters) -> CameraMotion:
         """The motion described by a scenario's ``[camera.motion]`` table."""
         return cls(
             reference,

@@ -18,14 +18,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-from pixelpath.calibration import Calibration, MotionTrack
+from pixelpath.calibration import Calibration
 from pixelpath.control import (
     ControllerBase,
     ControlOutput,
@@ -46,6 +45,7 @@ from pixelpath.report.metrics import compute_metrics
 from pixelpath.scenario import Scenario, WaypointsConfig
 from pixelpath.sim.calibration_run import ExcitationRun, calibrate_in_sim, calibration_metrics
 from pixelpath.sim.dynamics import step_unicycle
+from pixelpath.sim.result import TRACE_COLUMNS, RunResult, Trace
 from pixelpath.sim.sensing import AnalyticCamera
 from pixelpath.sim.vision_sensing import (
     AnalyticSensor,
@@ -60,56 +60,6 @@ if TYPE_CHECKING:
 __all__ = ["TRACE_COLUMNS", "RunResult", "Trace", "make_controller", "simulate"]
 
 FloatArray = NDArray[np.float64]
-
-TRACE_COLUMNS = (
-    "t_s",
-    "x_m",
-    "y_m",
-    "heading_rad",
-    "u_px",
-    "v_px",
-    "u_meas_px",
-    "v_meas_px",
-    "u_ref_px",
-    "v_ref_px",
-    "speed_mps",
-    "turn_radps",
-    "error_px",
-)
-
-
-@dataclass(frozen=True, slots=True)
-class Trace:
-    """One row per camera frame (see ``docs/outputs.md``). Arrays of shape (K,)."""
-
-    columns: dict[str, FloatArray]
-    saturated: NDArray[np.bool_]
-    probing: NDArray[np.bool_]
-
-    def __len__(self) -> int:
-        return len(self.columns["t_s"])
-
-    def __getitem__(self, name: str) -> FloatArray:
-        return self.columns[name]
-
-
-@dataclass(frozen=True, slots=True)
-class RunResult:
-    scenario: Scenario
-    status: str
-    trace: Trace
-    metrics: dict[str, Any] = field(default_factory=dict)
-    wall_time_s: float = 0.0
-    excitation: ExcitationRun | None = None  # the calibration drive, with source = "motion"
-
-    def motion_track(self) -> MotionTrack:
-        """What the camera saw and what was commanded: the calibration drive if there was one,
-        otherwise the task itself (the ``pixelpath calibrate motion`` input format)."""
-        if self.excitation is not None:
-            return self.excitation.track
-        tr = self.trace
-        meas = np.stack([tr["u_meas_px"], tr["v_meas_px"]], axis=-1)
-        return MotionTrack(tr["t_s"], meas, tr["speed_mps"], tr["turn_radps"])
 
 
 def make_controller(s: Scenario, model: ImageModel, dt: float) -> ControllerBase:
