@@ -196,6 +196,14 @@ def test_det_q_sign_is_the_handedness() -> None:
     )
 
 
+def test_coefficients_are_theta_center_and_scale() -> None:
+    model = ImageModel((0.9, -0.1, -1.2, 0.05, -0.02), (600.0, 350.0), 400.0)
+    coeffs = model.coefficients
+    assert coeffs == (0.9, -0.1, -1.2, 0.05, -0.02, 600.0, 350.0, 400.0)
+    assert all(type(c) is float for c in coeffs)
+    assert coeffs[:5] == tuple(model.theta) and coeffs[5:7] == tuple(model.center_px)
+
+
 @pytest.mark.parametrize("which", ["image", "ground"])
 def test_velocity_jacobians_match_finite_differences(which: str) -> None:
     g = CAM.ground_to_image

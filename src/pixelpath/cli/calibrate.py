@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pixelpath.cli._console import EXIT_OK, summary
 from pixelpath.errors import ConfigError
+
+if TYPE_CHECKING:
+    from pixelpath.calibration import Calibration
 
 __all__ = ["add_calibrate_parser", "calibration_rows"]
 
@@ -24,10 +27,10 @@ def _image_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def calibration_rows(cal: Any) -> list[tuple[str, str]]:
+def calibration_rows(cal: Calibration) -> list[tuple[str, str]]:
     """The quality summary of a :class:`~pixelpath.calibration.Calibration`."""
     names = ("l11", "l12", "l22", "p1", "p2")
-    rows = [("method", cal.method)]
+    rows: list[tuple[str, str]] = [("method", cal.method)]
     if cal.duration_s is not None:
         rows.append(
             ("data", f"{cal.valid_samples} of {cal.samples} rows detected, {cal.duration_s:.1f} s")
@@ -51,7 +54,7 @@ def calibration_rows(cal: Any) -> list[tuple[str, str]]:
     return rows
 
 
-def _print(cal: Any, out: Path, quiet: bool, assumed_size: bool) -> None:
+def _print(cal: Calibration, out: Path, quiet: bool, assumed_size: bool) -> None:
     if quiet:
         return
     rows = calibration_rows(cal)

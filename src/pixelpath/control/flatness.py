@@ -71,7 +71,7 @@ class FlatnessController(ControllerBase):
         super().__init__(model, limits, dt_s, n_robots=n_robots, probe=probe)
         self.gains = gains
         m = model
-        self._theta = (m._l11, m._l12, m._l22, m._p1, m._p2, m._cu, m._cv, m.scale_px)
+        self._theta = m.coefficients
         self._gains = (gains.k0, gains.k1)
         self._limits = (
             limits.max_speed_mps,

@@ -159,14 +159,14 @@ def flat_input_to_controls(
     v = np.asarray(speed_mps, dtype=np.float64)
     sign = np.where(v < 0, -1.0, 1.0)
     v_f = sign * np.maximum(np.abs(v), min_speed_mps)
-    s = model.scale_px
-    un = (c[..., 0] - model._cu) / s
-    vn = (c[..., 1] - model._cv) / s
-    d = 1.0 + model._p1 * un + model._p2 * vn
-    r = (model._p1 * cd[..., 0] + model._p2 * cd[..., 1]) / (s * d)
+    l11, _, l22, p1, p2, cu, cv, s = model.coefficients
+    un = (c[..., 0] - cu) / s
+    vn = (c[..., 1] - cv) / s
+    d = 1.0 + p1 * un + p2 * vn
+    r = (p1 * cd[..., 0] + p2 * cd[..., 1]) / (s * d)
     xi = model.ground_velocity(c, cd)
     q_vf = model.ground_velocity(c, vf)
     accel = (xi[..., 0] * q_vf[..., 0] + xi[..., 1] * q_vf[..., 1]) / v_f - 2.0 * r * v_f
-    det_q = model._l11 * model._l22 / (d**3 * s * s)
+    det_q = l11 * l22 / (d**3 * s * s)
     turn = det_q * (cd[..., 0] * vf[..., 1] - cd[..., 1] * vf[..., 0]) / (v_f * v_f)
     return np.asarray(accel), np.asarray(turn)

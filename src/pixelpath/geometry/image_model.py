@@ -167,6 +167,21 @@ class ImageModel:
         """Canonicalise a full ground-to-image homography (metres -> pixels)."""
         return cls.from_image_to_ground(ground_to_image.inverse, center_px, scale_px)
 
+    @property
+    def coefficients(self) -> tuple[float, float, float, float, float, float, float, float]:
+        """``(l11, l12, l22, p1, p2, cu, cv, scale_px)`` as Python floats (read-only), for code that
+        evaluates the maps on scalars (:mod:`pixelpath.control._kernel`, :mod:`pixelpath.flatness`)."""
+        return (
+            self._l11,
+            self._l12,
+            self._l22,
+            self._p1,
+            self._p2,
+            self._cu,
+            self._cv,
+            self.scale_px,
+        )
+
     # ------------------------------------------------------------------ matrices
     @property
     def rectifier(self) -> FloatArray:

@@ -7,7 +7,7 @@ import math
 import re
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -30,6 +30,9 @@ from pixelpath.scenario.schema import (
     ScenarioConfig,
     WaypointsConfig,
 )
+
+if TYPE_CHECKING:
+    from pixelpath.calibration import Calibration
 
 __all__ = ["LandmarkSpec", "Scenario"]
 
@@ -71,7 +74,7 @@ class Scenario:
     tracked_height_m: float = 0.0
     tracked_plane_to_image: Homography | None = None
     # a calibration loaded from [calibration] path (source = "file")
-    calibration_file: Any = None
+    calibration_file: Calibration | None = None
 
     @property
     def is_path(self) -> bool:

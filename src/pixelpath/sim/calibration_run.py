@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,6 +36,9 @@ from pixelpath.geometry.image_model import ImageModel
 from pixelpath.scenario import Scenario
 from pixelpath.sim.dynamics import step_unicycle
 
+if TYPE_CHECKING:
+    from pixelpath.sim.vision_sensing import Sensor
+
 __all__ = ["ExcitationRun", "calibrate_in_sim", "calibration_metrics"]
 
 FloatArray = NDArray[np.float64]
@@ -50,7 +53,7 @@ class ExcitationRun:
     calibration: Calibration
 
 
-def calibrate_in_sim(scenario: Scenario, sensor: Any, rng: np.random.Generator) -> ExcitationRun:
+def calibrate_in_sim(scenario: Scenario, sensor: Sensor, rng: np.random.Generator) -> ExcitationRun:
     """Run the excitation manoeuvre with ``sensor`` and calibrate from it.
 
     Raises
