@@ -41,6 +41,7 @@ FORBIDDEN = [
     "pixelpath.report",
     "pixelpath.cli",
     "pixelpath.scenario",
+    "pixelpath.io",
 ]
 
 _PROBE = """
