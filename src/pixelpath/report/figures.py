@@ -8,11 +8,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from pixelpath.report.files import atomic_write_bytes
+from pixelpath.io.atomic import atomic_write_bytes
 from pixelpath.report.metrics import CONVERGED_PX
 
 if TYPE_CHECKING:
-    from pixelpath.sim.world import RunResult
+    from pixelpath.sim.result import RunResult
 
 __all__ = ["write_figures"]
 
