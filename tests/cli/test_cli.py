@@ -35,6 +35,7 @@ METRIC_KEYS = {
 }
 TRACE_HEADER = [
     "t_s",
+    "robot",
     "x_m",
     "y_m",
     "heading_rad",
@@ -121,7 +122,8 @@ def test_sim_example_writes_the_documented_files(circle_run: tuple[int, Path, st
         rows = list(csv.reader(fh))
     assert rows[0] == TRACE_HEADER
     assert len(rows) == 1 + metrics["frames"]
-    body = np.array(rows[1:], dtype=float)  # no empty cells: no dropout in this example
+    assert {r[1] for r in rows[1:]} == {"robot"}
+    body = np.array([r[:1] + r[2:] for r in rows[1:]], dtype=float)  # no empty cells: no dropout
     assert body[-1, 0] == pytest.approx(60.0 - 1 / 30)
     assert np.sqrt(np.mean(body[:, -1] ** 2)) == pytest.approx(metrics["rms_error_px"], rel=1e-12)
     camera = json.loads((out / "camera.json").read_text())

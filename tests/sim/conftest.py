@@ -27,7 +27,10 @@ def read_trace(path: Path) -> tuple[list[str], Trace]:
     cols = {
         name: np.array([float(r[i]) if r[i] != "" else np.nan for r in body])
         for i, name in enumerate(header)
+        if name != "robot"
     }
+    if "robot" in header:
+        cols["robot"] = np.array([r[header.index("robot")] for r in body], dtype=object)
     return header, cols
 
 
@@ -41,7 +44,8 @@ def check_written_trace(result: RunResult, out_dir: Path) -> tuple[list[str], Tr
     scenario = result.scenario
     write_run_files(result, out_dir)
     header, tr = read_trace(out_dir / "trace.csv")
-    assert header[: len(TRACE_COLUMNS)] == list(TRACE_COLUMNS)
+    assert header[0] == "t_s" and header[1] == "robot"
+    assert [h for h in header if h != "robot"][: len(TRACE_COLUMNS)] == list(TRACE_COLUMNS)
     cam = json.loads((out_dir / "camera.json").read_text())
     g = Homography(np.array(cam["ground_to_image"]))
     dt = 1.0 / scenario.config.sensing.rate_hz

@@ -161,7 +161,7 @@ def test_stabilisation_is_on_by_default_only_when_the_camera_moves() -> None:
 def test_the_analytic_fixed_camera_draws_exactly_as_before() -> None:
     """The default sensor is the analytic camera itself: same draws, so seeds keep their traces."""
     s = _short_demo()
-    sensor = world._make_sensor(s, world.AnalyticCamera(s.ground_to_image, 1280, 720, 0.5, 0.1))
+    sensor = world.make_sensor(s, world.AnalyticCamera(s.ground_to_image, 1280, 720, 0.5, 0.1))
     assert isinstance(sensor, world.AnalyticSensor)
     a, b = np.random.default_rng(3), np.random.default_rng(3)
     for k in range(20):
@@ -192,7 +192,7 @@ def test_rendered_swaying_camera_with_landmarks(inner_rendered: dict[str, RunRes
 
 def test_the_rendered_sensor_stabilises_and_gates() -> None:
     s = _inner(moving=True, sensing={"mode": "rendered"})
-    sensor = world._make_sensor(s, world.AnalyticCamera(s.tracked_to_image, 1280, 720))
+    sensor = world.make_sensor(s, world.AnalyticCamera(s.tracked_to_image, 1280, 720))
     assert isinstance(sensor, world.RenderedSensor)
     assert sensor.stabilizer is not None
     # built from what the detector saw in the t = 0 frame: every landmark, near its true corners

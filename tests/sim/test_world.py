@@ -150,7 +150,7 @@ def test_trace_is_consistent_and_within_limits(
     result = simulate(scenario)
     assert result.status == "completed"
     header, tr = trace_checker(result, tmp_path)  # poses, commands and limits (conftest.py)
-    assert header == list(TRACE_COLUMNS)
+    assert header == ["t_s", "robot", *TRACE_COLUMNS[1:]]
     dt = 1.0 / scenario.config.sensing.rate_hz
     # the error column is the distance from the true position to the reference
     err = np.hypot(tr["u_px"] - tr["u_ref_px"], tr["v_px"] - tr["v_ref_px"])

@@ -43,14 +43,16 @@ def _cell(x: float) -> str:
 
 
 def trace_csv(result: RunResult) -> str:
+    """``trace.csv``: one row per robot and frame, sorted by time then robot; ``robot`` second."""
     cols = result.trace.columns
     names = list(cols)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(names)
+    writer.writerow([names[0], "robot", *names[1:]])
     arrays = [cols[n].tolist() for n in names]
-    for row in zip(*arrays, strict=True):
-        writer.writerow([_cell(x) for x in row])
+    robots = result.trace.robot.tolist()
+    for robot, row in zip(robots, zip(*arrays, strict=True), strict=True):
+        writer.writerow([_cell(row[0]), robot, *(_cell(x) for x in row[1:])])
     return buf.getvalue()
 
 

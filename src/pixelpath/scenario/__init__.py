@@ -18,7 +18,7 @@ from pixelpath.scenario.load import (
     load_scenario,
     parse_scenario,
 )
-from pixelpath.scenario.resolve import LandmarkSpec, Scenario
+from pixelpath.scenario.resolve import LandmarkSpec, RobotSetup, Scenario
 from pixelpath.scenario.schema import (
     ARUCO_DICTIONARIES,
     CONTROLLER_KINDS,
@@ -36,6 +36,7 @@ from pixelpath.scenario.schema import (
     ObstacleConfig,
     ReferenceConfig,
     RobotConfig,
+    RobotsEntryConfig,
     RunConfig,
     ScenarioConfig,
     SensingConfig,
@@ -61,6 +62,8 @@ __all__ = [
     "ObstacleConfig",
     "ReferenceConfig",
     "RobotConfig",
+    "RobotSetup",
+    "RobotsEntryConfig",
     "RunConfig",
     "Scenario",
     "ScenarioConfig",

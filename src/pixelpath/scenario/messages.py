@@ -16,7 +16,7 @@ _KINDS = {"circle", "ellipse", "figure8", "waypoints"}
 def _field_name(loc: tuple[Any, ...]) -> str:
     parts: list[str] = []
     for i, item in enumerate(loc):
-        if i == 1 and loc[0] == "reference" and isinstance(item, str) and item in _KINDS:
+        if i >= 1 and loc[i - 1] == "reference" and isinstance(item, str) and item in _KINDS:
             continue  # the discriminated union's tag
         if isinstance(item, int):
             parts[-1:] = [f"{parts[-1]}[{item}]"] if parts else [f"[{item}]"]
@@ -73,4 +73,7 @@ def _config_error(exc: ValidationError, source: str) -> ConfigError:
     errors = exc.errors()
     first = errors[0]
     more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
-    return ConfigError(f"{source}: {_field_name(tuple(first['loc']))}: {_describe(first)}{more}")
+    loc = tuple(first["loc"])
+    if not loc:  # a check of the whole scenario: its message names the fields itself
+        return ConfigError(f"{source}: {_describe(first)}{more}")
+    return ConfigError(f"{source}: {_field_name(loc)}: {_describe(first)}{more}")

@@ -26,6 +26,7 @@ from pixelpath.path.references import (
 from pixelpath.scenario.schema import (
     ARUCO_DICTIONARIES,
     MIN_MARKER_PX,
+    ReferenceConfig,
     RobotConfig,
     ScenarioConfig,
     WaypointsConfig,
@@ -34,7 +35,7 @@ from pixelpath.scenario.schema import (
 if TYPE_CHECKING:
     from pixelpath.calibration import Calibration
 
-__all__ = ["LandmarkSpec", "Scenario"]
+__all__ = ["LandmarkSpec", "RobotSetup", "Scenario"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,8 +59,51 @@ class LandmarkSpec:
 
 
 @dataclass(frozen=True, slots=True)
+class RobotSetup:
+    """One resolved robot: its name, marker, start, limits and task.
+
+    Attributes
+    ----------
+    name : str
+        ``robots[i].name`` (default ``robot{i+1}``); ``"robot"`` for a scenario with ``[robot]``.
+    marker_id : int
+        Its ArUco marker (``robots[i].marker_id``, default ``markers.id + i``).
+    start_pose : (x_m, y_m, heading_rad)
+        In the true ground frame.
+    config : RobotConfig
+        Its limits and start as given.
+    task : ReferenceConfig
+        The ``reference`` table as given (speed, timing, arrival radius...).
+    reference, path : the timed curve, or the waypoint path (exactly one is set).
+    where : str
+        How errors name it (``robot`` or ``robots[2]``).
+    """
+
+    name: str
+    marker_id: int
+    start_pose: tuple[float, float, float]
+    config: RobotConfig
+    task: ReferenceConfig
+    reference: TimedReference | None
+    path: QuadraticPath | None
+    where: str = "robot"
+
+    @property
+    def arrive_px(self) -> float:
+        return self.task.arrive_px if isinstance(self.task, WaypointsConfig) else 0.0
+
+    @property
+    def goal_px(self) -> np.ndarray | None:
+        return None if self.path is None else self.path.waypoints_px[-1]
+
+
+@dataclass(frozen=True, slots=True)
 class Scenario:
-    """A validated scenario with its derived objects (camera, start pose, reference, image model)."""
+    """A validated scenario with its derived objects (camera, start pose, reference, image model).
+
+    ``start_pose``, ``reference`` and ``path`` are those of the first robot (``robots[0]``), as in a
+    scenario with one ``[robot]``; :attr:`robots` has every robot.
+    """
 
     config: ScenarioConfig
     source: str
@@ -75,6 +119,7 @@ class Scenario:
     tracked_plane_to_image: Homography | None = None
     # a calibration loaded from [calibration] path (source = "file")
     calibration_file: Calibration | None = None
+    robots: tuple[RobotSetup, ...] = ()
 
     @property
     def is_path(self) -> bool:
@@ -141,7 +186,12 @@ def _build_reference(cfg: Any, center: tuple[float, float]) -> TimedReference:
 
 
 def _build_path(
-    cfg: WaypointsConfig, robot: RobotConfig, g: Homography, size: tuple[int, int], source: str
+    cfg: WaypointsConfig,
+    robot: RobotConfig,
+    g: Homography,
+    size: tuple[int, int],
+    source: str,
+    ref_name: str = "reference",
 ) -> QuadraticPath:
     tangent = None
     if cfg.end == "tangent":
@@ -161,14 +211,14 @@ def _build_path(
         )
     except PathError as exc:
         msg = re.sub(r"^points_px", "waypoints_px", str(exc))
-        raise ConfigError(f"{source}: reference.{msg}") from None
+        raise ConfigError(f"{source}: {ref_name}.{msg}") from None
     # a path that doubles back has a cusp (|dc/ds| = 0): the robot would have to stop and reverse
     s_grid = np.linspace(0.0, path.s_max, 4001)
     speed = np.linalg.norm(path.tangent(s_grid), axis=-1)
     if speed.min() < 0.05:
         at = path.point(s_grid[int(np.argmin(speed))])
         raise ConfigError(
-            f"{source}: reference.waypoints_px: the path doubles back on itself near "
+            f"{source}: {ref_name}.waypoints_px: the path doubles back on itself near "
             f"[{at[0]:.0f}, {at[1]:.0f}] px (a cusp); a unicycle cannot follow it without reversing"
         )
     return path
@@ -194,6 +244,7 @@ def _resolve_vision(
     tracked_to_image: Homography,
     track_px: np.ndarray,
     source: str,
+    robot_ids: dict[int, str] | None = None,
 ) -> tuple[LandmarkSpec, ...]:
     """Check ``[markers]``, ``[[landmarks]]`` and the vision options; resolve the landmarks.
 
@@ -235,8 +286,13 @@ def _resolve_vision(
     seen: dict[int, int] = {}
     for i, lm in enumerate(config.landmarks):
         where = f"{source}: landmarks[{i}]"
-        if lm.id == mk.id:
-            raise ConfigError(f"{where}.id: {lm.id} is the robot's marker id (markers.id)")
+        owners = robot_ids if robot_ids is not None else {mk.id: "robot"}
+        if lm.id in owners:
+            owner = owners[lm.id]
+            what = (
+                "the robot's marker id (markers.id)" if owner == "robot" else f"{owner}'s marker id"
+            )
+            raise ConfigError(f"{where}.id: {lm.id} is {what}")
         if lm.id >= n_ids:
             raise ConfigError(f"{where}.id: must be < {n_ids} for {mk.dictionary}, got {lm.id}")
         if lm.id in seen:
@@ -355,12 +411,74 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
         tracked_height_m = config.markers.height_m
         g = camera.plane_to_image(tracked_height_m)
 
-    rob = config.robot
-    ref_cfg = config.reference
+    obstacles = tuple(o.polygon() for o in config.obstacles)
+    model = ImageModel.from_ground_to_image(g, center)
+    entries: list[tuple[str, str, RobotConfig, ReferenceConfig, str | None, int | None]]
+    if config.robots:
+        entries = [
+            (f"robots[{i}]", f"robots[{i}].reference", e, e.reference, e.name, e.marker_id)
+            for i, e in enumerate(config.robots)
+        ]
+    else:
+        assert config.reference is not None  # the schema requires one or the other
+        entries = [("robot", "reference", config.robot, config.reference, "robot", None)]
+    robots: list[RobotSetup] = []
+    samples: list[np.ndarray] = []
+    for i, (where, ref_name, rob, ref_cfg, name, marker_id) in enumerate(entries):
+        setup, pts = _resolve_robot(
+            config, i, where, ref_name, rob, ref_cfg, name, marker_id, g, model, obstacles, source
+        )
+        robots.append(setup)
+        samples.append(pts[::10])
+        samples.append(g.apply(np.array(setup.start_pose[:2]))[None])
+    _check_robot_set(robots, config, source)
+    landmarks = _resolve_vision(
+        config,
+        camera,
+        floor_to_image,
+        g,
+        np.concatenate(samples),
+        source,
+        {r.marker_id: r.where for r in robots},
+    )
+    first = robots[0]
+    return Scenario(
+        config=config,
+        source=source,
+        ground_to_image=floor_to_image,
+        camera=camera,
+        start_pose=first.start_pose,
+        reference=first.reference,
+        path=first.path,
+        obstacles=obstacles,
+        landmarks=landmarks,
+        tracked_height_m=tracked_height_m,
+        tracked_plane_to_image=None if tracked_height_m == 0.0 else g,
+        robots=tuple(robots),
+    )
+
+
+def _resolve_robot(
+    config: ScenarioConfig,
+    index: int,
+    where: str,
+    ref_name: str,
+    rob: RobotConfig,
+    ref_cfg: ReferenceConfig,
+    name: str | None,
+    marker_id: int | None,
+    g: Homography,
+    model: ImageModel,
+    obstacles: tuple[np.ndarray, ...],
+    source: str,
+) -> tuple[RobotSetup, np.ndarray]:
+    """One robot's start, task and feasibility checks; returns it and samples of its reference."""
+    w, h = config.camera.width_px, config.camera.height_px
+    center = ((w - 1) / 2.0, (h - 1) / 2.0)
     reference: TimedReference | None = None
     path: QuadraticPath | None = None
     if isinstance(ref_cfg, WaypointsConfig):
-        path = _build_path(ref_cfg, rob, g, (w, h), source)
+        path = _build_path(ref_cfg, rob, g, (w, h), source, ref_name)
         pts = path.point(np.linspace(0.0, path.s_max, 2001))
     else:
         reference = _build_reference(ref_cfg, center)
@@ -368,31 +486,30 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
     if not np.all(in_image(pts, w, h, margin_px=1.0)):
         bad = pts[~in_image(pts, w, h, margin_px=1.0)][0]
         raise ConfigError(
-            f"{source}: reference: leaves the {w}x{h} image (e.g. at [{bad[0]:.0f}, {bad[1]:.0f}] px)"
+            f"{source}: {ref_name}: leaves the {w}x{h} image (e.g. at [{bad[0]:.0f}, {bad[1]:.0f}] px)"
         )
-    obstacles = tuple(o.polygon() for o in config.obstacles)
     for i, poly in enumerate(obstacles):
         inside = polygon_contains(poly, pts)
         if inside.any():
             bad = pts[inside][0]
             raise ConfigError(
-                f"{source}: obstacles[{i}]: the reference passes through it "
+                f"{source}: obstacles[{i}]: the {ref_name} passes through it "
                 f"(at [{bad[0]:.0f}, {bad[1]:.0f}] px); move the waypoints around it"
             )
     if config.controller.kind != "flatness" and path is None:
         raise ConfigError(
             f"{source}: controller.kind: {config.controller.kind} follows paths only; "
-            'use reference.kind = "waypoints"'
+            f'use {ref_name}.kind = "waypoints"'
         )
 
     if rob.start_m is not None:
         start_xy = np.array(rob.start_m, dtype=np.float64)
         start_px = g.apply(start_xy)
-        field = "robot.start_m"
+        field = f"{where}.start_m"
     else:
         start_px = np.array(rob.start_px if rob.start_px is not None else center)
         start_xy = g.inverse.apply(start_px)
-        field = "robot.start_px"
+        field = f"{where}.start_px"
     if not in_image(start_px, w, h, margin_px=1.0):
         raise ConfigError(
             f"{source}: {field}: the start is outside the {w}x{h} image "
@@ -405,15 +522,14 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
     ctrl = config.controller
     if ctrl.min_speed_mps >= rob.max_speed_mps:
         raise ConfigError(
-            f"{source}: controller.min_speed_mps: must be < robot.max_speed_mps "
+            f"{source}: controller.min_speed_mps: must be < {where}.max_speed_mps "
             f"({rob.max_speed_mps:g}), got {ctrl.min_speed_mps:g}"
         )
     # feasibility: the reference's ground speed must fit the robot's speed range
-    model = ImageModel.from_ground_to_image(g, center)
     if reference is not None:
         ref = reference.at(np.linspace(0.0, reference.period_s, 721))
         speed = np.linalg.norm(model.ground_velocity(ref.position_px, ref.velocity_px_s), axis=-1)
-        what, fix_hi, fix_lo = "reference.period_s", "lengthen the period", "shorten the period"
+        what, fix_hi, fix_lo = f"{ref_name}.period_s", "lengthen the period", "shorten the period"
     else:
         assert path is not None and isinstance(ref_cfg, WaypointsConfig)
         s_grid = np.linspace(0.0, path.s_max, 2001)
@@ -422,11 +538,11 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
             tangent = path.tangent(s_grid)
         vel = tangent * ref_cfg.speed_px_s
         speed = np.linalg.norm(model.ground_velocity(path.point(s_grid), vel), axis=-1)
-        what, fix_hi, fix_lo = "reference.speed_px_s", "lower it", "raise it"
+        what, fix_hi, fix_lo = f"{ref_name}.speed_px_s", "lower it", "raise it"
     if speed.max() > rob.max_speed_mps:
         raise ConfigError(
             f"{source}: {what}: the reference needs up to {speed.max():.3f} m/s on the "
-            f"ground, above robot.max_speed_mps = {rob.max_speed_mps:g}; {fix_hi}"
+            f"ground, above {where}.max_speed_mps = {rob.max_speed_mps:g}; {fix_hi}"
         )
     if speed.min() < 2.0 * ctrl.min_speed_mps:
         raise ConfigError(
@@ -434,22 +550,51 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
             f"controller.min_speed_mps = {ctrl.min_speed_mps:g}; {fix_lo} or lower the floor"
         )
     heading = math.radians(rob.heading_deg)
-    landmarks = _resolve_vision(
-        config, camera, floor_to_image, g, np.concatenate([pts[::10], start_px[None]]), source
-    )
-    return Scenario(
-        config=config,
-        source=source,
-        ground_to_image=floor_to_image,
-        camera=camera,
+    setup = RobotSetup(
+        name=name if name is not None else f"robot{index + 1}",
+        marker_id=marker_id if marker_id is not None else config.markers.id + index,
         start_pose=(float(start_xy[0]), float(start_xy[1]), heading),
+        config=rob,
+        task=ref_cfg,
         reference=reference,
         path=path,
-        obstacles=obstacles,
-        landmarks=landmarks,
-        tracked_height_m=tracked_height_m,
-        tracked_plane_to_image=None if tracked_height_m == 0.0 else g,
+        where=where,
     )
+    return setup, pts
+
+
+def _check_robot_set(robots: list[RobotSetup], config: ScenarioConfig, source: str) -> None:
+    """Names and marker ids unique; markers from the dictionary; starts apart."""
+    seen_names: dict[str, str] = {}
+    seen_ids: dict[int, str] = {}
+    n_ids, _ = ARUCO_DICTIONARIES[config.markers.dictionary]
+    radius = config.markers.body_radius_m
+    for r in robots:
+        if r.name in seen_names:
+            raise ConfigError(
+                f"{source}: {r.where}.name: {r.name!r} is already {seen_names[r.name]}'s"
+            )
+        seen_names[r.name] = r.where
+        if r.marker_id in seen_ids:
+            raise ConfigError(
+                f"{source}: {r.where}.marker_id: {r.marker_id} is already used by "
+                f"{seen_ids[r.marker_id]}"
+            )
+        seen_ids[r.marker_id] = r.where
+        if r.marker_id >= n_ids:
+            field = "markers.id" if r.where == "robot" else f"{r.where}.marker_id"
+            raise ConfigError(
+                f"{source}: {field}: must be < {n_ids} for {config.markers.dictionary}, "
+                f"got {r.marker_id}"
+            )
+    for i, a in enumerate(robots):
+        for b in robots[i + 1 :]:
+            gap = math.hypot(a.start_pose[0] - b.start_pose[0], a.start_pose[1] - b.start_pose[1])
+            if gap < 2.0 * radius:
+                raise ConfigError(
+                    f"{source}: {b.where}: starts {gap:.3f} m from {a.where}, closer than two body "
+                    f"radii ({2 * radius:g} m, markers.body_radius_m)"
+                )
 
 
 def _attach_calibration(scenario: Scenario, base_dir: Path | None) -> Scenario:

@@ -282,10 +282,19 @@ class CalibrationConfig(_Strict):
         return self
 
 
+class RobotsEntryConfig(RobotConfig):
+    """``[[robots]]``: one of several robots in the view, each with its own marker and task."""
+
+    name: SStr | None = Field(None, min_length=1, max_length=64)
+    marker_id: SInt | None = Field(None, ge=0)
+    reference: ReferenceConfig
+
+
 class ScenarioConfig(_Strict):
     camera: CameraConfig = CameraConfig()
     robot: RobotConfig = RobotConfig()
-    reference: ReferenceConfig
+    reference: ReferenceConfig | None = None
+    robots: list[RobotsEntryConfig] = Field(default_factory=list, max_length=200)
     obstacles: list[ObstacleConfig] = []
     controller: ControllerConfig = ControllerConfig()
     observer: ObserverConfig = ObserverConfig()
@@ -294,3 +303,18 @@ class ScenarioConfig(_Strict):
     landmarks: list[LandmarkConfig] = []
     calibration: CalibrationConfig = CalibrationConfig()
     run: RunConfig = RunConfig()
+
+    @model_validator(mode="after")
+    def _one_or_many_robots(self) -> ScenarioConfig:
+        if self.robots:
+            extra = {"robot", "reference"} & self.model_fields_set
+            if extra:
+                raise ValueError(
+                    f"{', '.join(sorted(extra))}: give [robot] + [reference] for one robot, or "
+                    "[[robots]] tables, not both"
+                )
+        elif self.reference is None:
+            raise ValueError(
+                "reference: required, but missing (or give [[robots]] tables, each with its own)"
+            )
+        return self

@@ -2,13 +2,14 @@
 
 Every sensor has the same small interface (:class:`Sensor`)::
 
-    measure(t_capture_s, pose (3,), rng, *, predicted_px=None) -> (2,) position in the reference
-                                                                  image [px], NaN when none
+    measure(t_capture_s, poses (..., 3), rng, *, predicted_px=None) -> (..., 2) positions in the
+                                                          reference image [px], NaN when none
     last_frame                                                 -> the rendered image, or None
 
-``t_capture_s`` is when the frame is taken (the tick time minus the latency), ``pose`` the robot's
-true pose then, ``predicted_px`` the observer's prediction of the measurement (used for gating;
-None before the observer has tracked the robot).
+``t_capture_s`` is when the frame is taken (the tick time minus the latency), ``poses`` the robots'
+true poses then (one ``(3,)`` pose, or ``(R, 3)`` for R robots in the same frame),
+``predicted_px`` the observer's predictions of the measurements (``(..., 2)``, used for gating; None,
+or a NaN row, before the observer has tracked a robot).
 
 * :class:`AnalyticSensor` is :class:`~pixelpath.sim.sensing.AnalyticCamera` behind this interface:
   it ignores the time and the prediction and draws from ``rng`` exactly as before, so existing
@@ -56,6 +57,7 @@ from numpy.typing import ArrayLike, NDArray
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.camera import PinholeCamera, in_image
 from pixelpath.geometry.homography import apply_homography, dlt_homography
+from pixelpath.records import RobotId
 from pixelpath.sim.camera_motion import CameraMotion, camera_world_to_image
 from pixelpath.sim.render import Landmark, Renderer, plane_to_image
 from pixelpath.sim.sensing import AnalyticCamera
@@ -104,7 +106,7 @@ class Sensor(Protocol):
         *,
         predicted_px: ArrayLike | None = None,
     ) -> FloatArray:
-        """The measurement ``(2,)`` in the reference image [px], NaN when there is none."""
+        """The measurements ``(..., 2)`` in the reference image [px], NaN where there is none."""
         ...
 
 
@@ -147,7 +149,7 @@ class AnalyticSensor:
     ) -> FloatArray:
         out = self.camera.measure(pose, rng)
         self.stats.frames += 1
-        self.stats.measured += int(np.isfinite(out[0]))
+        self.stats.measured += int(np.isfinite(out[..., 0]).sum())
         return out
 
 
@@ -246,31 +248,53 @@ class MovingAnalyticSensor:
         *,
         predicted_px: ArrayLike | None = None,
     ) -> FloatArray:
-        """Measure the tracked point; the random draws are the same whatever the outcome."""
+        """Measure the tracked points; the random draws are the same whatever the outcome.
+
+        Per frame: two normals per robot, one uniform per robot, then the landmarks' noise.
+        """
         st = self.stats
         st.frames += 1
-        q = np.asarray(pose, dtype=np.float64)
+        q, shape = _poses(pose)
         p = camera_world_to_image(self.reference, self.motion, t_capture_s)
-        c = apply_homography(plane_to_image(p, self.tracked_height_m), q[:2])
-        c = c + self.noise_px * rng.normal(0.0, 1.0, 2)
-        dropped = bool(rng.random() < self.dropout)
+        c = apply_homography(plane_to_image(p, self.tracked_height_m), q[:, :2])
+        c = c + self.noise_px * rng.normal(0.0, 1.0, c.shape)
+        dropped = rng.random(len(q)) < self.dropout
         s = self.frame_to_reference(t_capture_s, rng) if self.stabilize else None
-        if not bool(in_image(c, self.reference.width_px, self.reference.height_px)):
-            st.out_of_view += 1
-            return _NAN2.copy()
-        if dropped:
-            st.dropped += 1
-            return _NAN2.copy()
-        if self.stabilize:
-            if s is None:
-                st.unstabilised += 1
-                return _NAN2.copy()
-            c = apply_homography(s, c)
-        if not _within_gate(c, predicted_px, self.gate_px):
-            st.gated += 1
-            return _NAN2.copy()
-        st.measured += 1
-        return c
+        pred = _predictions(predicted_px, len(q))
+        out = np.full((len(q), 2), np.nan)
+        for i in range(len(q)):
+            if not bool(in_image(c[i], self.reference.width_px, self.reference.height_px)):
+                st.out_of_view += 1
+                continue
+            if dropped[i]:
+                st.dropped += 1
+                continue
+            ci = c[i]
+            if self.stabilize:
+                if s is None:
+                    st.unstabilised += 1
+                    continue
+                ci = apply_homography(s, ci)
+            if not _within_gate(ci, pred[i], self.gate_px):
+                st.gated += 1
+                continue
+            st.measured += 1
+            out[i] = ci
+        return out.reshape(shape)
+
+
+def _poses(pose: ArrayLike) -> tuple[FloatArray, tuple[int, ...]]:
+    """Poses as (R, 3), and the shape to give the (R, 2) measurements back."""
+    q = np.asarray(pose, dtype=np.float64)
+    return q.reshape(-1, 3), (*q.shape[:-1], 2)
+
+
+def _predictions(predicted_px: ArrayLike | None, n: int) -> list[FloatArray | None]:
+    """Per robot, its prediction, or None where there is none (None given, or a NaN row)."""
+    if predicted_px is None:
+        return [None] * n
+    pred = np.asarray(predicted_px, dtype=np.float64).reshape(n, 2)
+    return [row if bool(np.all(np.isfinite(row))) else None for row in pred]
 
 
 def _within_gate(c: FloatArray, predicted_px: ArrayLike | None, gate_px: float | None) -> bool:
@@ -321,8 +345,8 @@ class RenderedSensor:
         The camera at ``t = 0``.
     motion : CameraMotion or None
         The camera's motion (None: fixed).
-    marker_id : int
-        The robot's marker id.
+    marker_ids : int or sequence of int
+        Each robot's marker id (robot ``i`` carries ``marker_ids[i]``).
     stabilizer : Stabilizer or None
         Registers frames to the reference image; None passes frame positions on unchanged.
     dropout : float
@@ -338,7 +362,7 @@ class RenderedSensor:
         tracker: MarkerTracker,
         reference: PinholeCamera,
         motion: CameraMotion | None,
-        marker_id: int,
+        marker_ids: int | list[int],
         stabilizer: Stabilizer | None = None,
         *,
         dropout: float = 0.0,
@@ -349,7 +373,8 @@ class RenderedSensor:
         self.tracker = tracker
         self.reference = reference
         self.motion = motion
-        self.marker_id = int(marker_id)
+        ids = [marker_ids] if isinstance(marker_ids, int) else list(marker_ids)
+        self.marker_ids = [int(i) for i in ids]
         self.stabilizer = stabilizer
         self.dropout = float(dropout)
         self.gate_px = gate_px
@@ -383,8 +408,9 @@ class RenderedSensor:
         renderer = make_renderer(scenario)
         detector = MarkerDetector(mk.dictionary)
         ids = [lm.marker_id for lm in scenario.landmarks]
+        robot_ids = [r.marker_id for r in scenario.robots] or [mk.id]
         tracker = MarkerTracker(
-            {mk.id: 0},
+            {marker: i for i, marker in enumerate(robot_ids)},
             image_size_px=(scenario.width_px, scenario.height_px),
             border_margin_px=BORDER_PX,
             gate_px=GATE_PX,
@@ -394,9 +420,8 @@ class RenderedSensor:
         motion = None if motion_cfg is None else CameraMotion.from_config(cam, motion_cfg)
         stabilizer = None
         if scenario.stabilizes:
-            first = renderer.render(
-                cam.world_to_image, np.array([scenario.start_pose]), [mk.id], reference_rng
-            )
+            starts = [r.start_pose for r in scenario.robots] or [scenario.start_pose]
+            first = renderer.render(cam.world_to_image, np.array(starts), robot_ids, reference_rng)
             det = detector.detect(first.image)
             try:
                 stabilizer = Stabilizer.from_reference_frame(det, ids)
@@ -411,7 +436,7 @@ class RenderedSensor:
             tracker,
             cam,
             motion,
-            mk.id,
+            robot_ids,
             stabilizer,
             dropout=cfg.sensing.dropout,
         )
@@ -428,38 +453,46 @@ class RenderedSensor:
         *,
         predicted_px: ArrayLike | None = None,
     ) -> FloatArray:
-        """Render the frame at ``t_capture_s`` and measure the marker centre in the reference image."""
+        """Render the frame at ``t_capture_s`` and measure the marker centres in the reference image."""
         st = self.stats
         st.frames += 1
         p = camera_world_to_image(self.reference, self.motion, t_capture_s)
-        q = np.asarray(pose, dtype=np.float64).reshape(1, 3)
-        frame = self.renderer.render(p, q, [self.marker_id], rng)
+        q, shape = _poses(pose)
+        frame = self.renderer.render(p, q, self.marker_ids[: len(q)], rng)
         self._last_frame = frame.image
-        dropped = bool(rng.random() < self.dropout)
+        dropped = rng.random(len(q)) < self.dropout
         det = self.detector.detect(frame.image)
+        out = np.full((len(q), 2), np.nan)
         s: FloatArray | None = None
         if self.stabilizer is not None:
             s = self.stabilizer.estimate(det)
             if s is None:
-                st.unstabilised += 1
-                return _NAN2.copy()
-        pred: dict[int | str, ArrayLike] | None = (
-            None if predicted_px is None else {0: np.asarray(predicted_px, dtype=np.float64)}
-        )
+                st.unstabilised += len(q)
+                return out.reshape(shape)
+        pred: dict[RobotId, ArrayLike] = {
+            i: row for i, row in enumerate(_predictions(predicted_px, len(q))) if row is not None
+        }
         update = self.tracker.update(
-            det, t_capture_s, predicted_px=pred, gate_px=self.gate_px, frame_to_reference=s
+            det,
+            t_capture_s,
+            predicted_px=pred or None,
+            gate_px=self.gate_px,
+            frame_to_reference=s,
         )
-        m = update.by_robot().get(0)
-        if m is None:
-            if update.rejected.gated:
-                st.gated += 1
-            elif not bool(frame.visible[0]):
-                st.out_of_view += 1
-            else:
-                st.not_detected += 1
-            return _NAN2.copy()
-        if dropped:
-            st.dropped += 1
-            return _NAN2.copy()
-        st.measured += 1
-        return np.array(m.position_px, dtype=np.float64)
+        found = update.by_robot()
+        for i in range(len(q)):
+            m = found.get(i)
+            if m is None:
+                if update.rejected.gated:
+                    st.gated += 1
+                elif not bool(frame.visible[i]):
+                    st.out_of_view += 1
+                else:
+                    st.not_detected += 1
+                continue
+            if dropped[i]:
+                st.dropped += 1
+                continue
+            st.measured += 1
+            out[i] = m.position_px
+        return out.reshape(shape)

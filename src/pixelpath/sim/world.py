@@ -1,51 +1,56 @@
-"""Run a scenario in closed loop and record what happened.
+"""Run a scenario in closed loop through :mod:`pixelpath.runtime`, and record what happened.
 
-One camera period per step: the camera captures the true pose ``latency_s`` before the tick, the
-observer fuses that measurement, the reference is evaluated (a time-parameterised curve, or the
-closest point of a path to the *estimated* position), the controller computes a command, and the
-robot integrates that command exactly until the next tick. The observer, the reference and the
-controller never see ground truth; only the evaluation (error, status, collisions) does.
+The simulator is one way of feeding the shared loop: :class:`SimWorld` is its measurement source
+(the camera sees the robots' true poses ``latency_s`` before each tick) and its actuator (each robot
+integrates its command exactly until the next tick), and :class:`~pixelpath.runtime.SteppedClock`
+is its clock; :func:`pixelpath.runtime.run` drives them, as it drives the live system. The loop
+never sees ground truth. The world does the evaluation — each robot's error, its status (left the
+view, hit an obstacle or another robot, arrived, lost) — and, like a referee, stops a robot whose
+episode is over.
 
-The sensor is chosen from the scenario by :func:`_make_sensor` (:mod:`pixelpath.sim.vision_sensing`):
+The sensor is chosen from the scenario by :func:`make_sensor` (:mod:`pixelpath.sim.vision_sensing`):
 the analytic camera, the moving analytic camera, or the vision stack on rendered frames. Every
-sensor returns positions in the reference image (the camera at ``t = 0``), gated against the
-observer's prediction; the error and the field of view are judged there too, on the tracked point
-(the axle centre, or the marker centre in rendered sensing).
+sensor returns positions in the reference image (the camera at ``t = 0``), gated against the loop's
+predictions; the error and the field of view are judged there too, on the tracked point (the axle
+centre, or the marker centre in rendered sensing).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.calibration import Calibration
-from pixelpath.control import (
-    ControllerBase,
-    ControlOutput,
-    FlatnessController,
-    Gains,
-    ProbeConfig,
-    PurePursuitController,
-    RobotLimits,
-    StanleyController,
-)
-from pixelpath.estimation.observer import ImageObserver, ObserverGains
+from pixelpath.control import ProbeConfig, RobotLimits
 from pixelpath.geometry.camera import in_image
+from pixelpath.geometry.homography import Homography
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.geometry.polygons import polygon_contains, polygon_signed_distance
-from pixelpath.path.follow import PathFollower, PathFrame
-from pixelpath.records import FlatReference, FlatState
+from pixelpath.records import LoopOutput, Measurement, RobotId
 from pixelpath.report.metrics import compute_metrics
-from pixelpath.scenario import Scenario, WaypointsConfig
+from pixelpath.runtime import (
+    ControllerSpec,
+    CurveTask,
+    Loop,
+    ObserverSpec,
+    PathTask,
+    RobotSpec,
+    SteppedClock,
+    SupervisorConfig,
+    Task,
+    run,
+)
+from pixelpath.scenario import RobotSetup, Scenario, WaypointsConfig
 from pixelpath.sim.calibration_run import ExcitationRun, calibrate_in_sim, calibration_metrics
 from pixelpath.sim.dynamics import step_unicycle
-from pixelpath.sim.result import TRACE_COLUMNS, RunResult, Trace
+from pixelpath.sim.result import TRACE_COLUMNS, RunResult, Trace, overall_status
 from pixelpath.sim.sensing import AnalyticCamera
 from pixelpath.sim.vision_sensing import (
     AnalyticSensor,
@@ -57,84 +62,206 @@ from pixelpath.sim.vision_sensing import (
 if TYPE_CHECKING:
     from pixelpath.sim.video import RunVideo
 
-__all__ = ["TRACE_COLUMNS", "RunResult", "Trace", "make_controller", "simulate"]
-
-FloatArray = NDArray[np.float64]
+__all__ = ["TRACE_COLUMNS", "RunResult", "SimWorld", "Trace", "loop_from_scenario", "simulate"]
 
 
-def make_controller(s: Scenario, model: ImageModel, dt: float) -> ControllerBase:
-    """The controller named by ``controller.kind``, configured from the scenario."""
-    c, r = s.config.controller, s.config.robot
-    limits = RobotLimits(r.max_speed_mps, r.max_turn_radps, r.max_accel_mps2, c.min_speed_mps)
-    probe = ProbeConfig(c.probe_speed_mps, c.probe_duration_s)
-    if c.kind == "flatness":
-        gains = Gains.from_natural_frequency(c.natural_freq_radps, c.damping)
-        return FlatnessController(model, gains, limits, dt, n_robots=1, probe=probe)
-    assert s.path is not None  # checked when the scenario was resolved
-    if c.kind == "pure_pursuit":
-        return PurePursuitController(
-            model, limits, dt, s.path, probe=probe, lookahead_px=c.lookahead_px
+@dataclass(slots=True)
+class _RobotTruth:
+    """One simulated robot: its true history, its logged rows and its episode."""
+
+    name: RobotId
+    poses: list[FloatArray]
+    goal_px: FloatArray | None = None
+    arrive_px: float = 0.0
+    speeds: list[float] = field(default_factory=list)
+    turns: list[float] = field(default_factory=list)
+    rows: list[list[float]] = field(default_factory=list)
+    saturated: list[bool] = field(default_factory=list)
+    probing: list[bool] = field(default_factory=list)
+    status: str | None = None  # set when the episode ends
+    ending: str | None = None  # decided this tick (by the referee or an event), ended after logging
+    arrival_time_s: float | None = None
+    collided_with: str | None = None
+
+
+class SimWorld:
+    """The simulated robots and camera: the loop's measurement source and actuator.
+
+    Parameters
+    ----------
+    loop : Loop
+        The loop it feeds (the referee stops robots through it).
+    sensor : Sensor
+        Measures every robot's tracked point in one frame.
+    to_image : Homography
+        The tracked point's plane to the reference image (truth: the field of view, contacts with
+        obstacles and the error are judged on it).
+    size_px : (int, int)
+    robots : sequence of RobotSetup
+        The robots, in the loop's order: start poses, goals, arrival radii.
+    dt_s, latency_s : float
+        Camera period and capture-to-arrival latency [s].
+    rng : numpy.random.Generator
+        The sensor's noise.
+    obstacles : sequence of ndarray (K, 2)
+        Image polygons a robot must not enter.
+    body_radius_m : float
+        Two robots closer than twice this (centre to centre, on the floor) have collided.
+    video : RunVideo, optional
+        Gets the camera view of each frame, with the first robot's overlays.
+    """
+
+    def __init__(
+        self,
+        loop: Loop,
+        sensor: Sensor,
+        to_image: Homography,
+        size_px: tuple[int, int],
+        robots: Sequence[RobotSetup],
+        *,
+        dt_s: float,
+        latency_s: float,
+        rng: np.random.Generator,
+        obstacles: Sequence[FloatArray] = (),
+        body_radius_m: float = 0.1,
+        video: RunVideo | None = None,
+    ) -> None:
+        self.loop = loop
+        self.sensor = sensor
+        self.to_image = to_image
+        self.size_px = size_px
+        self.dt_s = dt_s
+        self.latency_s = latency_s
+        self.rng = rng
+        self.obstacles = [(p, p.min(axis=0), p.max(axis=0)) for p in obstacles]
+        self.body_radius_m = body_radius_m
+        self.video = video
+        self.robots = [
+            _RobotTruth(r.name, [np.array(r.start_pose, dtype=np.float64)], r.goal_px, r.arrive_px)
+            for r in robots
+        ]
+        n = len(self.robots)
+        self._measured: FloatArray = np.full((n, 2), np.nan)
+        self._pose_cap: FloatArray = np.zeros((n, 3))
+        self._t_cap = 0.0
+
+    # ------------------------------------------------------------------ truth
+    def _pose_at(self, r: _RobotTruth, t_s: float) -> FloatArray:
+        """True pose at a past time, from the tick poses and the commands held between them."""
+        if t_s <= 0.0:
+            return r.poses[0]
+        dt = self.dt_s
+        j = min(math.floor(t_s / dt + 1e-9), len(r.speeds) - 1)
+        rem = t_s - j * dt
+        if rem <= 1e-12:
+            return r.poses[j]
+        return step_unicycle(r.poses[j], r.speeds[j], r.turns[j], rem)
+
+    def _judge(self) -> None:
+        """The referee: end the episode of a robot that left the view or hit something."""
+        w, h = self.size_px
+        active = [r for r in self.robots if r.status is None]
+        for r in active:
+            true_px = self.to_image.apply(r.poses[-1][:2])
+            if not in_image(true_px, w, h):
+                r.ending = "left_view"
+            elif any(
+                bool(np.all((true_px >= lo) & (true_px <= hi)))
+                and bool(polygon_contains(p, true_px))
+                for p, lo, hi in self.obstacles
+            ):
+                r.ending = "collided"
+        for k, a in enumerate(active):
+            for b in active[k + 1 :]:
+                gap = math.dist(a.poses[-1][:2], b.poses[-1][:2])
+                if gap < 2.0 * self.body_radius_m:
+                    for x, y in ((a, b), (b, a)):
+                        x.ending = x.ending or "collided"
+                        x.collided_with = x.collided_with or str(y.name)
+        for r in active:
+            if r.ending is not None:
+                self.loop.stop(r.name, f"simulator: {r.ending}")
+
+    # ------------------------------------------------------------------ ports
+    def read(self, t_s: float, predicted_px: FloatArray) -> list[Measurement]:
+        """Judge the truth at ``t_s``, then measure every robot as the camera saw it at capture."""
+        self._judge()
+        t_cap = t_s - self.latency_s
+        self._t_cap = t_cap
+        for i, r in enumerate(self.robots):
+            self._pose_cap[i] = self._pose_at(r, t_cap)
+        self._measured = np.asarray(
+            self.sensor.measure(t_cap, self._pose_cap, self.rng, predicted_px=predicted_px),
+            dtype=np.float64,
         )
-    return StanleyController(
-        model,
-        limits,
-        dt,
-        s.path,
-        probe=probe,
-        cross_track_gain=c.cross_track_gain,
-        heading_gain_radps=c.heading_gain_radps,
-        softening_px_s=c.softening_px_s,
-    )
+        return [
+            Measurement(t_cap, r.name, self._measured[i])
+            for i, r in enumerate(self.robots)
+            if r.status is None and math.isfinite(self._measured[i, 0])
+        ]
+
+    def send(self, output: LoopOutput) -> None:
+        """Log this tick, integrate every robot's command over one period, close ended episodes."""
+        t = output.t_s
+        events = {(e.robot, e.kind) for e in output.events}
+        speed_all = output.command.speed_mps.tolist()
+        turn_all = output.command.turn_radps.tolist()
+        for i, r in enumerate(self.robots):
+            if r.status is not None:
+                continue
+            pose = r.poses[-1]
+            true_px = self.to_image.apply(pose[:2])
+            speed, turn = speed_all[i], turn_all[i]
+            ref = output.reference_px[i]
+            meas = self._measured[i]
+            r.rows.append(
+                [t, *pose.tolist(), *true_px.tolist(), *meas.tolist(), *ref.tolist(), speed, turn]
+            )
+            r.rows[-1] += [math.nan, float(output.progress_px[i])]
+            r.saturated.append(bool(output.saturated[i]))
+            r.probing.append(bool(output.probing[i]))
+            if self.video is not None and i == 0:
+                self.video.add(
+                    self._t_cap,
+                    self._pose_cap[0],
+                    frame=self.sensor.last_frame,
+                    true_px=true_px,
+                    reference_px=ref,
+                    measured_px=meas,
+                )
+            r.speeds.append(speed)
+            r.turns.append(turn)
+            r.poses.append(step_unicycle(pose, speed, turn, self.dt_s))
+            if r.ending is None and (r.name, "lost") in events:
+                r.ending = "tracking_lost"
+            if r.ending is None and (r.name, "arrived") in events:
+                final_px = self.to_image.apply(r.poses[-1][:2])
+                goal = r.goal_px
+                near = goal is not None and math.hypot(*(final_px - goal)) <= r.arrive_px
+                r.ending = "arrived" if near else "missed_goal"
+                r.arrival_time_s = t + self.dt_s if near else None
+            if r.ending is not None:
+                r.status, r.ending = r.ending, None
+
+    def stop_all(self) -> None:
+        """Nothing to send: a simulated robot stops when the run stops."""
+
+    def failures(self) -> list[tuple[RobotId, str]]:
+        """Simulated links never fail."""
+        return []
+
+    def done(self, output: LoopOutput) -> bool:
+        """Every robot's episode is over."""
+        return all(r.status is not None for r in self.robots)
 
 
-def _make_follower(s: Scenario, model: ImageModel, dt: float) -> PathFollower:
-    """The path follower, with its window and end speed derived from the model and the limits."""
-    cfg = s.config.reference
-    assert isinstance(cfg, WaypointsConfig) and s.path is not None
-    path = s.path
-    grid = path.point(np.linspace(0.0, path.s_max, 401))
-    m_per_px = model.speed_scale(grid)
-    # fastest the robot can move in the image in one frame, with margin: the progress window
-    window = 3.0 * s.config.robot.max_speed_mps / float(m_per_px.min()) * dt + 2.0
-    # image speed at the goal: twice the controller's speed floor, in px/s there
-    end_speed = 2.0 * s.config.controller.min_speed_mps / float(m_per_px[-1])
-    speed = cfg.speed_px_s
-    return PathFollower(
-        path,
-        speed_px_s=speed,
-        dt_s=dt,
-        window_forward_px=window,
-        timing=cfg.timing,
-        decel_px_s2=cfg.decel_px_s2,
-        end_speed_px_s=min(end_speed, speed),
-    )
-
-
-def _pose_at(
-    t_s: float, dt: float, poses: list[FloatArray], speeds: list[float], turns: list[float]
-) -> FloatArray:
-    """True pose at a past time, from the logged tick poses and the commands held between them."""
-    if t_s <= 0.0:
-        return poses[0]
-    j = min(math.floor(t_s / dt + 1e-9), len(speeds) - 1)
-    rem = t_s - j * dt
-    if rem <= 1e-12:
-        return poses[j]
-    return step_unicycle(poses[j], speeds[j], turns[j], rem)
-
-
-def _batch1(ref: FlatReference) -> FlatReference:
-    if ref.position_px.ndim == 2:
-        return ref
-    return FlatReference(ref.position_px[None], ref.velocity_px_s[None], ref.accel_px_s2[None])
-
-
-def _make_sensor(scenario: Scenario, camera: AnalyticCamera) -> Sensor:
+# ---------------------------------------------------------------------- building a run
+def make_sensor(scenario: Scenario, camera: AnalyticCamera) -> Sensor:
     """The sensor named by ``sensing.mode``, the camera's motion and ``sensing.stabilize``.
 
-    Analytic with a fixed camera and no stabilisation: ``camera`` itself, used exactly as before
-    (same random draws). Analytic with a moving camera (or stabilisation): the moving analytic
-    sensor. Rendered: the vision stack, its reference frame's noise drawn from its own generator.
+    Analytic with a fixed camera and no stabilisation: ``camera`` itself (the same random draws as
+    ever). Analytic with a moving camera (or stabilisation): the moving analytic sensor. Rendered:
+    the vision stack, its reference frame's noise drawn from its own generator.
     """
     cfg = scenario.config
     if cfg.sensing.mode == "rendered":
@@ -145,14 +272,48 @@ def _make_sensor(scenario: Scenario, camera: AnalyticCamera) -> Sensor:
     return AnalyticSensor(camera)
 
 
-def _prediction(observer: ImageObserver, dt: float) -> FloatArray | None:
-    """Where the next measurement should be: the observer's state at the last capture, advanced
-    one period at its velocity; None until the robot has been tracked."""
-    if not bool(observer.tracked[0]):
-        return None
-    state = observer.predicted()
-    out: FloatArray = state.position_px[0] + dt * state.velocity_px_s[0]
-    return out
+def _task(robot: RobotSetup) -> Task:
+    ref = robot.task
+    if isinstance(ref, WaypointsConfig):
+        assert robot.path is not None
+        return PathTask(robot.path, ref.speed_px_s, ref.timing, ref.decel_px_s2)
+    assert robot.reference is not None
+    return CurveTask(robot.reference)
+
+
+def loop_from_scenario(scenario: Scenario, model: ImageModel) -> Loop:
+    """The loop that drives the scenario's robots with ``model`` (the scenario's own settings)."""
+    cfg = scenario.config
+    c, sens = cfg.controller, cfg.sensing
+    cspec = ControllerSpec(
+        kind=c.kind,
+        natural_freq_radps=c.natural_freq_radps,
+        damping=c.damping,
+        probe=ProbeConfig(c.probe_speed_mps, c.probe_duration_s),
+        lookahead_px=c.lookahead_px,
+        cross_track_gain=c.cross_track_gain,
+        heading_gain_radps=c.heading_gain_radps,
+        softening_px_s=c.softening_px_s,
+    )
+    specs = []
+    for r in scenario.robots:
+        rc = r.config
+        limits = RobotLimits(
+            rc.max_speed_mps, rc.max_turn_radps, rc.max_accel_mps2, c.min_speed_mps
+        )
+        specs.append(RobotSpec(r.name, limits, cspec, _task(r)))
+    observer = ObserverSpec(
+        cfg.observer.accel_noise_px_s2,
+        max(sens.noise_px, cfg.observer.min_noise_px),
+        sens.latency_s,
+    )
+    return Loop(
+        specs,
+        model,
+        dt_s=1.0 / sens.rate_hz,
+        observer=observer,
+        supervisor=SupervisorConfig(lost_after_s=sens.lost_after_s),
+    )
 
 
 def simulate(
@@ -169,12 +330,13 @@ def simulate(
     scenario : Scenario
     model : ImageModel, optional
         The controller's camera model; defaults to the exact limited parameters of the true camera
-        (of the tracked point's plane, :meth:`Scenario.exact_image_model`).
+        (of the tracked point's plane, :meth:`Scenario.exact_image_model`), or the calibration the
+        scenario asks for.
     progress : callable, optional
         Called with the fraction done (0..1) about a hundred times during the run.
     video : Path, optional
-        Also write the camera view with overlays here (mp4v, one frame per camera frame; see
-        :mod:`pixelpath.sim.video`). Written atomically: nothing is left behind on an error.
+        Also write the camera view with overlays here (see :mod:`pixelpath.sim.video`). Written
+        atomically: nothing is left behind on an error.
     """
     if video is None:
         return _run(scenario, model, progress, None)
@@ -196,12 +358,10 @@ def _run(
     dt = 1.0 / sens.rate_hz
     n_steps = max(1, round(cfg.run.duration_s * sens.rate_hz))
     rng = np.random.default_rng(cfg.run.seed)
-    # the true image of the tracked point (axle centre, or marker centre when rendered) in the
-    # reference image: field of view, collisions and the error are judged on it
     g = scenario.tracked_to_image
-    w_px, h_px = scenario.width_px, scenario.height_px
-    camera = AnalyticCamera(g, w_px, h_px, sens.noise_px, sens.dropout)
-    sensor = _make_sensor(scenario, camera)
+    size = (scenario.width_px, scenario.height_px)
+    camera = AnalyticCamera(g, size[0], size[1], sens.noise_px, sens.dropout)
+    sensor = make_sensor(scenario, camera)
     excitation: ExcitationRun | None = None
     calibration: Calibration | None = None
     if model is None and cfg.calibration.source == "motion":
@@ -215,128 +375,121 @@ def _run(
     if calibration is not None:
         model = calibration.model
     model = model if model is not None else scenario.exact_image_model()
-    controller = make_controller(scenario, model, dt)
-    obs_gains = ObserverGains.steady_state_kalman(
-        dt, cfg.observer.accel_noise_px_s2, max(sens.noise_px, cfg.observer.min_noise_px)
+    loop = loop_from_scenario(scenario, model)
+    world = SimWorld(
+        loop,
+        sensor,
+        g,
+        size,
+        scenario.robots,
+        dt_s=dt,
+        latency_s=sens.latency_s,
+        rng=rng,
+        obstacles=scenario.obstacles,
+        body_radius_m=cfg.markers.body_radius_m,
+        video=video,
     )
-    observer = ImageObserver(obs_gains, n_robots=1, latency_s=sens.latency_s)
-    follower = _make_follower(scenario, model, dt) if scenario.path is not None else None
-    timed = scenario.reference
-    obstacles = scenario.obstacles
-    boxes = [(p, p.min(axis=0), p.max(axis=0)) for p in obstacles]
-    goal = scenario.path.waypoints_px[-1] if scenario.path is not None else None
-    arrive_px = cfg.reference.arrive_px if isinstance(cfg.reference, WaypointsConfig) else 0.0
-
-    cols = {name: np.full(n_steps, np.nan) for name in TRACE_COLUMNS}
-    progress_px = np.full(n_steps, np.nan)
-    saturated = np.zeros(n_steps, dtype=bool)
-    probing = np.zeros(n_steps, dtype=bool)
-    poses: list[FloatArray] = [np.array(scenario.start_pose, dtype=np.float64)]
-    speeds: list[float] = []
-    turns: list[float] = []
-    status = "completed" if follower is None else "timeout"
-    ended = False
-    braking = False
-    arrival_time: float | None = None
-    started = time.perf_counter()
     every = max(1, n_steps // 100)
-    k = 0
-    for k in range(n_steps):
-        t = k * dt
-        pose = poses[-1]
-        true_px = camera.project(pose)
-        t_cap = t - sens.latency_s
-        pose_cap = _pose_at(t_cap, dt, poses, speeds, turns)
-        meas = sensor.measure(t_cap, pose_cap, rng, predicted_px=_prediction(observer, dt))
-        estimate: FlatState = observer.step(t, meas[None, :])
-        last = observer.last_measurement_t_s[0]
-        since = t - (last if np.isfinite(last) else 0.0)
+    steps = 0
 
-        if follower is not None:
-            ref: FlatReference = follower.at(t, estimate.position_px)
-        else:
-            assert timed is not None
-            ref = _batch1(timed.at(t))
+    def on_step(out: LoopOutput) -> None:
+        nonlocal steps
+        if progress is not None and steps % every == 0:
+            progress(steps / n_steps)
+        steps += 1
 
-        if not in_image(true_px, w_px, h_px):
-            status, ended = "left_view", True
-        elif since > sens.lost_after_s:
-            status, ended = "tracking_lost", True
-        elif any(
-            bool(np.all((true_px >= lo) & (true_px <= hi))) and bool(polygon_contains(p, true_px))
-            for p, lo, hi in boxes
-        ):
-            status, ended = "collided", True
+    started = time.perf_counter()
+    run(loop, world, world, SteppedClock(dt, n_steps), until=world.done, on_step=on_step)
+    result = _result(scenario, world, dt, calibration, excitation, time.perf_counter() - started)
+    if progress is not None:
+        progress(1.0)
+    return result
 
-        out: ControlOutput | None = None
-        if ended:
-            controller.stop()  # at once, never a stale command
-            speed, turn = 0.0, 0.0
-        else:
-            if isinstance(ref, PathFrame) and bool(ref.done[0]):
-                braking = True
-            if braking:
-                out = controller.brake(estimate)
-            else:
-                out = controller.step(t, estimate, ref, tracked=observer.tracked)
-            observer.push_input(t, out.flat_accel_px_s2)
-            speed, turn = float(out.command.speed_mps[0]), float(out.command.turn_radps[0])
-            saturated[k], probing[k] = bool(out.saturated[0]), bool(out.probing[0])
-        if isinstance(ref, PathFrame):
-            progress_px[k] = float(ref.arc_px[0])
-        cols["t_s"][k] = t
-        cols["x_m"][k], cols["y_m"][k], cols["heading_rad"][k] = pose
-        cols["u_px"][k], cols["v_px"][k] = true_px
-        cols["u_meas_px"][k], cols["v_meas_px"][k] = meas
-        cols["u_ref_px"][k], cols["v_ref_px"][k] = ref.position_px[0]
-        if video is not None:
-            video.add(
-                t_cap,
-                pose_cap,
-                frame=sensor.last_frame,
-                true_px=true_px,
-                reference_px=ref.position_px[0],
-                measured_px=meas,
-            )
-        cols["speed_mps"][k], cols["turn_radps"][k] = speed, turn
-        speeds.append(speed)
-        turns.append(turn)
-        poses.append(step_unicycle(pose, speed, turn, dt))
-        if progress is not None and k % every == 0:
-            progress(k / n_steps)
-        if braking and not ended and speed == 0.0:
-            # stopped at the goal: arrived if close enough (judged on the true position)
-            assert goal is not None
-            final_px = camera.project(poses[-1])
-            near = math.hypot(*(final_px - goal)) <= arrive_px
-            status, ended = ("arrived" if near else "missed_goal"), True
-            arrival_time = (k + 1) * dt if near else None
-        if ended:
-            break
-    n = k + 1
-    columns = {name: col[:n] for name, col in cols.items()}
+
+# ---------------------------------------------------------------------- evaluation
+def _robot_trace(scenario: Scenario, setup: RobotSetup, r: _RobotTruth) -> Trace:
+    n_cols = len(TRACE_COLUMNS) + 1
+    data = np.array(r.rows, dtype=np.float64).reshape(-1, n_cols)
+    columns = {name: data[:, j].copy() for j, name in enumerate(TRACE_COLUMNS)}
     true_track = np.stack([columns["u_px"], columns["v_px"]], axis=-1)
-    if scenario.path is not None:
+    if setup.path is not None:
         # the error of a path run is the cross-track distance to the path (exact, all frames at once)
-        columns["error_px"] = np.asarray(scenario.path.closest(true_track).distance_px, dtype=float)
-        columns["progress_px"] = progress_px[:n]
+        columns["error_px"] = np.asarray(setup.path.closest(true_track).distance_px, dtype=float)
+        columns["progress_px"] = data[:, -1].copy()
     else:
         ref_track = np.stack([columns["u_ref_px"], columns["v_ref_px"]], axis=-1)
         columns["error_px"] = np.linalg.norm(true_track - ref_track, axis=-1)
-    trace = Trace(columns, saturated[:n], probing[:n])
+    robot = np.full(len(data), str(setup.name), dtype=object)
+    return Trace(columns, np.array(r.saturated, bool), np.array(r.probing, bool), robot)
+
+
+def _robot_metrics(
+    scenario: Scenario, setup: RobotSetup, r: _RobotTruth, trace: Trace, status: str, dt: float
+) -> dict[str, Any]:
     metrics = compute_metrics(trace, status, dt)
-    if scenario.path is not None:
-        assert goal is not None
-        metrics["arrival_time_s"] = arrival_time
-        final_px = camera.project(poses[-1])
+    final_px = scenario.tracked_to_image.apply(r.poses[-1][:2])
+    if setup.path is not None:
+        goal = setup.path.waypoints_px[-1]
+        metrics["arrival_time_s"] = r.arrival_time_s
         metrics["final_goal_distance_px"] = float(math.hypot(*(final_px - goal)))
-        metrics["path_length_px"] = float(scenario.path.length_px)
-    if obstacles:
-        clearance = min(float(polygon_signed_distance(p, true_track).min()) for p in obstacles)
+        metrics["path_length_px"] = float(setup.path.length_px)
+    if scenario.obstacles:
+        track = np.stack([trace["u_px"], trace["v_px"]], axis=-1)
+        clearance = min(float(polygon_signed_distance(p, track).min()) for p in scenario.obstacles)
         metrics["min_obstacle_clearance_px"] = clearance
+    if r.collided_with is not None:
+        metrics["collided_with"] = r.collided_with
+    return metrics
+
+
+def _result(
+    scenario: Scenario,
+    world: SimWorld,
+    dt: float,
+    calibration: Calibration | None,
+    excitation: ExcitationRun | None,
+    wall_time_s: float,
+) -> RunResult:
+    cfg = scenario.config
+    traces: list[Trace] = []
+    per_robot: dict[str, dict[str, Any]] = {}
+    statuses: dict[str, str] = {}
+    for setup, r in zip(scenario.robots, world.robots, strict=True):
+        # a run that ends by the clock: a curve is completed, a path that did not arrive timed out
+        status = r.status or ("timeout" if setup.path is not None else "completed")
+        trace = _robot_trace(scenario, setup, r)
+        traces.append(trace)
+        statuses[str(setup.name)] = status
+        per_robot[str(setup.name)] = _robot_metrics(scenario, setup, r, trace, status, dt)
+    trace = Trace.merge(traces)
+    status = overall_status(list(statuses.values()))
+    if len(traces) == 1:
+        metrics = dict(next(iter(per_robot.values())))
+    else:
+        metrics = compute_metrics(trace, status, dt)
+        metrics["arrived"] = sum(s == "arrived" for s in statuses.values())
+        metrics["collisions"] = sorted(
+            n for n, m in per_robot.items() if "collided_with" in m or statuses[n] == "collided"
+        )
+        metrics["rms_error_after_convergence_px"] = _worst(
+            per_robot, "rms_error_after_convergence_px"
+        )
+        metrics["max_error_after_convergence_px"] = _worst(
+            per_robot, "max_error_after_convergence_px"
+        )
+        metrics["convergence_time_s"] = _worst(per_robot, "convergence_time_s")
     metrics["controller"] = cfg.controller.kind
     if calibration is not None:
-        metrics.update(calibration_metrics(calibration, scenario.exact_image_model(), (w_px, h_px)))
-    if progress is not None:
-        progress(1.0)
-    return RunResult(scenario, status, trace, metrics, time.perf_counter() - started, excitation)
+        metrics.update(
+            calibration_metrics(calibration, scenario.exact_image_model(), world.size_px)
+        )
+    metrics["robots"] = per_robot
+    return RunResult(scenario, status, trace, metrics, wall_time_s, excitation, statuses)
+
+
+def _worst(per_robot: dict[str, dict[str, Any]], key: str) -> float | None:
+    """The largest value of ``key`` over the robots; None if any robot has none (never got there)."""
+    values = [m.get(key) for m in per_robot.values()]
+    if any(v is None for v in values):
+        return None
+    return max(float(v) for v in values if v is not None)
