@@ -68,6 +68,33 @@ def summary(title: str, rows: list[tuple[str, str]]) -> None:
     Console().print(table)
 
 
+def robots_table(title: str, per_robot: dict[str, dict[str, Any]]) -> None:
+    """One row per robot: status, arrival, errors after convergence (several robots only)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=title, title_justify="left")
+    for col in (
+        "robot",
+        "status",
+        "arrival",
+        "RMS after conv.",
+        "max after conv.",
+        "collided with",
+    ):
+        table.add_column(col, justify="left" if col in ("robot", "status") else "right")
+    for name, m in per_robot.items():
+        table.add_row(
+            name,
+            str(m["status"]),
+            fmt(m.get("arrival_time_s"), " s", 2),
+            fmt(m.get("rms_error_after_convergence_px"), " px"),
+            fmt(m.get("max_error_after_convergence_px"), " px"),
+            str(m.get("collided_with", "")),
+        )
+    Console().print(table)
+
+
 def fmt(value: Any, unit: str = "", digits: int = 3) -> str:
     if value is None:
         return "—"

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pixelpath.cli._console import EXIT_OK, LazyProgress, metrics_rows, summary
+from pixelpath.cli._console import EXIT_OK, LazyProgress, metrics_rows, robots_table, summary
 from pixelpath.errors import ConfigError
 
 __all__ = ["add_demo_parser", "add_sim_parser"]
@@ -45,6 +45,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         write_motion_track(Path(track_out), result.motion_track())
     if not args.quiet:
         summary(f"pixelpath sim {name}", metrics_rows(result.metrics))
+        if len(result.metrics["robots"]) > 1:
+            robots_table("per robot", result.metrics["robots"])
         print(f"wrote {', '.join(p.name for p in files)} to {out_dir}/")
         if getattr(args, "video", None):
             print(f"wrote the camera view to {args.video}")

@@ -12,7 +12,7 @@ from pixelpath.io.atomic import atomic_write_bytes
 from pixelpath.report.metrics import CONVERGED_PX
 
 if TYPE_CHECKING:
-    from pixelpath.sim.result import RunResult
+    from pixelpath.sim.result import RunResult, Trace
 
 __all__ = ["write_figures"]
 
@@ -32,11 +32,25 @@ def _save(fig: Any, path: Path) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+_PALETTE = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown")
+
+
+def _robots(result: RunResult) -> list[tuple[str, Trace, str, Any]]:
+    """Per robot: its name, its rows, its colour and its setup (in the scenario's order)."""
+    tr = result.trace
+    out = []
+    for i, setup in enumerate(result.scenario.robots):
+        name = str(setup.name)
+        rows = tr.for_robot(name) if len(tr.robots) > 1 else tr
+        out.append((name, rows, _PALETTE[i % len(_PALETTE)], setup))
+    return out
+
+
 def path_figure(result: RunResult, path: Path) -> None:
-    """The image plane (v down): image border, reference dashed, robot solid, start marked."""
+    """The image plane (v down): image border, obstacles, each robot's reference dashed and its
+    track solid in its own colour, start and end marked."""
     plt = _plt()
     s = result.scenario
-    tr = result.trace
     w, h = s.width_px, s.height_px
     fig, ax = plt.subplots(figsize=(9, 9 * h / w + 0.6))
     ax.plot(
@@ -55,28 +69,66 @@ def path_figure(result: RunResult, path: Path) -> None:
             lw=0,
             label="obstacles" if i == 0 else None,
         )
-    if s.path is not None:
-        ref = s.path.point(np.linspace(0.0, s.path.s_max, 2000))
-        wp = s.path.waypoints_px
-        ax.plot(ref[:, 0], ref[:, 1], "--", color="tab:blue", lw=1.4, label="path", zorder=3)
-        ax.plot(wp[:, 0], wp[:, 1], "x", color="k", ms=8, mew=2, label="waypoints", zorder=4)
-    else:
-        assert s.reference is not None
-        ref = s.reference.sample()
-        ax.plot(ref[:, 0], ref[:, 1], "--", color="tab:blue", lw=1.4, label="reference", zorder=3)
-    ax.plot(tr["u_px"], tr["v_px"], "-", color="tab:red", lw=1.2, label="robot")
-    ax.plot(tr["u_px"][0], tr["v_px"][0], "o", color="tab:red", ms=7, label="start")
-    end_label = "arrival" if result.status == "arrived" else "end"
-    ax.plot(
-        tr["u_px"][-1],
-        tr["v_px"][-1],
-        "s",
-        color="tab:red",
-        ms=8,
-        mfc="none",
-        mew=1.5,
-        label=end_label,
-    )
+    robots = _robots(result)
+    many = len(robots) > 1
+    for k, (name, tr, colour, setup) in enumerate(robots):
+        ref_colour = colour if many else "tab:blue"
+        if setup.path is not None:
+            ref = setup.path.point(np.linspace(0.0, setup.path.s_max, 2000))
+            wp = setup.path.waypoints_px
+            ax.plot(
+                ref[:, 0],
+                ref[:, 1],
+                "--",
+                color=ref_colour,
+                lw=1.4,
+                label=None if many else "path",
+                zorder=3,
+            )
+            ax.plot(
+                wp[:, 0],
+                wp[:, 1],
+                "x",
+                color="k",
+                ms=8,
+                mew=2,
+                label="waypoints" if k == 0 else None,
+                zorder=4,
+            )
+        else:
+            ref = setup.reference.sample()
+            ax.plot(
+                ref[:, 0],
+                ref[:, 1],
+                "--",
+                color=ref_colour,
+                lw=1.4,
+                label=None if many else "reference",
+                zorder=3,
+            )
+        status = result.statuses.get(name, result.status)
+        ax.plot(
+            tr["u_px"],
+            tr["v_px"],
+            "-",
+            color=colour,
+            lw=1.2,
+            label=f"{name}: {status}" if many else "robot",
+        )
+        ax.plot(
+            tr["u_px"][0], tr["v_px"][0], "o", color=colour, ms=7, label=None if many else "start"
+        )
+        end_label = "arrival" if status == "arrived" else "end"
+        ax.plot(
+            tr["u_px"][-1],
+            tr["v_px"][-1],
+            "s",
+            color=colour,
+            ms=8,
+            mfc="none",
+            mew=1.5,
+            label=None if many else end_label,
+        )
     ax.set_xlim(-0.5 - 0.02 * w, w - 0.5 + 0.02 * w)
     ax.set_ylim(h - 0.5 + 0.02 * h, -0.5 - 0.02 * h)
     ax.set_aspect("equal")
@@ -90,19 +142,25 @@ def path_figure(result: RunResult, path: Path) -> None:
 
 def speeds_figure(result: RunResult, path: Path) -> None:
     plt = _plt()
-    tr = result.trace
-    rob = result.scenario.config.robot
+    robots = _robots(result)
+    many = len(robots) > 1
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
-    t = tr["t_s"]
-    a1.step(t, tr["speed_mps"], where="post", color="tab:blue")
+    for name, tr, colour, _ in robots:
+        t = tr["t_s"]
+        a1.step(
+            t, tr["speed_mps"], where="post", color=colour if many else "tab:blue", lw=1, label=name
+        )
+        a2.step(t, tr["turn_radps"], where="post", color=colour if many else "tab:green", lw=1)
+    rob = robots[0][3].config
     a1.axhline(rob.max_speed_mps, ls=":", color="0.4", lw=1)
-    a1.set_ylabel("speed [m/s]")
-    a1.set_title("Commanded forward speed and turn rate")
-    a2.step(t, tr["turn_radps"], where="post", color="tab:green")
     for y in (-rob.max_turn_radps, rob.max_turn_radps):
         a2.axhline(y, ls=":", color="0.4", lw=1)
+    a1.set_ylabel("speed [m/s]")
+    a1.set_title("Commanded forward speed and turn rate")
     a2.set_ylabel("turn rate [rad/s]")
     a2.set_xlabel("t [s]")
+    if many:
+        a1.legend(fontsize=8, loc="upper right")
     for ax in (a1, a2):
         ax.grid(alpha=0.3)
     _save(fig, path)
@@ -111,17 +169,22 @@ def speeds_figure(result: RunResult, path: Path) -> None:
 
 def error_figure(result: RunResult, path: Path, *, label: str = "image error") -> None:
     plt = _plt()
-    tr = result.trace
+    robots = _robots(result)
+    many = len(robots) > 1
     fig, ax = plt.subplots(figsize=(9, 4))
-    err = np.maximum(tr["error_px"], 1e-3)
-    ax.semilogy(tr["t_s"], err, color="tab:red", lw=1)
+    for name, tr, colour, _ in robots:
+        err = np.maximum(tr["error_px"], 1e-3)
+        ax.semilogy(tr["t_s"], err, color=colour, lw=1, label=name if many else None)
     ax.axhline(CONVERGED_PX, ls="--", color="0.4", lw=1, label=f"{CONVERGED_PX:g} px")
-    conv = result.metrics.get("convergence_time_s")
-    if conv is not None:
-        ax.axvline(conv, ls=":", color="tab:blue", lw=1, label=f"converged at {conv:.1f} s")
-    arrival = result.metrics.get("arrival_time_s")
-    if arrival is not None:
-        ax.axvline(arrival, ls="-.", color="tab:green", lw=1, label=f"arrived at {arrival:.1f} s")
+    if not many:
+        conv = result.metrics.get("convergence_time_s")
+        if conv is not None:
+            ax.axvline(conv, ls=":", color="tab:blue", lw=1, label=f"converged at {conv:.1f} s")
+        arrival = result.metrics.get("arrival_time_s")
+        if arrival is not None:
+            ax.axvline(
+                arrival, ls="-.", color="tab:green", lw=1, label=f"arrived at {arrival:.1f} s"
+            )
     ax.set_xlabel("t [s]")
     ax.set_ylabel(f"{label} [px]")
     ax.set_title(f"{label.capitalize()} over time")
@@ -135,6 +198,7 @@ def write_figures(result: RunResult, out_dir: Path) -> list[Path]:
     paths = [out_dir / "path.png", out_dir / "speeds.png", out_dir / "error.png"]
     path_figure(result, paths[0])
     speeds_figure(result, paths[1])
-    label = "cross-track error" if result.scenario.path is not None else "image error"
+    paths_only = all(r.path is not None for r in result.scenario.robots)
+    label = "cross-track error" if paths_only else "image error"
     error_figure(result, paths[2], label=label)
     return paths
