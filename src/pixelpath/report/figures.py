@@ -28,7 +28,9 @@ def _plt() -> Any:
 
 def _save(fig: Any, path: Path) -> None:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    # a fixed layout (each figure sets its margins): a "tight" bounding box would draw every
+    # figure twice, which was most of the time a run spent on its figures
+    fig.savefig(buf, format="png", dpi=110)
     atomic_write_bytes(path, buf.getvalue())
 
 
@@ -52,7 +54,11 @@ def path_figure(result: RunResult, path: Path) -> None:
     plt = _plt()
     s = result.scenario
     w, h = s.width_px, s.height_px
-    fig, ax = plt.subplots(figsize=(9, 9 * h / w + 0.6))
+    # the axes keep the image's aspect; the legend sits in the right margin
+    left, right, bottom, top, width_in = 0.07, 0.80, 0.09, 0.93, 10.5
+    height_in = (right - left) * width_in * (1.04 * h / w) / (top - bottom)
+    fig, ax = plt.subplots(figsize=(width_in, height_in))
+    fig.subplots_adjust(left=left, right=right, bottom=bottom, top=top)
     ax.plot(
         [-0.5, w - 0.5, w - 0.5, -0.5, -0.5],
         [-0.5, -0.5, h - 0.5, h - 0.5, -0.5],
@@ -145,6 +151,7 @@ def speeds_figure(result: RunResult, path: Path) -> None:
     robots = _robots(result)
     many = len(robots) > 1
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.09, top=0.94, hspace=0.12)
     for name, tr, colour, _ in robots:
         t = tr["t_s"]
         a1.step(
@@ -172,6 +179,7 @@ def error_figure(result: RunResult, path: Path, *, label: str = "image error") -
     robots = _robots(result)
     many = len(robots) > 1
     fig, ax = plt.subplots(figsize=(9, 4))
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.13, top=0.91)
     for name, tr, colour, _ in robots:
         err = np.maximum(tr["error_px"], 1e-3)
         ax.semilogy(tr["t_s"], err, color=colour, lw=1, label=name if many else None)
