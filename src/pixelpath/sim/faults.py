@@ -121,3 +121,176 @@ class FaultySource:
         seen = frozenset(m.robot for m in delivered if np.all(np.isfinite(m.position_px)))
         self.log.seen.append((t_s, seen))
         return delivered
+
+
+# ---------------------------------------------------------------------- the campaign
+@dataclass(slots=True)
+class CampaignCounts:
+    """What a fault campaign saw (every count over all runs)."""
+
+    runs: int = 0
+    steps: int = 0
+    nonfinite_commands: int = 0
+    limit_violations: int = 0
+    late_loss_stops: int = 0  # a robot moving more than one period after lost_after_s
+    late_stall_stops: int = 0  # a robot moving more than one period after frame_timeout_s
+    losses: int = 0
+    stalls: int = 0
+    faults_latched: int = 0
+    arrived: int = 0
+    exceptions: int = 0
+
+    def failures(self) -> int:
+        """Violations of the guarantees (must be 0)."""
+        return (
+            self.nonfinite_commands
+            + self.limit_violations
+            + self.late_loss_stops
+            + self.late_stall_stops
+            + self.exceptions
+        )
+
+
+def _campaign_scenario(rng: np.random.Generator, duration_s: float) -> dict[str, object]:
+    """A short random path task with random sensing, as a scenario document."""
+    start = np.array([rng.uniform(200, 500), rng.uniform(200, 520)])
+    heading = rng.uniform(-math.pi, math.pi)
+    pts = [start + 40.0 * np.array([math.cos(heading), math.sin(heading)])]
+    for _ in range(3):
+        heading += rng.uniform(-1.0, 1.0)
+        pts.append(
+            pts[-1] + rng.uniform(60, 120) * np.array([math.cos(heading), math.sin(heading)])
+        )
+    pts_arr = np.clip(np.array(pts), 40, [1240, 680])
+    return {
+        "robot": {
+            "start_px": [float(start[0]), float(start[1])],
+            "heading_deg": float(np.degrees(heading)),
+        },
+        "reference": {
+            "kind": "waypoints",
+            "waypoints_px": pts_arr.tolist(),
+            "speed_px_s": float(rng.uniform(35, 70)),
+        },
+        "sensing": {
+            "noise_px": float(rng.uniform(0.1, 2.0)),
+            "latency_s": float(rng.uniform(0.0, 0.1)),
+            "lost_after_s": float(rng.uniform(0.1, 0.5)),
+        },
+        "run": {"duration_s": duration_s, "seed": int(rng.integers(0, 2**31))},
+    }
+
+
+def _campaign_faults(rng: np.random.Generator) -> FaultConfig:
+    return FaultConfig(
+        dropout=float(rng.uniform(0.0, 0.5)),
+        delay_frames=int(rng.integers(0, 4)),
+        burst=float(rng.uniform(0.0, 0.05)),
+        burst_px=float(rng.uniform(2.0, 30.0)),
+        jump=float(rng.uniform(0.0, 0.05)),
+        jump_px=float(rng.uniform(10.0, 300.0)),
+        nan=float(rng.uniform(0.0, 0.01)),
+        stall=float(rng.uniform(0.0, 0.02)),
+        stall_s=float(rng.uniform(0.1, 1.0)),
+    )
+
+
+def run_fault_campaign(n_runs: int, *, seed: int = 0, duration_s: float = 8.0) -> CampaignCounts:
+    """``n_runs`` short closed-loop runs, each with random sensing and random faults.
+
+    Each step of each run is checked against the supervisor's guarantees: finite commands within the
+    speed, turn-rate and acceleration limits (a stop to zero is always allowed); zero command once a
+    robot has had no delivered measurement for more than ``lost_after_s`` plus one period, and once
+    no frame has arrived for more than ``frame_timeout_s`` plus one period.
+    """
+    from pixelpath.runtime import run
+    from pixelpath.scenario import parse_scenario
+    from pixelpath.sim.world import prepare
+
+    counts = CampaignCounts()
+    rng = np.random.default_rng(seed)
+    for _ in range(n_runs):
+        counts.runs += 1
+        try:
+            scenario = parse_scenario(_campaign_scenario(rng, duration_s), "campaign")
+        except ConfigError:
+            counts.runs -= 1  # an infeasible random path: draw another next time
+            continue
+        sim = prepare(scenario, end_on_loss=False)
+        loop, world = sim.loop, sim.world
+        faulty = FaultySource(
+            world, _campaign_faults(rng), np.random.default_rng(rng.integers(2**31))
+        )
+        outputs: list[tuple[float, float, float]] = []
+        events: list[str] = []
+
+        def on_step(
+            out: object,
+            outputs: list[tuple[float, float, float]] = outputs,
+            events: list[str] = events,
+        ) -> None:
+            from pixelpath.records import LoopOutput
+
+            assert isinstance(out, LoopOutput)
+            outputs.append(
+                (out.t_s, float(out.command.speed_mps[0]), float(out.command.turn_radps[0]))
+            )
+            events.extend(e.kind for e in out.events)
+
+        try:
+            run(loop, faulty, world, sim.clock, until=world.done, on_step=on_step)
+        except Exception:  # the guarantee is also: never an exception out of the loop
+            counts.exceptions += 1
+            continue
+        _check_run(counts, loop, faulty.log, outputs, scenario)
+        counts.losses += events.count("lost")
+        counts.stalls += events.count("stalled")
+        counts.faults_latched += events.count("nonfinite_measurement") + events.count(
+            "nonfinite_state"
+        )
+        counts.arrived += int(loop.state[0] == "arrived")  # stopped at the goal
+    return counts
+
+
+def _check_run(
+    counts: CampaignCounts,
+    loop: object,
+    log: _Log,
+    outputs: list[tuple[float, float, float]],
+    scenario: object,
+) -> None:
+    from pixelpath.runtime import Loop
+    from pixelpath.scenario import Scenario
+
+    assert isinstance(loop, Loop) and isinstance(scenario, Scenario)
+    spec = loop.specs[0]
+    lim = spec.limits
+    dt = loop.dt_s
+    cfg = loop.supervisor.config
+    robot = loop.robots[0]
+    seen_at = {t: robot in seen for t, seen in log.seen}
+    last_seen = -math.inf
+    last_frame = -math.inf
+    prev = 0.0
+    started = False
+    for t, speed, turn in outputs:
+        counts.steps += 1
+        if t in seen_at:
+            last_frame = t
+            if seen_at[t]:
+                last_seen = t
+                started = True
+        if not (math.isfinite(speed) and math.isfinite(turn)):
+            counts.nonfinite_commands += 1
+            continue
+        if not (0.0 <= speed <= lim.max_speed_mps and abs(turn) <= lim.max_turn_radps):
+            counts.limit_violations += 1
+        if speed != 0.0 and abs(speed - prev) > lim.max_accel_mps2 * dt * (1 + 1e-9):
+            counts.limit_violations += 1
+        # a robot that has not yet been seen is not moving (its task starts from rest)
+        reference = last_seen if started else 0.0
+        if speed != 0.0 and t - reference > cfg.lost_after_s + dt + 1e-9:
+            counts.late_loss_stops += 1
+        if speed != 0.0 and t - max(last_frame, 0.0) > cfg.frame_timeout_s + dt + 1e-9:
+            counts.late_stall_stops += 1
+        prev = speed

@@ -62,7 +62,16 @@ from pixelpath.sim.vision_sensing import (
 if TYPE_CHECKING:
     from pixelpath.sim.video import RunVideo
 
-__all__ = ["TRACE_COLUMNS", "RunResult", "SimWorld", "Trace", "loop_from_scenario", "simulate"]
+__all__ = [
+    "TRACE_COLUMNS",
+    "RunResult",
+    "SimSetup",
+    "SimWorld",
+    "Trace",
+    "loop_from_scenario",
+    "prepare",
+    "simulate",
+]
 
 
 @dataclass(slots=True)
@@ -109,6 +118,9 @@ class SimWorld:
         Two robots closer than twice this (centre to centre, on the floor) have collided.
     video : RunVideo, optional
         Gets the camera view of each frame, with the first robot's overlays.
+    end_on_loss : bool
+        A robot the loop lost ends its episode (``tracking_lost``); False: it goes on, stopped
+        by the supervisor until it is seen again (fault campaigns).
     """
 
     def __init__(
@@ -125,8 +137,10 @@ class SimWorld:
         obstacles: Sequence[FloatArray] = (),
         body_radius_m: float = 0.1,
         video: RunVideo | None = None,
+        end_on_loss: bool = True,
     ) -> None:
         self.loop = loop
+        self.end_on_loss = end_on_loss
         self.sensor = sensor
         self.to_image = to_image
         self.size_px = size_px
@@ -232,7 +246,7 @@ class SimWorld:
             r.speeds.append(speed)
             r.turns.append(turn)
             r.poses.append(step_unicycle(pose, speed, turn, self.dt_s))
-            if r.ending is None and (r.name, "lost") in events:
+            if r.ending is None and self.end_on_loss and (r.name, "lost") in events:
                 r.ending = "tracking_lost"
             if r.ending is None and (r.name, "arrived") in events:
                 final_px = self.to_image.apply(r.poses[-1][:2])
@@ -347,12 +361,29 @@ def simulate(
         return _run(scenario, model, progress, out)
 
 
-def _run(
+@dataclass(frozen=True, slots=True)
+class SimSetup:
+    """Everything a simulated run is made of, before it runs (see :func:`prepare`)."""
+
+    loop: Loop
+    world: SimWorld
+    clock: SteppedClock
+    calibration: Calibration | None
+    excitation: ExcitationRun | None
+
+
+def prepare(
     scenario: Scenario,
-    model: ImageModel | None,
-    progress: Callable[[float], None] | None,
-    video: RunVideo | None,
-) -> RunResult:
+    *,
+    model: ImageModel | None = None,
+    video: RunVideo | None = None,
+    end_on_loss: bool = True,
+) -> SimSetup:
+    """The loop, the world and the clock of ``scenario`` (calibrating first if it asks for it).
+
+    :func:`simulate` runs them with :func:`pixelpath.runtime.run`; a fault campaign puts a
+    :class:`~pixelpath.sim.faults.FaultySource` between the world and the loop.
+    """
     cfg = scenario.config
     sens = cfg.sensing
     dt = 1.0 / sens.rate_hz
@@ -388,7 +419,19 @@ def _run(
         obstacles=scenario.obstacles,
         body_radius_m=cfg.markers.body_radius_m,
         video=video,
+        end_on_loss=end_on_loss,
     )
+    return SimSetup(loop, world, SteppedClock(dt, n_steps), calibration, excitation)
+
+
+def _run(
+    scenario: Scenario,
+    model: ImageModel | None,
+    progress: Callable[[float], None] | None,
+    video: RunVideo | None,
+) -> RunResult:
+    sim = prepare(scenario, model=model, video=video)
+    n_steps = sim.clock.n_steps
     every = max(1, n_steps // 100)
     steps = 0
 
@@ -399,8 +442,11 @@ def _run(
         steps += 1
 
     started = time.perf_counter()
-    run(loop, world, world, SteppedClock(dt, n_steps), until=world.done, on_step=on_step)
-    result = _result(scenario, world, dt, calibration, excitation, time.perf_counter() - started)
+    world = sim.world
+    run(sim.loop, world, world, sim.clock, until=world.done, on_step=on_step)
+    dt = sim.clock.dt_s
+    elapsed = time.perf_counter() - started
+    result = _result(scenario, world, dt, sim.calibration, sim.excitation, elapsed)
     if progress is not None:
         progress(1.0)
     return result
