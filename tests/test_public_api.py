@@ -135,6 +135,7 @@ PUBLIC = {
     "pixelpath.errors": [
         "CalibrationError",
         "ConfigError",
+        "OutputError",
         "PathError",
         "PixelpathError",
         "TrackingLost",

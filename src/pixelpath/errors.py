@@ -10,6 +10,7 @@ from __future__ import annotations
 __all__ = [
     "CalibrationError",
     "ConfigError",
+    "OutputError",
     "PathError",
     "PixelpathError",
     "TrackingLost",
@@ -44,3 +45,8 @@ class TransportError(PixelpathError):
 
 class VisionError(PixelpathError):
     """A video source cannot be opened or read."""
+
+
+class OutputError(PixelpathError):
+    """An output cannot be written (a folder, a link, no permission, a full disk); nothing partial
+    is left behind."""

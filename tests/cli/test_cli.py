@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from pixelpath.cli import main
+from pixelpath.io.outputs import MARKER
 
 METRIC_KEYS = {
     "status",
@@ -108,7 +109,7 @@ def circle_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, Path, str
 def test_sim_example_writes_the_documented_files(circle_run: tuple[int, Path, str]) -> None:
     code, out, stdout = circle_run
     assert code == 0
-    assert sorted(p.name for p in out.iterdir()) == sorted(
+    assert sorted(p.name for p in out.iterdir() if p.name != MARKER) == sorted(
         ["metrics.json", "trace.csv", "camera.json", "path.png", "speeds.png", "error.png"]
     )
     assert "RMS error after convergence" in stdout and "wrote" in stdout
@@ -140,7 +141,9 @@ def test_sim_example_writes_the_documented_files(circle_run: tuple[int, Path, st
     for name in ("path.png", "speeds.png", "error.png"):
         w, h = _check_png(out / name)
         assert w > 200 and h > 200
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left
+    assert not [
+        p for p in out.iterdir() if p.name.startswith(".") and p.name != MARKER
+    ]  # no temporary files left
 
 
 def test_dropped_frames_are_empty_cells_and_default_out_dir(

@@ -23,6 +23,7 @@ from pathlib import Path
 import pytest
 
 from pixelpath.cli import main
+from pixelpath.io.outputs import MARKER
 
 FILES = ["camera.json", "error.png", "metrics.json", "path.png", "speeds.png", "trace.csv"]
 LIMIT_S = 10.0
@@ -71,7 +72,7 @@ def test_demo_succeeds_quickly(demo_run: tuple[int, Path, str, float]) -> None:
 
 def test_demo_writes_the_outputs(demo_run: tuple[int, Path, str, float]) -> None:
     _, out, _, _ = demo_run
-    assert sorted(p.name for p in out.iterdir()) == FILES
+    assert sorted(p.name for p in out.iterdir() if p.name != MARKER) == FILES
     for name in ("path.png", "speeds.png", "error.png"):
         w, h = _png_size(out / name)
         assert w > 200 and h > 200
@@ -108,7 +109,7 @@ def test_the_demo_console_script_end_to_end(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == "" and proc.stderr == ""
     assert elapsed < _time_limit(), f"pixelpath demo took {elapsed:.1f} s"
-    assert sorted(p.name for p in tmp_path.iterdir()) == FILES
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name != MARKER) == FILES
     assert json.loads((tmp_path / "metrics.json").read_text())["status"] == "arrived"
 
 
@@ -117,7 +118,7 @@ def test_sim_example_waypoints(tmp_path: Path) -> None:
     with contextlib.redirect_stdout(buf):
         code = main(["sim", "--example", "waypoints", "--out", str(tmp_path)])
     assert code == 0
-    assert sorted(p.name for p in tmp_path.iterdir()) == FILES
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name != MARKER) == FILES
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["status"] == "arrived"
     assert metrics["final_goal_distance_px"] <= 3.0

@@ -10,6 +10,7 @@ the progress bar, argparse types) is in :mod:`~pixelpath.cli._console`.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Callable, Sequence
 
@@ -52,8 +53,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if func is None:
         parser.print_help()
         return EXIT_BAD_INPUT
+    try:  # SIGTERM is handled like Ctrl-C (only the main thread may set a handler)
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:
+        previous = None
     try:
         return func(args)
+    except Terminated:
+        print("pixelpath: terminated", file=sys.stderr)
+        return 143
     except PixelpathError as exc:
         print(f"pixelpath: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -66,3 +74,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         traceback.print_exc()
         print(f"pixelpath: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return EXIT_INTERNAL
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM arrived: unwinds like Ctrl-C, so every cleanup runs (temporary files, robots)."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated

@@ -15,7 +15,8 @@ __all__ = ["add_demo_parser", "add_sim_parser"]
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
-    from pixelpath.io.run_files import ensure_out_dir, write_run_files
+    from pixelpath.io.outputs import check_output_dir, check_output_file, staged_output_dir
+    from pixelpath.io.run_files import write_run_files
     from pixelpath.report.figures import write_figures
     from pixelpath.scenario import load_example, load_scenario
     from pixelpath.sim.world import simulate
@@ -24,35 +25,34 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         raise ConfigError("sim: give a SCENARIO.toml or --example NAME (exactly one)")
     scenario = load_example(args.example) if args.example else load_scenario(args.scenario)
     name = args.example if args.example else Path(args.scenario).stem
-    track_arg = getattr(args, "track_out", None)
-    if track_arg and (Path(track_arg).is_dir() or not Path(track_arg).parent.exists()):
-        raise ConfigError(
-            f"--track-out: cannot write {track_arg} (a folder, or its folder is missing)"
-        )
-    out_dir = ensure_out_dir(args.out if args.out else Path("pixelpath-out") / name)
+    # every output is checked before the run: a bad path fails in a second, not after a long run
+    out_dir = check_output_dir(args.out if args.out else Path("pixelpath-out") / name, "--out")
+    video = getattr(args, "video", None)
+    video_path = check_output_file(video, "--video") if video else None
+    track_out = getattr(args, "track_out", None)
+    track_path = check_output_file(track_out, "--track-out") if track_out else None
     bar = LazyProgress(f"simulating {name}", enabled=not args.quiet and sys.stderr.isatty())
     try:
-        video = getattr(args, "video", None)
-        result = simulate(scenario, progress=bar, video=Path(video) if video else None)
+        result = simulate(scenario, progress=bar, video=video_path)
     finally:
         bar.close()
-    files = write_run_files(result, out_dir)
-    files += write_figures(result, out_dir)
-    track_out = getattr(args, "track_out", None)
-    if track_out:
+    with staged_output_dir(out_dir, "--out") as staging:
+        files = write_run_files(result, staging)
+        files += write_figures(result, staging)
+    if track_path is not None:
         from pixelpath.io.track_csv import write_motion_track
 
-        write_motion_track(Path(track_out), result.motion_track())
+        write_motion_track(track_path, result.motion_track())
     if not args.quiet:
         summary(f"pixelpath sim {name}", metrics_rows(result.metrics))
         if len(result.metrics["robots"]) > 1:
             robots_table("per robot", result.metrics["robots"])
         print(f"wrote {', '.join(p.name for p in files)} to {out_dir}/")
-        if getattr(args, "video", None):
-            print(f"wrote the camera view to {args.video}")
-        if track_out:
+        if video_path is not None:
+            print(f"wrote the camera view to {video_path}")
+        if track_path is not None:
             what = "the calibration drive" if result.excitation is not None else "the run"
-            print(f"wrote the track of {what} to {track_out}")
+            print(f"wrote the track of {what} to {track_path}")
     return EXIT_OK
 
 

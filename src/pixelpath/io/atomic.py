@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+from pixelpath.errors import OutputError
 
 __all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text"]
 
@@ -26,6 +29,8 @@ def _default_mode() -> int:
 def atomic_path(final: str | os.PathLike[str], suffix: str = ".tmp") -> Iterator[Path]:
     """Yield a temporary path beside ``final``; on success it replaces ``final``, on error it goes."""
     target = Path(final)
+    if target.is_symlink() or (target.exists() and not stat.S_ISREG(target.stat().st_mode)):
+        raise OutputError(f"{target}: not a regular file; pixelpath replaces only regular files")
     fd, name = tempfile.mkstemp(
         prefix=f".{target.stem}.", suffix=f".partial{suffix}", dir=target.parent
     )
