@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from pixelpath.errors import ConfigError
 from pixelpath.records import FlatReference
 
-__all__ = ["CircleReference", "EllipseReference", "Figure8Reference", "TimedReference"]
+__all__ = ["CircleReference", "CurveSet", "EllipseReference", "Figure8Reference", "TimedReference"]
 
 FloatArray = NDArray[np.float64]
 
@@ -121,3 +121,71 @@ class Figure8Reference(TimedReference):
         s, c = trig.sin(theta), trig.cos(theta)
         s2, c2 = trig.sin(2 * theta), trig.cos(2 * theta)
         return a * s, b * s2, a * c, 2 * b * c2, -a * s, -4 * b * s2
+
+
+class CurveSet:
+    """Many timed curves evaluated at once (one per robot), for the loop's batched step.
+
+    Each curve keeps its own kind, centre, period, rotation, phase and direction; :meth:`at`
+    evaluates every curve at its own time with the same chain rule as
+    :meth:`TimedReference.at`, vectorised over the curves (equal to the one-curve form to rounding,
+    ~1e-12 px).
+
+    Parameters
+    ----------
+    curves : sequence of TimedReference
+    """
+
+    def __init__(self, curves: list[TimedReference]) -> None:
+        if not curves:
+            raise ConfigError("curves: need at least one curve")
+        self.curves = list(curves)
+        n = len(self.curves)
+        self.omega_radps = np.array([2.0 * math.pi / c.period_s for c in curves])
+        self.phase_rad = np.array([math.radians(c.phase_deg) for c in curves])
+        a = np.array([-math.radians(c.rotation_deg) for c in curves])
+        f = np.array([1.0 if c.clockwise else -1.0 for c in curves])
+        ca, sa = np.cos(a), np.sin(a)
+        self._rot = (ca, -sa * f, sa, ca * f)
+        self.center_px = np.array([c.center_px for c in curves], dtype=np.float64).reshape(n, 2)
+        # one group per curve class: the indices and a namespace of parameter arrays for _shape
+        groups: dict[type[TimedReference], list[int]] = {}
+        for i, c in enumerate(curves):
+            groups.setdefault(type(c), []).append(i)
+        self._groups: list[tuple[type[TimedReference], NDArray[np.intp], Any]] = []
+        for cls, index in groups.items():
+            members = [curves[i] for i in index]
+            params: dict[str, Any] = {}
+            for name in ("radius_px", "semi_axes_px", "size_px"):
+                if hasattr(members[0], name):
+                    params[name] = np.array([getattr(m, name) for m in members], dtype=np.float64).T
+            self._groups.append((cls, np.array(index, dtype=np.intp), _Params(**params)))
+
+    def __len__(self) -> int:
+        return len(self.curves)
+
+    def at(self, t_s: ArrayLike) -> FlatReference:
+        """Position, velocity and acceleration of curve ``i`` at ``t_s[i]``, each ``(n, 2)``."""
+        t = np.asarray(t_s, dtype=np.float64)
+        w = self.omega_radps
+        theta = self.phase_rad + w * t
+        n = len(self.curves)
+        s0, s1, d0, d1, a0, a1 = (np.empty(n) for _ in range(6))
+        for cls, index, params in self._groups:
+            out = cls._shape(params, theta[index], np)
+            for dst, src in zip((s0, s1, d0, d1, a0, a1), out, strict=True):
+                dst[index] = src
+        r00, r01, r10, r11 = self._rot
+        cu, cv = self.center_px[:, 0], self.center_px[:, 1]
+        w2 = w * w
+        pos = np.stack([cu + r00 * s0 + r01 * s1, cv + r10 * s0 + r11 * s1], -1)
+        vel = np.stack([(r00 * d0 + r01 * d1) * w, (r10 * d0 + r11 * d1) * w], -1)
+        acc = np.stack([(r00 * a0 + r01 * a1) * w2, (r10 * a0 + r11 * a1) * w2], -1)
+        return FlatReference(pos, vel, acc)
+
+
+class _Params:
+    """Parameter arrays standing in for a curve's fields in its ``_shape``."""
+
+    def __init__(self, **params: Any) -> None:
+        self.__dict__.update(params)
