@@ -217,10 +217,14 @@ def test_several_robots_progress_independently(demo_path: QuadraticPath) -> None
         q = demo_path.point(s_true) + rng.normal(0.0, 1.0, (3, 2))
         frame = many.at(0.0, q)
         for i, single in enumerate(singles):
+            # one robot runs in Python floats, several in numpy: equal but for the last bits of
+            # numpy's SIMD transcendentals (tests/path/test_kernel.py pins the agreement)
             one = single.at(0.0, q[i : i + 1])
-            assert frame.s_px[i] == one.s_px[0]
-            np.testing.assert_array_equal(frame.velocity_px_s[i], one.velocity_px_s[0])
-            np.testing.assert_array_equal(frame.accel_px_s2[i], one.accel_px_s2[0])
+            assert frame.s_px[i] == pytest.approx(one.s_px[0], rel=0, abs=1e-12)
+            np.testing.assert_allclose(
+                frame.velocity_px_s[i], one.velocity_px_s[0], rtol=0, atol=1e-12
+            )
+            np.testing.assert_allclose(frame.accel_px_s2[i], one.accel_px_s2[0], rtol=0, atol=1e-12)
 
 
 # ----------------------------------------------------------------------------- timing

@@ -14,25 +14,107 @@ self-intersection. Its velocity and acceleration follow by the chain rule with a
 Near the goal ``V`` ramps down as ``sqrt(V_end^2 + 2 a l_rem)`` (``l_rem`` the remaining arc length,
 ``a = decel_px_s2``) to ``end_speed_px_s``, and once ``l_rem`` is within one frame of travel the frame
 is marked ``done``: the caller switches to its stopping law (the flat map is singular at zero speed).
+
+Speed: :meth:`PathFollower.advance1` advances one robot in Python floats (a few µs, no numpy call
+after the first), :meth:`PathFollower.at` wraps it (one robot) or the batched kernel (several) in a
+:class:`PathFrame`, and :class:`BatchFollower` advances many robots, each on its own path of a
+:class:`PathSet`, in one vectorised step. All of them compute what
+``QuadraticPath.closest(p, near_s=s_prev, window_px=(0, f))``, ``max(s, s_prev)`` and
+:meth:`PathFollower.frame` compute (the reference implementation), operation for operation
+(:mod:`pixelpath.path._kernel`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pixelpath.errors import ConfigError
+from pixelpath.errors import ConfigError, PathError
+from pixelpath.path import _kernel
+from pixelpath.path._kernel import PathSet
 from pixelpath.path.quadratic import QuadraticPath
 from pixelpath.records import FlatReference
 
-__all__ = ["PathFollower", "PathFrame", "Timing"]
+__all__ = [
+    "FRAME1_FIELDS",
+    "BatchFollower",
+    "Frame1",
+    "PathFollower",
+    "PathFrame",
+    "PathSet",
+    "Timing",
+]
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
 Timing = Literal["arc_length", "parameter"]
+
+Frame1 = tuple[float, float, float, float, float, float, float, float, float, float, float, bool]
+"""One robot's reference frame in Python floats, in the order of :data:`FRAME1_FIELDS`."""
+
+FRAME1_FIELDS: tuple[str, ...] = (
+    "u_px",  # reference point [px]
+    "v_px",
+    "du_px_s",  # reference velocity [px/s]
+    "dv_px_s",
+    "ddu_px_s2",  # reference acceleration [px/s²]
+    "ddv_px_s2",
+    "s_px",  # path parameter of the reference point [px of chord length]
+    "arc_px",  # arc length from the start to it [px]
+    "remaining_px",  # arc length left to the goal [px]
+    "tangent_u",  # unit tangent there
+    "tangent_v",
+    "done",  # within one frame of the goal (bool)
+)
+"""Field names of :data:`Frame1` (and of the arrays :meth:`BatchFollower.advance` returns). The first
+six are the ``ref`` tuple of the control kernel ``(u_d, v_d, du_d, dv_d, ddu_d, ddv_d)``."""
+
+
+def _check_options(
+    speed_px_s: float,
+    dt_s: float,
+    window_forward_px: float,
+    timing: str,
+    decel_px_s2: float,
+    end_speed_px_s: float,
+) -> None:
+    if not (speed_px_s > 0 and math.isfinite(speed_px_s)):
+        raise ConfigError(f"reference.speed_px_s: must be a finite number > 0, got {speed_px_s}")
+    if not (decel_px_s2 > 0 and math.isfinite(decel_px_s2)):
+        raise ConfigError(f"reference.decel_px_s2: must be a finite number > 0, got {decel_px_s2}")
+    if not (dt_s > 0 and math.isfinite(dt_s)):
+        raise ConfigError(f"path follower: dt_s must be a finite number > 0, got {dt_s}")
+    if not (window_forward_px > 0 and math.isfinite(window_forward_px)):
+        raise ConfigError(
+            f"path follower: window_forward_px must be a finite number > 0, got {window_forward_px}"
+        )
+    if not 0 < end_speed_px_s <= speed_px_s:
+        raise ConfigError(
+            f"reference: end speed must be in (0, speed_px_s = {speed_px_s:g}], "
+            f"got {end_speed_px_s:g}"
+        )
+    if timing not in ("arc_length", "parameter"):
+        raise ConfigError(f"reference.timing: must be arc_length or parameter, got {timing!r}")
+
+
+def _frame_from_arrays(out: tuple[FloatArray, ...], shape: tuple[int, ...]) -> PathFrame:
+    """A :class:`PathFrame` of batch ``shape`` from the kernels' 12 flat (R,) arrays."""
+    u, v, du, dv, ddu, ddv, s, arc, rem, tu, tv, done = out
+    return PathFrame(
+        np.stack([u, v], axis=-1).reshape(*shape, 2),
+        np.stack([du, dv], axis=-1).reshape(*shape, 2),
+        np.stack([ddu, ddv], axis=-1).reshape(*shape, 2),
+        s.reshape(shape),
+        arc.reshape(shape),
+        rem.reshape(shape),
+        np.stack([tu, tv], axis=-1).reshape(*shape, 2),
+        np.asarray(done, dtype=bool).reshape(shape),
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,30 +166,9 @@ class PathFollower:
         end_speed_px_s: float = 10.0,
         n_robots: int = 1,
     ) -> None:
-        if not (speed_px_s > 0 and math.isfinite(speed_px_s)):
-            raise ConfigError(
-                f"reference.speed_px_s: must be a finite number > 0, got {speed_px_s}"
-            )
-        if not (decel_px_s2 > 0 and math.isfinite(decel_px_s2)):
-            raise ConfigError(
-                f"reference.decel_px_s2: must be a finite number > 0, got {decel_px_s2}"
-            )
-        if not (dt_s > 0 and math.isfinite(dt_s)):
-            raise ConfigError(f"path follower: dt_s must be a finite number > 0, got {dt_s}")
-        if not (window_forward_px > 0 and math.isfinite(window_forward_px)):
-            raise ConfigError(
-                "path follower: window_forward_px must be a finite number > 0, "
-                f"got {window_forward_px}"
-            )
+        _check_options(speed_px_s, dt_s, window_forward_px, timing, decel_px_s2, end_speed_px_s)
         if not n_robots >= 1:
             raise ConfigError(f"path follower: n_robots must be >= 1, got {n_robots}")
-        if not 0 < end_speed_px_s <= speed_px_s:
-            raise ConfigError(
-                f"reference: end speed must be in (0, speed_px_s = {speed_px_s:g}], "
-                f"got {end_speed_px_s:g}"
-            )
-        if timing not in ("arc_length", "parameter"):
-            raise ConfigError(f"reference.timing: must be arc_length or parameter, got {timing!r}")
         self.path = path
         self.speed_px_s = float(speed_px_s)
         self.dt_s = float(dt_s)
@@ -116,10 +177,108 @@ class PathFollower:
         self.decel_px_s2 = float(decel_px_s2)
         self.end_speed_px_s = float(end_speed_px_s)
         self.n_robots = int(n_robots)
-        self.s_px: FloatArray | None = None
+        self._opt = _kernel.Options(
+            self.speed_px_s,
+            self.end_speed_px_s**2,
+            2.0 * self.decel_px_s2,
+            self.decel_px_s2,
+            self.dt_s,
+            self.window_forward_px,
+            timing == "arc_length",
+        )
+        self._float_path: _kernel.FloatPath | None = None  # built on first use
+        self._batch: BatchFollower | None = None  # several robots on this path (built on first use)
+        self._s1: float | None = None  # one robot: progress (floats) ...
+        self._first1 = 0  # ... and the first segment its last window met (a cursor)
+        self._shape1: tuple[int, ...] = (1,)  # batch shape of the last one-robot at()
+
+    def __setattr__(self, name: str, value: object) -> None:
+        if name in _FOLLOWER_OPTIONS and hasattr(self, "_opt"):
+            raise AttributeError(f"PathFollower.{name} is read-only (build a new follower)")
+        object.__setattr__(self, name, value)
+
+    @property
+    def s_px(self) -> FloatArray | None:
+        """Current progress [px of chord length] of each robot, or None before the first call."""
+        if self._s1 is not None:
+            return np.full(self._shape1, self._s1)
+        if self._batch is not None and self._batch.started:
+            return self._batch.s_px.reshape(self._shape1)
+        return None
 
     def reset(self) -> None:
-        self.s_px = None
+        """Forget the progress: the next call searches the whole path again."""
+        self._s1 = None
+        self._first1 = 0
+        self._batch = None
+
+    def advance1(self, u_px: float, v_px: float) -> Frame1:
+        """Advance one robot to the closest point of its window and return the reference (floats).
+
+        The same result as :meth:`at` for one robot (to ~1e-13 px, see the module notes), without
+        building numpy arrays: the windowed closest point and the frame are computed in Python
+        floats (the first call, a global search, uses :meth:`QuadraticPath.closest`).
+
+        Parameters
+        ----------
+        u_px, v_px : float
+            Estimated image position [px].
+
+        Returns
+        -------
+        Frame1
+            ``(u, v, du, dv, ddu, ddv, s, arc, remaining, tangent_u, tangent_v, done)``: reference
+            point [px], velocity [px/s], acceleration [px/s²], path parameter [px], arc length
+            from the start and to the goal [px], unit tangent, done flag (:data:`FRAME1_FIELDS`).
+
+        Raises
+        ------
+        PathError
+            A non-finite position.
+        ConfigError
+            The follower is tracking several robots (call :meth:`reset` first).
+        """
+        u, v = float(u_px), float(v_px)
+        if u - u != 0.0 or v - v != 0.0:
+            raise PathError(f"position_px: must be finite, got ({u}, {v})")
+        fp = self._float_path
+        if fp is None:
+            fp = self._float_path = _kernel.FloatPath(self.path)
+        s_prev = self._s1
+        if s_prev is None:
+            if self._batch is not None:
+                raise ConfigError(
+                    "path follower: tracks several robots, got one position (call reset() first)"
+                )
+            s = float(self.path.closest((u, v)).s)
+            j = fp.locate(s, 0)
+            first = 0
+        else:
+            s_max = fp.s_max
+            lo = 0.0 if s_prev < 0.0 else (s_max if s_prev > s_max else s_prev)
+            hi = lo + self.window_forward_px
+            hi = s_max if hi > s_max else hi
+            first = fp.first_segment(lo, self._first1)
+            j, s = _kernel.closest1(fp, first, u, v, lo, hi)
+            if not s > s_prev:  # np.maximum(s, s_prev)
+                s = s_prev
+        try:
+            out = _kernel.frame1(fp, self._opt, s, j)
+        except ZeroDivisionError:  # a cusp, |c'| = 0: the array form's inf/NaN (and warnings)
+            fr = self.frame(np.array([s]))
+            out = (
+                *(float(x) for x in fr.position_px[0]),
+                *(float(x) for x in fr.velocity_px_s[0]),
+                *(float(x) for x in fr.accel_px_s2[0]),
+                s,
+                float(fr.arc_px[0]),
+                float(fr.remaining_px[0]),
+                *(float(x) for x in fr.tangent[0]),
+                bool(fr.done[0]),
+            )  # type: ignore[assignment]
+        self._s1 = s
+        self._first1 = first
+        return out
 
     def speed_profile(self, remaining_px: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Image speed V and its time derivative dV/dt at the given remaining arc length."""
@@ -169,10 +328,233 @@ class PathFollower:
         """
         del t_s
         p = np.asarray(position_px, dtype=np.float64)
-        if self.s_px is None:
-            s = self.path.closest(p).s
+        if p.ndim < 1 or p.shape[-1] != 2:
+            raise PathError(f"position_px: must have shape (..., 2), got {p.shape}")
+        shape = p.shape[:-1]
+        if p.size == 2 and self._batch is None:
+            u, v = p.reshape(2).tolist()
+            out = self.advance1(u, v)
+            self._shape1 = shape
+            return PathFrame(
+                np.array(out[0:2]).reshape(*shape, 2),
+                np.array(out[2:4]).reshape(*shape, 2),
+                np.array(out[4:6]).reshape(*shape, 2),
+                np.full(shape, out[6]),
+                np.full(shape, out[7]),
+                np.full(shape, out[8]),
+                np.array(out[9:11]).reshape(*shape, 2),
+                np.full(shape, out[11]),
+            )
+        if self._s1 is not None:
+            raise ConfigError(
+                f"path follower: tracks one robot, got {p.size // 2} positions (call reset() first)"
+            )
+        n = p.size // 2
+        if self._batch is None:
+            self._batch = BatchFollower(
+                PathSet.from_paths([self.path]),
+                np.zeros(n, dtype=np.intp),
+                speed_px_s=self.speed_px_s,
+                dt_s=self.dt_s,
+                window_forward_px=self.window_forward_px,
+                timing=self.timing,
+                decel_px_s2=self.decel_px_s2,
+                end_speed_px_s=self.end_speed_px_s,
+            )
+        elif self._batch.n_robots != n:
+            raise ConfigError(
+                f"path follower: tracks {self._batch.n_robots} robots, got {n} positions "
+                "(call reset() first)"
+            )
+        self._shape1 = shape
+        flat = p.reshape(n, 2)
+        return _frame_from_arrays(self._batch.advance(flat[:, 0], flat[:, 1]), shape)
+
+
+_FOLLOWER_OPTIONS = frozenset(
+    (
+        "path",
+        "speed_px_s",
+        "dt_s",
+        "window_forward_px",
+        "timing",
+        "decel_px_s2",
+        "end_speed_px_s",
+        "n_robots",
+    )
+)
+
+
+class BatchFollower:
+    """Progress of many robots, each along its own path of a :class:`PathSet`, in one step.
+
+    Robot ``r`` follows ``paths.paths[path_index[r]]``. Every step gathers, per robot, only the
+    segments its window ``[s_prev, s_prev + window_forward_px]`` meets (padded to the largest count
+    of this step) and solves them all at once; the result equals :class:`PathFollower` robot by
+    robot (the reference arithmetic, operation for operation).
+
+    Parameters
+    ----------
+    paths : PathSet
+    path_index : array_like of int, shape (n_robots,)
+        The path of each robot.
+    speed_px_s, window_forward_px, decel_px_s2, end_speed_px_s : float or array_like (n_robots,)
+        As for :class:`PathFollower`, one value for all robots or one per robot.
+    dt_s : float
+        Control period.
+    timing : {"arc_length", "parameter"} or sequence of them (one per robot)
+    """
+
+    def __init__(
+        self,
+        paths: PathSet,
+        path_index: ArrayLike,
+        *,
+        speed_px_s: ArrayLike,
+        dt_s: float,
+        window_forward_px: ArrayLike,
+        timing: Timing | Sequence[Timing] = "arc_length",
+        decel_px_s2: ArrayLike = 20.0,
+        end_speed_px_s: ArrayLike = 10.0,
+    ) -> None:
+        if not isinstance(paths, PathSet):
+            raise ConfigError(f"paths: must be a PathSet, got {type(paths).__name__}")
+        pid = np.asarray(path_index)
+        if pid.ndim != 1 or pid.shape[0] < 1 or pid.dtype.kind not in "iu":
+            raise ConfigError(
+                f"path_index: must be a non-empty 1-d integer array, got {pid.dtype} {pid.shape}"
+            )
+        if pid.min() < 0 or pid.max() >= paths.n_paths:
+            raise ConfigError(
+                f"path_index: must be in [0, {paths.n_paths - 1}], got {pid.min()}..{pid.max()}"
+            )
+        n = pid.shape[0]
+        timings = [timing] * n if isinstance(timing, str) else list(timing)
+        columns = {}
+        for name, value in (
+            ("speed_px_s", speed_px_s),
+            ("window_forward_px", window_forward_px),
+            ("decel_px_s2", decel_px_s2),
+            ("end_speed_px_s", end_speed_px_s),
+        ):
+            arr = np.asarray(value, dtype=np.float64)
+            if arr.shape not in ((), (n,)):
+                raise ConfigError(f"{name}: must be a number or shape ({n},), got {arr.shape}")
+            columns[name] = np.broadcast_to(arr, (n,))
+        if len(timings) != n:
+            raise ConfigError(f"timing: must be one value or {n}, got {len(timings)}")
+        for r in range(n):
+            _check_options(
+                float(columns["speed_px_s"][r]),
+                dt_s,
+                float(columns["window_forward_px"][r]),
+                timings[r],
+                float(columns["decel_px_s2"][r]),
+                float(columns["end_speed_px_s"][r]),
+            )
+
+        def per_robot(x: FloatArray) -> Any:
+            # one value for all robots stays a float: the kernels then do scalar-array arithmetic
+            return float(x[0]) if np.all(x == x[0]) else np.array(x)
+
+        arc = np.array([t == "arc_length" for t in timings])
+        self.paths = paths
+        self.path_index: IntArray = pid.astype(np.intp)
+        self.dt_s = float(dt_s)
+        self.n_robots = n
+        end = per_robot(columns["end_speed_px_s"])
+        decel = per_robot(columns["decel_px_s2"])
+        self._opt = _kernel.Options(
+            per_robot(columns["speed_px_s"]),
+            end**2,
+            2.0 * decel,
+            decel,
+            self.dt_s,
+            per_robot(columns["window_forward_px"]),
+            bool(arc[0]) if np.all(arc == arc[0]) else arc,
+        )
+        self._s: FloatArray | None = None
+        self._first: IntArray = paths.start[self.path_index].copy()
+
+    @classmethod
+    def from_followers(cls, followers: Sequence[PathFollower]) -> BatchFollower:
+        """One robot per follower, with its path and options (all must share ``dt_s``)."""
+        if not followers:
+            raise ConfigError("followers: must not be empty")
+        dts = {f.dt_s for f in followers}
+        if len(dts) != 1:
+            raise ConfigError(f"followers: must share dt_s, got {sorted(dts)}")
+        return cls(
+            PathSet.from_paths([f.path for f in followers]),
+            np.arange(len(followers)),
+            speed_px_s=[f.speed_px_s for f in followers],
+            dt_s=followers[0].dt_s,
+            window_forward_px=[f.window_forward_px for f in followers],
+            timing=[f.timing for f in followers],
+            decel_px_s2=[f.decel_px_s2 for f in followers],
+            end_speed_px_s=[f.end_speed_px_s for f in followers],
+        )
+
+    @property
+    def started(self) -> bool:
+        """Whether the first (global) search has been made."""
+        return self._s is not None
+
+    @property
+    def s_px(self) -> FloatArray:
+        """Progress of each robot [px of chord length], (n_robots,); NaN before the first call."""
+        return np.full(self.n_robots, np.nan) if self._s is None else self._s.copy()
+
+    def reset(self) -> None:
+        """Forget the progress: the next call searches each robot's whole path again."""
+        self._s = None
+        self._first = self.paths.start[self.path_index].copy()
+
+    def advance(self, u_px: ArrayLike, v_px: ArrayLike) -> tuple[Any, ...]:
+        """Advance every robot to the closest point of its window; the references as arrays.
+
+        Parameters
+        ----------
+        u_px, v_px : array_like, shape (n_robots,)
+            Estimated image positions [px].
+
+        Returns
+        -------
+        tuple of 12 ndarrays, shape (n_robots,)
+            In the order of :data:`FRAME1_FIELDS` (``done`` is a bool array).
+        """
+        qu = np.asarray(u_px, dtype=np.float64)
+        qv = np.asarray(v_px, dtype=np.float64)
+        n = self.n_robots
+        if qu.shape != (n,) or qv.shape != (n,):
+            raise PathError(
+                f"position_px: must be {n} positions, got shapes {qu.shape} and {qv.shape}"
+            )
+        if not (np.isfinite(qu).all() and np.isfinite(qv).all()):
+            raise PathError("position_px: must be finite, got NaN or inf")
+        packed, pid = self.paths, self.path_index
+        if self._s is None:
+            s = np.empty(n)
+            for p in np.unique(pid):
+                mine = pid == p
+                query = np.stack([qu[mine], qv[mine]], axis=-1)
+                s[mine] = packed.paths[p].closest(query).s
+            s_max = packed.s_max[pid]
+            sc = np.minimum(np.maximum(s, 0.0), s_max)
+            segment = np.maximum(
+                packed.search(packed.s0, pid, sc, right=True) - 1, packed.start[pid]
+            )
         else:
-            s = self.path.closest(p, near_s=self.s_px, window_px=(0.0, self.window_forward_px)).s
-            s = np.maximum(s, self.s_px)
-        self.s_px = np.array(s, dtype=np.float64)
-        return self.frame(self.s_px)
+            s, segment, self._first = _kernel.step_batch(
+                packed, self._opt, pid, self._first, self._s, qu, qv
+            )
+        self._s = s
+        return _kernel.frame_batch(packed, self._opt, pid, s, segment)
+
+    def at(self, t_s: float, position_px: ArrayLike) -> PathFrame:
+        """:meth:`advance` as a :class:`PathFrame` (``position_px`` (n_robots, 2); ``t_s`` unused)."""
+        del t_s
+        p = np.asarray(position_px, dtype=np.float64)
+        if p.shape != (self.n_robots, 2):
+            raise PathError(f"position_px: must have shape ({self.n_robots}, 2), got {p.shape}")
+        return _frame_from_arrays(self.advance(p[:, 0], p[:, 1]), (self.n_robots,))

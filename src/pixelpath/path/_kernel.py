@@ -1,0 +1,609 @@
+"""The path reference (windowed closest point + reference frame), fused for speed.
+
+Two forms of the same arithmetic as :meth:`QuadraticPath.closest` (with a ``(0, f)`` window) and
+:meth:`PathFollower.frame <pixelpath.path.follow.PathFollower.frame>`, which stay the reference:
+
+* **one robot, Python floats** (:class:`FloatPath`, :func:`closest1`, :func:`frame1`): the few
+  segments the window meets are solved one by one in plain floats (no numpy call on the way), with
+  the branches of the cubic taken, not masked;
+* **many robots, each on its own path, numpy** (:class:`PathSet`, :func:`step_batch`): the
+  segments of every path are packed into flat arrays; each robot gathers only the segments its
+  window meets (padded to the largest count this step) and the corrected eq. (17) cubic is solved
+  for all (robot, segment) pairs at once by the very function the reference uses.
+
+The speed profile and chain rule, :func:`chain_rule`, are one source for both forms: its few
+non-arithmetic operations go through an ``ops`` namespace, :data:`SCALAR` or :data:`ARRAY` (as in
+:mod:`pixelpath.control._kernel`).
+
+Every operation is written in the same order as the reference, so the two forms differ from it only
+where a transcendental function differs: numpy may use SIMD implementations of ``arccos``,
+``cbrt``, ``arcsinh`` and ``hypot`` that differ from :mod:`math`'s in the last bit (on AVX-512
+machines they do), and a 16-term Gauss-Legendre sum is added in order here but by BLAS there.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pixelpath.errors import PathError
+from pixelpath.path.quadratic import (
+    _GL_T,
+    _GL_WT,
+    _HALF_SQRT3,
+    _LINEAR_RTOL,
+    QuadraticPath,
+    _arc_gauss,
+    _real_stationary_points,
+)
+
+__all__ = [
+    "ARRAY",
+    "SCALAR",
+    "FloatPath",
+    "Options",
+    "PathSet",
+    "chain_rule",
+    "closest1",
+    "frame1",
+    "frame_batch",
+    "step_batch",
+]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+_GL_NODES: tuple[tuple[float, float], ...] = tuple(
+    (float(t), float(w)) for t, w in zip(_GL_T, _GL_WT, strict=True)
+)
+
+
+# ----------------------------------------------------------------------------- ops namespaces
+class _ScalarOps:
+    sqrt = staticmethod(math.sqrt)
+
+    @staticmethod
+    def maximum(a: float, b: float) -> float:
+        return a if a > b else b
+
+    @staticmethod
+    def where(cond: bool, a: float, b: float) -> float:
+        return a if cond else b
+
+    @staticmethod
+    def logical_or(a: bool, b: bool) -> bool:
+        return a or b
+
+
+class _ArrayOps:
+    sqrt = staticmethod(np.sqrt)
+    maximum = staticmethod(np.maximum)
+    where = staticmethod(np.where)
+    logical_or = staticmethod(np.logical_or)
+
+
+SCALAR: Any = _ScalarOps()
+ARRAY: Any = _ArrayOps()
+
+
+@dataclass(frozen=True, slots=True)
+class Options:
+    """The follower's constants, as the kernels read them: floats, or (R,) arrays per robot.
+
+    speed_px_s : V (or kappa); end_sq : ``end_speed_px_s**2``; two_decel : ``2 decel_px_s2``;
+    decel_px_s2; dt_s; window_px : forward extent of the progress window; arc_timing :
+    ``timing == "arc_length"`` (a Python bool, or a bool array per robot).
+    """
+
+    speed_px_s: Any
+    end_sq: Any
+    two_decel: Any
+    decel_px_s2: Any
+    dt_s: Any
+    window_px: Any
+    arc_timing: Any
+
+
+def chain_rule(
+    ops: Any,
+    opt: Options,
+    s: Any,
+    s_max: Any,
+    remaining: Any,
+    d1u: Any,
+    d1v: Any,
+    d2u: Any,
+    d2v: Any,
+) -> tuple[Any, Any, Any, Any, Any, Any, Any]:
+    """Speed profile, velocity, acceleration, unit tangent and done flag at progress ``s``.
+
+    Floats (``ops=SCALAR``) or arrays of one shape (``ops=ARRAY``). ``d1 = c'(s)``, ``d2 = c''(s)``,
+    ``remaining`` the arc length left [px]. The order of every operation is that of
+    :meth:`PathFollower.frame <pixelpath.path.follow.PathFollower.frame>` and
+    :meth:`PathFollower.speed_profile <pixelpath.path.follow.PathFollower.speed_profile>`.
+
+    Returns
+    -------
+    du, dv, ddu, ddv, tangent_u, tangent_v, done
+        Reference velocity [px/s], acceleration [px/s²], unit tangent, and the done flag.
+    """
+    norm2 = d1u * d1u + d1v * d1v
+    norm = ops.sqrt(norm2)
+    ramp = ops.sqrt(opt.end_sq + opt.two_decel * ops.maximum(remaining, 0.0))
+    braking = ramp < opt.speed_px_s
+    speed = ops.where(braking, ramp, opt.speed_px_s)
+    dspeed = ops.where(braking, -opt.decel_px_s2, 0.0)
+    arc_timing = opt.arc_timing
+    if arc_timing is True:
+        s_dot = speed / norm
+        s_ddot = dspeed / norm - speed * speed * (d1u * d2u + d1v * d2v) / (norm2 * norm2)
+        travel = speed * opt.dt_s
+    elif arc_timing is False:
+        s_dot = speed
+        s_ddot = dspeed * norm
+        travel = speed * norm * opt.dt_s
+    else:  # per robot (arrays): both, selected
+        s_dot = ops.where(arc_timing, speed / norm, speed)
+        s_ddot = ops.where(
+            arc_timing,
+            dspeed / norm - speed * speed * (d1u * d2u + d1v * d2v) / (norm2 * norm2),
+            dspeed * norm,
+        )
+        travel = ops.where(arc_timing, speed * opt.dt_s, speed * norm * opt.dt_s)
+    sd2 = s_dot * s_dot
+    done = ops.logical_or(remaining <= travel, s >= s_max)
+    return (
+        d1u * s_dot,
+        d1v * s_dot,
+        d2u * sd2 + d1u * s_ddot,
+        d2v * sd2 + d1v * s_ddot,
+        d1u / norm,
+        d1v / norm,
+        done,
+    )
+
+
+# ----------------------------------------------------------------------------- arc constants
+def _arc_constants(path: QuadraticPath) -> FloatArray:
+    """Per segment ``(t0, e, e², safe_e, has_e, ½|w|, F(t0))`` of the closed-form arc, (7, n).
+
+    With the expressions of ``quadratic._arc_closed`` (numpy, so ``F(t0)`` is bit for bit the value
+    the reference computes); only ``F(t1)`` depends on the query.
+    """
+    a2, a1 = path.a2, path.a1
+    with np.errstate(all="ignore"):  # closed-form lanes only are read; Gauss lanes may overflow
+        wu, wv = 2.0 * a2[:, 0], 2.0 * a2[:, 1]
+        w2 = wu * wu + wv * wv
+        safe_w2 = np.where(w2 > 0.0, w2, 1.0)
+        t0 = (wu * a1[:, 0] + wv * a1[:, 1]) / safe_w2
+        e = np.abs(wu * a1[:, 1] - wv * a1[:, 0]) / safe_w2
+        has_e = e > 1e-100
+        safe_e = np.where(has_e, e, 1.0)
+        log_term = np.where(has_e, e * e * np.arcsinh(t0 / safe_e), 0.0)
+        f0 = t0 * np.hypot(t0, e) + log_term
+        half = 0.5 * np.sqrt(w2)
+        e_sq = e * e
+    return np.stack([t0, e, e_sq, safe_e, has_e.astype(np.float64), half, f0])
+
+
+# ----------------------------------------------------------------------------- one robot, floats
+@dataclass(frozen=True, slots=True, eq=False, repr=False)
+class FloatPath:
+    """A :class:`QuadraticPath` unpacked into per-segment tuples of Python floats.
+
+    ``closest_rows[j] = (s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb)`` (the scaled closest-point
+    coefficients of ``QuadraticPath._scaled``) and ``frame_rows[j] = (s0, a2u, a2v, a1u, a1v, a0u,
+    a0v, arc_start, closed, t0, e, e², safe_e, has_e, ½|w|, F(t0))``; ``s0``/``s_end`` the segment
+    bounds; ``s_max``, ``length_px`` and ``n`` (segments).
+    """
+
+    path: QuadraticPath
+    closest_rows: tuple[tuple[float, ...], ...] = field(init=False)
+    frame_rows: tuple[tuple[Any, ...], ...] = field(init=False)
+    s0: tuple[float, ...] = field(init=False)
+    s_end: tuple[float, ...] = field(init=False)
+    s_max: float = field(init=False)
+    length_px: float = field(init=False)
+    n: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        p = self.path
+        au, av, bu, bv, k3, k2, bb, s_end = p._scaled
+        closest = np.stack([p.s0, p.h, p.a0[:, 0], p.a0[:, 1], au, av, bu, bv, k3, k2, bb])
+        t0, e, e_sq, safe_e, has_e, half, f0 = _arc_constants(p)
+        arc_start = p._arc_start[:-1]
+        frame = []
+        for j in range(p.n_segments):
+            frame.append(
+                (
+                    float(p.s0[j]),
+                    float(p.a2[j, 0]),
+                    float(p.a2[j, 1]),
+                    float(p.a1[j, 0]),
+                    float(p.a1[j, 1]),
+                    float(p.a0[j, 0]),
+                    float(p.a0[j, 1]),
+                    float(arc_start[j]),
+                    bool(p._closed_form[j]),
+                    float(t0[j]),
+                    float(e[j]),
+                    float(e_sq[j]),
+                    float(safe_e[j]),
+                    bool(has_e[j]),
+                    float(half[j]),
+                    float(f0[j]),
+                )
+            )
+        setter = object.__setattr__
+        setter(self, "closest_rows", tuple(tuple(float(x) for x in col) for col in closest.T))
+        setter(self, "frame_rows", tuple(frame))
+        setter(self, "s0", tuple(float(x) for x in p.s0))
+        setter(self, "s_end", tuple(float(x) for x in s_end))
+        setter(self, "s_max", p.s_max)
+        setter(self, "length_px", p.length_px)
+        setter(self, "n", p.n_segments)
+
+    def first_segment(self, lo: float, start: int = 0) -> int:
+        """First segment ``j >= start`` with ``s_end[j] >= lo`` (``searchsorted(..., "left")``).
+
+        ``start`` must not exceed the answer (a cursor from a smaller ``lo``).
+        """
+        s_end, j, last = self.s_end, start, self.n - 1
+        while j < last and s_end[j] < lo:
+            j += 1
+        return j if s_end[j] >= lo else self.n
+
+    def locate(self, s: float, j: int) -> int:
+        """Segment of ``s`` as ``QuadraticPath._locate`` picks it, searching from segment ``j``."""
+        s0, last = self.s0, self.n - 1
+        while j < last and s0[j + 1] <= s:
+            j += 1
+        while j > 0 and s0[j] > s:
+            j -= 1
+        return j
+
+
+def _roots1(k3: float, k2: float, k1: float, k0: float) -> list[float]:
+    """The distinct values ``_real_stationary_points`` returns for one cubic, in its slot order.
+
+    One value where the cubic is linear or has one real root (the last two slots then hold the same
+    value), three otherwise; non-finite values become 0 before the two guarded Newton steps.
+    """
+    if abs(k3) + abs(k2) <= _LINEAR_RTOL * (abs(k1) + abs(k0)):
+        xs = [-k0 / k1 if k1 != 0.0 else 0.0]
+    elif k3 == 0.0:  # only by underflow; numpy's inf/NaN lanes become 0 there
+        xs = [0.0]
+    else:
+        inv_k3 = 1.0 / k3
+        shift = k2 * inv_k3 / 3.0
+        c = k1 * inv_k3
+        p3 = c / 3.0 - shift * shift
+        q2 = shift * shift * shift + 0.5 * (k0 * inv_k3 - shift * c)
+        disc = q2 * q2 + p3 * p3 * p3
+        if disc <= 0.0:  # three real roots: t = 2 sqrt(-p/3) cos(theta - 2 pi k / 3)
+            neg_p3 = -p3 if -p3 > 0.0 else 0.0
+            root_p = math.sqrt(neg_p3)
+            cube = neg_p3 * root_p
+            cos3 = -q2 / (cube if cube > 0.0 else 1.0)
+            cos3 = -1.0 if cos3 < -1.0 else (1.0 if cos3 > 1.0 else cos3)
+            theta = math.acos(cos3) / 3.0
+            r_cos = 2.0 * root_p * math.cos(theta)
+            r_sin = 2.0 * root_p * math.sin(theta)
+            xs = [
+                r_cos - shift,
+                -0.5 * r_cos + _HALF_SQRT3 * r_sin - shift,
+                -0.5 * r_cos - _HALF_SQRT3 * r_sin - shift,
+            ]
+        else:  # one real root (Cardano without cancellation) and the real part of the pair
+            u = math.cbrt(-q2 - math.copysign(math.sqrt(disc), q2))
+            if u == 0.0:
+                xs = [0.0]
+            else:
+                real = u - p3 / u
+                xs = [real - shift, -0.5 * real - shift]
+    for i, x in enumerate(xs):
+        if x - x != 0.0:  # inf or NaN
+            x = 0.0
+        g = ((k3 * x + k2) * x + k1) * x + k0
+        for step in range(2):  # Newton polish, kept only where it reduces |g|
+            dg = (3.0 * k3 * x + 2.0 * k2) * x + k1
+            if dg == 0.0:  # numpy's step is inf or NaN there, never kept
+                continue
+            x_new = x - g / dg
+            g_new = ((k3 * x_new + k2) * x_new + k1) * x_new + k0
+            if abs(g_new) < abs(g):
+                x = x_new
+                if step == 0:
+                    g = g_new
+        xs[i] = x
+    return xs
+
+
+def closest1(
+    fp: FloatPath, first: int, qu: float, qv: float, lo: float, hi: float
+) -> tuple[int, float]:
+    """Closest point to ``(qu, qv)`` with ``s`` in ``[lo, hi]``: ``(segment, s)``.
+
+    The segments from ``first`` (the first meeting the window) while ``s0 <= hi``; on each the
+    candidates are both window ends and the cubic's stationary points clipped to the window, in the
+    order of ``QuadraticPath._closest_block``; the strictly smallest squared distance wins, so ties
+    go to the earlier candidate and the lower segment.
+    """
+    rows, s0s, n = fp.closest_rows, fp.s0, fp.n
+    best = math.inf
+    best_j, best_x = first, 0.0
+    j = first
+    while j < n and s0s[j] <= hi:
+        s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb = rows[j]
+        cu = a0u - qu
+        cv = a0v - qv
+        x0 = (lo - s0) / h
+        x0 = 0.0 if x0 < 0.0 else (1.0 if x0 > 1.0 else x0)
+        x1 = (hi - s0) / h
+        x1 = 0.0 if x1 < 0.0 else (1.0 if x1 > 1.0 else x1)
+        du = (au * x0 + bu) * x0 + cu
+        dv = (av * x0 + bv) * x0 + cv
+        seg_best, seg_x = du * du + dv * dv, x0
+        du = (au * x1 + bu) * x1 + cu
+        dv = (av * x1 + bv) * x1 + cv
+        d2 = du * du + dv * dv
+        if d2 < seg_best:
+            seg_best, seg_x = d2, x1
+        for r in _roots1(k3, k2, bb + 2.0 * (au * cu + av * cv), bu * cu + bv * cv):
+            x = x0 if r < x0 else (x1 if r > x1 else r)
+            du = (au * x + bu) * x + cu
+            dv = (av * x + bv) * x + cv
+            d2 = du * du + dv * dv
+            if d2 < seg_best:
+                seg_best, seg_x = d2, x
+        if seg_best < best:
+            best, best_j, best_x = seg_best, j, seg_x
+        j += 1
+    return best_j, s0s[best_j] + best_x * rows[best_j][1]
+
+
+def frame1(
+    fp: FloatPath, opt: Options, s: float, j: int
+) -> tuple[float, float, float, float, float, float, float, float, float, float, float, bool]:
+    """The reference frame at progress ``s`` (segment hint ``j``), in Python floats.
+
+    Returns ``(u, v, du, dv, ddu, ddv, s, arc, remaining, tangent_u, tangent_v, done)``.
+    Raises ZeroDivisionError where ``|c'(s)| = 0`` (a cusp), where the reference divides by zero.
+    """
+    sc = 0.0 if s < 0.0 else (fp.s_max if s > fp.s_max else s)
+    j = fp.locate(sc, j)
+    s0, a2u, a2v, a1u, a1v, a0u, a0v, arc0, closed, t0, e, e_sq, safe_e, has_e, half, f0 = (
+        fp.frame_rows[j]
+    )
+    sigma = sc - s0
+    d1u = 2.0 * a2u * sigma + a1u
+    d1v = 2.0 * a2v * sigma + a1v
+    if closed:
+        t1 = sigma + t0
+        f1 = t1 * math.hypot(t1, e)
+        if has_e:
+            f1 += e_sq * math.asinh(t1 / safe_e)
+        arc = arc0 + half * (f1 - f0)
+    else:
+        total = 0.0
+        wu, wv = 2.0 * a2u, 2.0 * a2v
+        for t, w in _GL_NODES:
+            node = sigma * t
+            total += math.hypot(wu * node + a1u, wv * node + a1v) * w
+        arc = arc0 + sigma * total
+    remaining = fp.length_px - arc
+    du, dv, ddu, ddv, tu, tv, done = chain_rule(
+        SCALAR, opt, s, fp.s_max, remaining, d1u, d1v, 2.0 * a2u, 2.0 * a2v
+    )
+    return (
+        (a2u * sigma + a1u) * sigma + a0u,
+        (a2v * sigma + a1v) * sigma + a0v,
+        du,
+        dv,
+        ddu,
+        ddv,
+        s,
+        arc,
+        remaining,
+        tu,
+        tv,
+        done,
+    )
+
+
+# ----------------------------------------------------------------------------- many robots, numpy
+@dataclass(frozen=True, slots=True, eq=False, repr=False)
+class PathSet:
+    """Several paths packed for the batched follower: their segments in flat arrays.
+
+    Build it with :meth:`from_paths`. Each path's segments are followed by a sentinel segment.
+
+    ``start[p]`` is the flat index of path ``p``'s first segment and ``last[p]`` of its last;
+    ``closest`` (11, N) holds ``(s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb)``, ``frame`` (15, N)
+    ``(s0, a2u, a2v, a1u, a1v, a0u, a0v, arc_start, closed, t0, e, e², safe_e, has_e, ½|w|, F(t0))``
+    (``closed``/``has_e`` as 0/1) and ``s0``/``s_end`` (N,) the bounds, +inf on sentinels, so a
+    cursor walking forward stops at the end of its path without a bound check.
+    """
+
+    paths: tuple[QuadraticPath, ...]
+    start: IntArray = field(init=False)
+    last: IntArray = field(init=False)
+    s_max: FloatArray = field(init=False)
+    length_px: FloatArray = field(init=False)
+    closest: FloatArray = field(init=False)
+    frame: FloatArray = field(init=False)
+    s0: FloatArray = field(init=False)
+    s_end: FloatArray = field(init=False)
+
+    def __post_init__(self) -> None:
+        blocks_c, blocks_f, s0s, ends, starts = [], [], [], [], []
+        offset = 0
+        for p in self.paths:
+            n = p.n_segments
+            au, av, bu, bv, k3, k2, bb, s_end = p._scaled
+            c = np.stack([p.s0, p.h, p.a0[:, 0], p.a0[:, 1], au, av, bu, bv, k3, k2, bb])
+            f = np.concatenate(
+                [
+                    np.stack(
+                        [
+                            p.s0,
+                            p.a2[:, 0],
+                            p.a2[:, 1],
+                            p.a1[:, 0],
+                            p.a1[:, 1],
+                            p.a0[:, 0],
+                            p.a0[:, 1],
+                            p._arc_start[:-1],
+                            p._closed_form.astype(np.float64),
+                        ]
+                    ),
+                    _arc_constants(p),
+                ]
+            )
+            # the sentinel repeats the last segment (harmless if gathered), with infinite bounds
+            blocks_c.append(np.concatenate([c, c[:, -1:]], axis=1))
+            blocks_f.append(np.concatenate([f, f[:, -1:]], axis=1))
+            s0s.append(np.concatenate([p.s0, [np.inf]]))
+            ends.append(np.concatenate([s_end, [np.inf]]))
+            starts.append(offset)
+            offset += n + 1
+        start = np.array(starts, dtype=np.intp)
+        n_seg = np.array([p.n_segments for p in self.paths], dtype=np.intp)
+        values: dict[str, Any] = {
+            "start": start,
+            "last": start + n_seg - 1,
+            "s_max": np.array([p.s_max for p in self.paths]),
+            "length_px": np.array([p.length_px for p in self.paths]),
+            "closest": np.concatenate(blocks_c, axis=1),
+            "frame": np.concatenate(blocks_f, axis=1),
+            "s0": np.concatenate(s0s),
+            "s_end": np.concatenate(ends),
+        }
+        for name, value in values.items():
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def from_paths(cls, paths: Sequence[QuadraticPath]) -> PathSet:
+        """Pack ``paths`` (robot ``r`` of a batch follows ``paths[path_index[r]]``)."""
+        paths = tuple(paths)
+        if not paths or not all(isinstance(p, QuadraticPath) for p in paths):
+            raise PathError(
+                f"paths: must be a non-empty sequence of QuadraticPath, got {len(paths)} items"
+            )
+        return cls(paths)
+
+    @property
+    def n_paths(self) -> int:
+        """Number of paths."""
+        return len(self.paths)
+
+    def __repr__(self) -> str:
+        return f"PathSet(n_paths={self.n_paths}, n_segments={int(self.s0.shape[0]) - self.n_paths})"
+
+    def search(
+        self, keys: FloatArray, pid: IntArray, value: FloatArray, *, right: bool
+    ) -> IntArray:
+        """Flat index of ``searchsorted(keys[path], value, side)`` per robot (binary search)."""
+        lo = self.start[pid].copy()
+        hi = self.last[pid] + 1
+        while True:
+            active = lo < hi
+            if not active.any():
+                return lo
+            mid = (lo + hi) // 2
+            k = keys[np.minimum(mid, self.last[pid])]
+            go_right = (k <= value) if right else (k < value)
+            lo = np.where(active & go_right, mid + 1, lo)
+            hi = np.where(active & ~go_right, mid, hi)
+
+
+def _advance(keys: FloatArray, index: IntArray, bound: FloatArray, *, strict: bool) -> IntArray:
+    """Move each cursor forward while ``keys[index] < bound`` (``<=`` unless ``strict``)."""
+    while True:
+        k = keys[index]
+        move = (k < bound) if strict else (k <= bound)
+        if not move.any():
+            return index
+        index = index + move
+
+
+def step_batch(
+    packed: PathSet,
+    opt: Options,
+    pid: IntArray,
+    first: IntArray,
+    s_prev: FloatArray,
+    qu: FloatArray,
+    qv: FloatArray,
+) -> tuple[FloatArray, IntArray, IntArray]:
+    """Windowed closest point for R robots, each on its own path: ``(s, segment, first)``.
+
+    ``first`` (R,) is each robot's cursor (flat index, at or before the first segment meeting its
+    window; the returned one is exact and is the cursor for the next step). ``s`` is already
+    ``max(s_closest, s_prev)``; ``segment`` (flat) is where the closest point lies.
+    """
+    s_max = packed.s_max[pid]
+    lo = np.minimum(np.maximum(s_prev, 0.0), s_max)
+    hi = np.minimum(lo + opt.window_px, s_max)
+    first = _advance(packed.s_end, first, lo, strict=True)
+    stop = _advance(packed.s0, first, hi, strict=False)
+    k = max(int((stop - first).max()), 1)
+    rows = np.arange(pid.shape[0])
+    idx = np.minimum(first[:, None] + np.arange(k), (stop - 1)[:, None])  # (R, K), padded
+    s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb = packed.closest[:, idx]
+    cu = a0u - qu[:, None]
+    cv = a0v - qv[:, None]
+    k1 = bb + 2.0 * (au * cu + av * cv)
+    k0 = bu * cu + bv * cv
+    roots = _real_stationary_points(k3, k2, k1, k0)
+    x = np.empty((5, *cu.shape))
+    x[0] = np.minimum(np.maximum((lo[:, None] - s0) / h, 0.0), 1.0)
+    x[1] = np.minimum(np.maximum((hi[:, None] - s0) / h, 0.0), 1.0)
+    x[2:] = np.minimum(np.maximum(roots, x[0]), x[1])
+    du = (au * x + bu) * x + cu
+    dv = (av * x + bv) * x + cv
+    dist2 = du * du + dv * dv
+    seg = np.argmin(dist2.min(axis=0), axis=1)  # ties go to the lower segment (padding repeats)
+    x_best = x[np.argmin(dist2[:, rows, seg], axis=0), rows, seg]
+    s = np.maximum(s0[rows, seg] + x_best * h[rows, seg], s_prev)
+    return s, idx[rows, seg], first
+
+
+def frame_batch(
+    packed: PathSet, opt: Options, pid: IntArray, s: FloatArray, segment: IntArray
+) -> tuple[FloatArray, ...]:
+    """The reference frames at progress ``s`` (R,), segment hints ``segment`` (flat, at or before).
+
+    Returns ``(u, v, du, dv, ddu, ddv, s, arc, remaining, tangent_u, tangent_v, done)``, each (R,).
+    """
+    s_max = packed.s_max[pid]
+    sc = np.minimum(np.maximum(s, 0.0), s_max)
+    seg = _advance(packed.s0, segment + 1, sc, strict=False) - 1
+    s0, a2u, a2v, a1u, a1v, a0u, a0v, arc0, closed, t0, e, e_sq, safe_e, has_e, half, f0 = (
+        packed.frame[:, seg]
+    )
+    sigma = sc - s0
+    d1u = 2.0 * a2u * sigma + a1u
+    d1v = 2.0 * a2v * sigma + a1v
+    t1 = sigma + t0
+    with np.errstate(all="ignore"):  # Gauss lanes of the closed form are overwritten below
+        log_term = np.where(has_e > 0.0, e_sq * np.arcsinh(t1 / safe_e), 0.0)
+        arc = arc0 + half * (t1 * np.hypot(t1, e) + log_term - f0)
+    gauss = closed == 0.0
+    if gauss.any():
+        a2 = np.stack([a2u[gauss], a2v[gauss]], axis=-1)
+        a1 = np.stack([a1u[gauss], a1v[gauss]], axis=-1)
+        arc[gauss] = arc0[gauss] + _arc_gauss(a2, a1, sigma[gauss])
+    remaining = packed.length_px[pid] - arc
+    du, dv, ddu, ddv, tu, tv, done = chain_rule(
+        ARRAY, opt, s, s_max, remaining, d1u, d1v, 2.0 * a2u, 2.0 * a2v
+    )
+    u = (a2u * sigma + a1u) * sigma + a0u
+    v = (a2v * sigma + a1v) * sigma + a0v
+    return u, v, du, dv, ddu, ddv, s, arc, remaining, tu, tv, done
