@@ -204,11 +204,15 @@ def test_batched_kernel_equals_the_reference_robot_by_robot(
     s_prev = np.array([d[0] for d in drawn])
     q = np.array([d[1] for d in drawn])
     opt = followers[0]._opt
-    s, seg, _ = _kernel.step_batch(
-        packed, opt, pid, packed.start[pid].copy(), s_prev, q[:, 0], q[:, 1]
-    )
+    robots = _kernel.Robots.of(packed, pid, opt.window_px)
+    # the window cursor: exact, a segment behind, or far behind (the look-ahead falls short)
+    exact = robots.first_segment(packed, s_prev)
+    lag = data.draw(st.sampled_from([0, 1, 1000]))
+    cursor = np.maximum(exact - lag, packed.start[pid])
+    s, seg, first = _kernel.step_batch(packed, opt, robots, cursor, s_prev, q[:, 0], q[:, 1])
+    np.testing.assert_array_equal(first, exact)
     with np.errstate(all="ignore"):  # at a cusp, as the reference
-        out = _kernel.frame_batch(packed, opt, pid, s, seg)
+        out = _kernel.frame_batch(packed, opt, robots, s, seg)
     for r in range(n):
         got = tuple(float(x[r]) for x in out)
         _assert_agree(paths[pid[r]], q[r], got, _reference(followers[r], q[r], float(s_prev[r])))

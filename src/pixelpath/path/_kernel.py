@@ -48,6 +48,7 @@ __all__ = [
     "FloatPath",
     "Options",
     "PathSet",
+    "Robots",
     "chain_rule",
     "closest1",
     "frame1",
@@ -417,17 +418,40 @@ def frame1(
 
 
 # ----------------------------------------------------------------------------- many robots, numpy
+_CLOSEST_CHANNELS = ("s0", "h", "a0u", "a0v", "au", "av", "bu", "bv", "k3", "k2", "bb")
+_FRAME_CHANNELS = (
+    "s0",
+    "a2u",
+    "a2v",
+    "a1u",
+    "a1v",
+    "a0u",
+    "a0v",
+    "wu",  # 2 a2, = c''
+    "wv",
+    "arc_start",
+    "closed",
+    "t0",
+    "e",
+    "e_sq",
+    "safe_e",
+    "has_e",
+    "half_w",
+    "f0",
+)
+
+
 @dataclass(frozen=True, slots=True, eq=False, repr=False)
 class PathSet:
     """Several paths packed for the batched follower: their segments in flat arrays.
 
-    Build it with :meth:`from_paths`. Each path's segments are followed by a sentinel segment.
-
-    ``start[p]`` is the flat index of path ``p``'s first segment and ``last[p]`` of its last;
-    ``closest`` (11, N) holds ``(s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb)``, ``frame`` (15, N)
-    ``(s0, a2u, a2v, a1u, a1v, a0u, a0v, arc_start, closed, t0, e, e², safe_e, has_e, ½|w|, F(t0))``
-    (``closed``/``has_e`` as 0/1) and ``s0``/``s_end`` (N,) the bounds, +inf on sentinels, so a
-    cursor walking forward stops at the end of its path without a bound check.
+    Build it with :meth:`from_paths`. Path ``p``'s segments are the flat indices
+    ``start[p] .. last[p]``, followed by a sentinel at ``last[p] + 1`` whose bounds are +inf, so a
+    cursor walking forward stops at the end of its path without a bound check. ``closest``
+    (11, N) holds the closest-point channels ``(s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb)``
+    (``QuadraticPath._scaled``), ``frame`` (18, N) the frame channels ``(s0, a2u, a2v, a1u, a1v,
+    a0u, a0v, wu, wv, arc_start, closed, t0, e, e², safe_e, has_e, ½|w|, F(t0))`` (``w = 2 a2``;
+    flags as 0/1) and ``bounds`` (2, N) ``(s_end, s0)``.
     """
 
     paths: tuple[QuadraticPath, ...]
@@ -437,41 +461,25 @@ class PathSet:
     length_px: FloatArray = field(init=False)
     closest: FloatArray = field(init=False)
     frame: FloatArray = field(init=False)
-    s0: FloatArray = field(init=False)
-    s_end: FloatArray = field(init=False)
+    bounds: FloatArray = field(init=False)
+    any_gauss: bool = field(init=False)
 
     def __post_init__(self) -> None:
-        blocks_c, blocks_f, s0s, ends, starts = [], [], [], [], []
+        blocks_c, blocks_f, blocks_b, starts = [], [], [], []
         offset = 0
         for p in self.paths:
-            n = p.n_segments
             au, av, bu, bv, k3, k2, bb, s_end = p._scaled
             c = np.stack([p.s0, p.h, p.a0[:, 0], p.a0[:, 1], au, av, bu, bv, k3, k2, bb])
+            head = [p.s0, *p.a2.T, *p.a1.T, *p.a0.T, *(2.0 * p.a2).T, p._arc_start[:-1]]
             f = np.concatenate(
-                [
-                    np.stack(
-                        [
-                            p.s0,
-                            p.a2[:, 0],
-                            p.a2[:, 1],
-                            p.a1[:, 0],
-                            p.a1[:, 1],
-                            p.a0[:, 0],
-                            p.a0[:, 1],
-                            p._arc_start[:-1],
-                            p._closed_form.astype(np.float64),
-                        ]
-                    ),
-                    _arc_constants(p),
-                ]
+                [np.stack([*head, p._closed_form.astype(np.float64)]), _arc_constants(p)]
             )
             # the sentinel repeats the last segment (harmless if gathered), with infinite bounds
             blocks_c.append(np.concatenate([c, c[:, -1:]], axis=1))
             blocks_f.append(np.concatenate([f, f[:, -1:]], axis=1))
-            s0s.append(np.concatenate([p.s0, [np.inf]]))
-            ends.append(np.concatenate([s_end, [np.inf]]))
+            blocks_b.append(np.stack([np.append(s_end, np.inf), np.append(p.s0, np.inf)]))
             starts.append(offset)
-            offset += n + 1
+            offset += p.n_segments + 1
         start = np.array(starts, dtype=np.intp)
         n_seg = np.array([p.n_segments for p in self.paths], dtype=np.intp)
         values: dict[str, Any] = {
@@ -481,12 +489,14 @@ class PathSet:
             "length_px": np.array([p.length_px for p in self.paths]),
             "closest": np.concatenate(blocks_c, axis=1),
             "frame": np.concatenate(blocks_f, axis=1),
-            "s0": np.concatenate(s0s),
-            "s_end": np.concatenate(ends),
+            "bounds": np.concatenate(blocks_b, axis=1),
         }
         for name, value in values.items():
             value.setflags(write=False)
             object.__setattr__(self, name, value)
+        object.__setattr__(
+            self, "any_gauss", not all(bool(p._closed_form.all()) for p in self.paths)
+        )
 
     @classmethod
     def from_paths(cls, paths: Sequence[QuadraticPath]) -> PathSet:
@@ -504,23 +514,57 @@ class PathSet:
         return len(self.paths)
 
     def __repr__(self) -> str:
-        return f"PathSet(n_paths={self.n_paths}, n_segments={int(self.s0.shape[0]) - self.n_paths})"
+        n_seg = int(self.bounds.shape[1]) - self.n_paths
+        return f"PathSet(n_paths={self.n_paths}, n_segments={n_seg})"
 
-    def search(
-        self, keys: FloatArray, pid: IntArray, value: FloatArray, *, right: bool
-    ) -> IntArray:
-        """Flat index of ``searchsorted(keys[path], value, side)`` per robot (binary search)."""
-        lo = self.start[pid].copy()
-        hi = self.last[pid] + 1
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Robots:
+    """What a batch step gathers per robot, gathered once: (R,) arrays.
+
+    pid : path of each robot; sent : flat index of its path's sentinel; s_max, length_px : of its
+    path; rows : ``arange(R)``; ahead : ``arange(L)``, the look-ahead of the window search (L more
+    than the segments one step's window can meet).
+    """
+
+    pid: IntArray
+    sent: IntArray
+    s_max: FloatArray
+    length_px: FloatArray
+    rows: IntArray
+    ahead: IntArray
+
+    @classmethod
+    def of(cls, paths: PathSet, pid: IntArray, window_px: Any) -> Robots:
+        window = np.broadcast_to(np.asarray(window_px, dtype=np.float64), pid.shape)
+        # from the first segment j of one window, the next step's window ends before s_end[j] + 2f
+        ahead = 2
+        for p, f in {(int(p), float(f)) for p, f in zip(pid, window, strict=True)}:
+            path = paths.paths[p]
+            reach = np.searchsorted(path.s0, path._scaled[7] + 2.0 * f, side="right")
+            ahead = max(ahead, int(np.max(reach - np.arange(path.n_segments))) + 1)
+        return cls(
+            pid,
+            paths.last[pid] + 1,
+            paths.s_max[pid],
+            paths.length_px[pid],
+            np.arange(pid.shape[0]),
+            np.arange(ahead),
+        )
+
+    def first_segment(self, paths: PathSet, lo: FloatArray) -> IntArray:
+        """Flat index of the first segment with ``s_end >= lo`` per robot (binary search)."""
+        s_end = paths.bounds[0]
+        a = paths.start[self.pid].copy()
+        b = self.sent.copy()
         while True:
-            active = lo < hi
-            if not active.any():
-                return lo
-            mid = (lo + hi) // 2
-            k = keys[np.minimum(mid, self.last[pid])]
-            go_right = (k <= value) if right else (k < value)
-            lo = np.where(active & go_right, mid + 1, lo)
-            hi = np.where(active & ~go_right, mid, hi)
+            active = a < b
+            if not np.count_nonzero(active):
+                return a
+            mid = (a + b) // 2
+            go_right = active & (s_end[mid] < lo)
+            a = np.where(go_right, mid + 1, a)
+            b = np.where(active & ~go_right, mid, b)
 
 
 def _advance(keys: FloatArray, index: IntArray, bound: FloatArray, *, strict: bool) -> IntArray:
@@ -528,15 +572,33 @@ def _advance(keys: FloatArray, index: IntArray, bound: FloatArray, *, strict: bo
     while True:
         k = keys[index]
         move = (k < bound) if strict else (k <= bound)
-        if not move.any():
+        if not np.count_nonzero(move):
             return index
         index = index + move
 
 
+def _window_segments(
+    paths: PathSet, robots: Robots, first: IntArray, lo: FloatArray, hi: FloatArray
+) -> tuple[IntArray, IntArray]:
+    """``(first, stop)``: the segments ``first..stop-1`` meet ``[lo, hi]`` (searchsorted's answer).
+
+    ``first`` comes in as the cursor of the previous step (at or before the answer); one gather of
+    ``L`` bounds ahead of it, (2, L, R), answers both as long as fewer than ``L`` segments lie
+    ahead (else the cursors walk). Robots are on the last axis, so the counts are fast reductions.
+    """
+    look = np.minimum(first + robots.ahead[:, None], robots.sent)
+    s_end, s0 = paths.bounds[:, look]
+    n_in = np.add.reduce(s0 <= hi, axis=0)
+    if int(n_in.max()) < robots.ahead.shape[0]:
+        return first + np.add.reduce(s_end < lo, axis=0), first + n_in
+    first = _advance(paths.bounds[0], first, lo, strict=True)  # a longer window than planned for
+    return first, _advance(paths.bounds[1], first, hi, strict=False)
+
+
 def step_batch(
-    packed: PathSet,
+    paths: PathSet,
     opt: Options,
-    pid: IntArray,
+    robots: Robots,
     first: IntArray,
     s_prev: FloatArray,
     qu: FloatArray,
@@ -547,63 +609,68 @@ def step_batch(
     ``first`` (R,) is each robot's cursor (flat index, at or before the first segment meeting its
     window; the returned one is exact and is the cursor for the next step). ``s`` is already
     ``max(s_closest, s_prev)``; ``segment`` (flat) is where the closest point lies.
+
+    The (segment, robot) pairs are padded to the largest count K of this step by repeating a
+    robot's last segment; candidates are laid out (K, 5, R) in the reference's order (both window
+    ends, then the three stationary points), so one argmin over the flattened K x 5 picks what the
+    reference's two argmins pick: the first minimum, segment-major, so ties go to the lower segment
+    and repeats never win.
     """
-    s_max = packed.s_max[pid]
-    lo = np.minimum(np.maximum(s_prev, 0.0), s_max)
-    hi = np.minimum(lo + opt.window_px, s_max)
-    first = _advance(packed.s_end, first, lo, strict=True)
-    stop = _advance(packed.s0, first, hi, strict=False)
+    lo = np.minimum(np.maximum(s_prev, 0.0), robots.s_max)
+    hi = np.minimum(lo + opt.window_px, robots.s_max)
+    first, stop = _window_segments(paths, robots, first, lo, hi)
     k = max(int((stop - first).max()), 1)
-    rows = np.arange(pid.shape[0])
-    idx = np.minimum(first[:, None] + np.arange(k), (stop - 1)[:, None])  # (R, K), padded
-    s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb = packed.closest[:, idx]
-    cu = a0u - qu[:, None]
-    cv = a0v - qv[:, None]
+    idx = np.minimum(first + robots.ahead[:k, None], stop - 1)  # (K, R)
+    s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb = paths.closest[:, idx[:, None, :]]  # (K, 1, R)
+    cu = a0u - qu
+    cv = a0v - qv
     k1 = bb + 2.0 * (au * cu + av * cv)
     k0 = bu * cu + bv * cv
-    roots = _real_stationary_points(k3, k2, k1, k0)
-    x = np.empty((5, *cu.shape))
-    x[0] = np.minimum(np.maximum((lo[:, None] - s0) / h, 0.0), 1.0)
-    x[1] = np.minimum(np.maximum((hi[:, None] - s0) / h, 0.0), 1.0)
-    x[2:] = np.minimum(np.maximum(roots, x[0]), x[1])
+    roots = _real_stationary_points(k3, k2, k1, k0)  # (3, K, 1, R)
+    n = qu.shape[0]
+    x = np.empty((k, 5, n))
+    x0 = np.minimum(np.maximum((lo - s0) / h, 0.0), 1.0)
+    x1 = np.minimum(np.maximum((hi - s0) / h, 0.0), 1.0)
+    x[:, :1] = x0
+    x[:, 1:2] = x1
+    x[:, 2:] = np.minimum(np.maximum(roots[:, :, 0].transpose(1, 0, 2), x0), x1)
     du = (au * x + bu) * x + cu
     dv = (av * x + bv) * x + cv
     dist2 = du * du + dv * dv
-    seg = np.argmin(dist2.min(axis=0), axis=1)  # ties go to the lower segment (padding repeats)
-    x_best = x[np.argmin(dist2[:, rows, seg], axis=0), rows, seg]
-    s = np.maximum(s0[rows, seg] + x_best * h[rows, seg], s_prev)
-    return s, idx[rows, seg], first
+    rows = robots.rows
+    best = dist2.reshape(5 * k, n).argmin(axis=0)
+    seg = best // 5
+    x_best = x.reshape(5 * k, n)[best, rows]
+    s = np.maximum(s0[seg, 0, rows] + x_best * h[seg, 0, rows], s_prev)
+    return s, idx[seg, rows], first
 
 
 def frame_batch(
-    packed: PathSet, opt: Options, pid: IntArray, s: FloatArray, segment: IntArray
+    paths: PathSet, opt: Options, robots: Robots, s: FloatArray, segment: IntArray
 ) -> tuple[FloatArray, ...]:
     """The reference frames at progress ``s`` (R,), segment hints ``segment`` (flat, at or before).
 
     Returns ``(u, v, du, dv, ddu, ddv, s, arc, remaining, tangent_u, tangent_v, done)``, each (R,).
     """
-    s_max = packed.s_max[pid]
-    sc = np.minimum(np.maximum(s, 0.0), s_max)
-    seg = _advance(packed.s0, segment + 1, sc, strict=False) - 1
-    s0, a2u, a2v, a1u, a1v, a0u, a0v, arc0, closed, t0, e, e_sq, safe_e, has_e, half, f0 = (
-        packed.frame[:, seg]
-    )
+    sc = np.minimum(np.maximum(s, 0.0), robots.s_max)
+    seg = _advance(paths.bounds[1], segment + 1, sc, strict=False) - 1
+    ch = paths.frame[:, seg]
+    s0, a2, a1, a0, w = ch[0], ch[1:3], ch[3:5], ch[5:7], ch[7:9]
+    arc0, closed, t0, e, e_sq, safe_e, has_e, half, f0 = ch[9:]
     sigma = sc - s0
-    d1u = 2.0 * a2u * sigma + a1u
-    d1v = 2.0 * a2v * sigma + a1v
+    d1 = w * sigma + a1
     t1 = sigma + t0
     with np.errstate(all="ignore"):  # Gauss lanes of the closed form are overwritten below
         log_term = np.where(has_e > 0.0, e_sq * np.arcsinh(t1 / safe_e), 0.0)
         arc = arc0 + half * (t1 * np.hypot(t1, e) + log_term - f0)
-    gauss = closed == 0.0
-    if gauss.any():
-        a2 = np.stack([a2u[gauss], a2v[gauss]], axis=-1)
-        a1 = np.stack([a1u[gauss], a1v[gauss]], axis=-1)
-        arc[gauss] = arc0[gauss] + _arc_gauss(a2, a1, sigma[gauss])
-    remaining = packed.length_px[pid] - arc
+    if paths.any_gauss:
+        gauss = closed == 0.0
+        if np.count_nonzero(gauss):
+            a2g = a2[:, gauss].T
+            arc[gauss] = arc0[gauss] + _arc_gauss(a2g, a1[:, gauss].T, sigma[gauss])
+    remaining = robots.length_px - arc
     du, dv, ddu, ddv, tu, tv, done = chain_rule(
-        ARRAY, opt, s, s_max, remaining, d1u, d1v, 2.0 * a2u, 2.0 * a2v
+        ARRAY, opt, s, robots.s_max, remaining, d1[0], d1[1], w[0], w[1]
     )
-    u = (a2u * sigma + a1u) * sigma + a0u
-    v = (a2v * sigma + a1v) * sigma + a0v
-    return u, v, du, dv, ddu, ddv, s, arc, remaining, tu, tv, done
+    point = (a2 * sigma + a1) * sigma + a0
+    return point[0], point[1], du, dv, ddu, ddv, s, arc, remaining, tu, tv, done

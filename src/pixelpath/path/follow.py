@@ -102,6 +102,37 @@ def _check_options(
         raise ConfigError(f"reference.timing: must be arc_length or parameter, got {timing!r}")
 
 
+def _frame1_arrays(out: Frame1, shape: tuple[int, ...]) -> PathFrame:
+    """A :class:`PathFrame` of batch ``shape`` (of size 1) from one :data:`Frame1`.
+
+    The fields are views of one new array (one allocation instead of eight).
+    """
+    values = np.array(out[:11])
+    done = np.array(out[11])
+    if shape == (1,):
+        vec = values[None, :]
+        return PathFrame(
+            vec[:, 0:2],
+            vec[:, 2:4],
+            vec[:, 4:6],
+            values[6:7],
+            values[7:8],
+            values[8:9],
+            vec[:, 9:11],
+            done[None],
+        )
+    return PathFrame(
+        values[0:2].reshape(*shape, 2),
+        values[2:4].reshape(*shape, 2),
+        values[4:6].reshape(*shape, 2),
+        values[6:7].reshape(shape),
+        values[7:8].reshape(shape),
+        values[8:9].reshape(shape),
+        values[9:11].reshape(*shape, 2),
+        done.reshape(shape),
+    )
+
+
 def _frame_from_arrays(out: tuple[FloatArray, ...], shape: tuple[int, ...]) -> PathFrame:
     """A :class:`PathFrame` of batch ``shape`` from the kernels' 12 flat (R,) arrays."""
     u, v, du, dv, ddu, ddv, s, arc, rem, tu, tv, done = out
@@ -335,16 +366,7 @@ class PathFollower:
             u, v = p.reshape(2).tolist()
             out = self.advance1(u, v)
             self._shape1 = shape
-            return PathFrame(
-                np.array(out[0:2]).reshape(*shape, 2),
-                np.array(out[2:4]).reshape(*shape, 2),
-                np.array(out[4:6]).reshape(*shape, 2),
-                np.full(shape, out[6]),
-                np.full(shape, out[7]),
-                np.full(shape, out[8]),
-                np.array(out[9:11]).reshape(*shape, 2),
-                np.full(shape, out[11]),
-            )
+            return _frame1_arrays(out, shape)
         if self._s1 is not None:
             raise ConfigError(
                 f"path follower: tracks one robot, got {p.size // 2} positions (call reset() first)"
@@ -473,6 +495,7 @@ class BatchFollower:
             per_robot(columns["window_forward_px"]),
             bool(arc[0]) if np.all(arc == arc[0]) else arc,
         )
+        self._robots = _kernel.Robots.of(paths, self.path_index, self._opt.window_px)
         self._s: FloatArray | None = None
         self._first: IntArray = paths.start[self.path_index].copy()
 
@@ -532,24 +555,24 @@ class BatchFollower:
             )
         if not (np.isfinite(qu).all() and np.isfinite(qv).all()):
             raise PathError("position_px: must be finite, got NaN or inf")
-        packed, pid = self.paths, self.path_index
+        paths, robots = self.paths, self._robots
         if self._s is None:
+            pid = self.path_index
             s = np.empty(n)
             for p in np.unique(pid):
                 mine = pid == p
                 query = np.stack([qu[mine], qv[mine]], axis=-1)
-                s[mine] = packed.paths[p].closest(query).s
-            s_max = packed.s_max[pid]
-            sc = np.minimum(np.maximum(s, 0.0), s_max)
-            segment = np.maximum(
-                packed.search(packed.s0, pid, sc, right=True) - 1, packed.start[pid]
-            )
+                s[mine] = paths.paths[p].closest(query).s
+            # the window cursor of the next step, and the segment of s (as QuadraticPath._locate)
+            self._first = robots.first_segment(paths, s)
+            start = paths.start[pid]
+            segment = np.maximum(self._first - 1, start)
         else:
             s, segment, self._first = _kernel.step_batch(
-                packed, self._opt, pid, self._first, self._s, qu, qv
+                paths, self._opt, robots, self._first, self._s, qu, qv
             )
         self._s = s
-        return _kernel.frame_batch(packed, self._opt, pid, s, segment)
+        return _kernel.frame_batch(paths, self._opt, robots, s, segment)
 
     def at(self, t_s: float, position_px: ArrayLike) -> PathFrame:
         """:meth:`advance` as a :class:`PathFrame` (``position_px`` (n_robots, 2); ``t_s`` unused)."""
