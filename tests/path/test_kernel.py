@@ -360,3 +360,28 @@ def test_bad_arguments() -> None:
     follower.at(0.0, [[200.0, 520.0], [300.0, 500.0]])
     with pytest.raises(ConfigError, match="reset"):
         follower.advance1(200.0, 520.0)
+
+
+def test_the_batched_cubic_solver_is_the_reference_one_lane_by_lane() -> None:
+    """Lanes with one real root, three, a linear cubic and a straight segment (k3 = 0), mixed."""
+    from pixelpath.path.quadratic import _real_stationary_points
+
+    rng = np.random.default_rng(11)
+    n = 4000
+    k3 = rng.uniform(0.0, 10.0, n) ** 3
+    k2 = rng.normal(0.0, 50.0, n)
+    k1 = rng.normal(0.0, 300.0, n)
+    k0 = rng.normal(0.0, 300.0, n)
+    k3[::7], k2[::7] = 0.0, 0.0  # straight segments
+    k3[1::11] *= 1e-15  # nearly linear
+    k2[2::13] = 0.0
+    want = _real_stationary_points(k3, k2, k1, k0)
+    with np.errstate(all="ignore"):
+        cubic = _kernel._cubic_constants(k3, k2)
+        lanes = _kernel._stationary_points_batch(k3, k2, k1, k0, cubic)
+        np.testing.assert_array_equal(lanes, want)
+        # and where every lane takes the same branch (the others are then skipped)
+        for mask in (want[1] == want[2], want[1] != want[2]):
+            sub = [c[mask] for c in cubic]
+            got = _kernel._stationary_points_batch(k3[mask], k2[mask], k1[mask], k0[mask], sub)
+            np.testing.assert_array_equal(got, want[:, mask])

@@ -39,7 +39,6 @@ from pixelpath.path.quadratic import (
     _LINEAR_RTOL,
     QuadraticPath,
     _arc_gauss,
-    _real_stationary_points,
 )
 
 __all__ = [
@@ -419,6 +418,87 @@ def frame1(
 
 # ----------------------------------------------------------------------------- many robots, numpy
 _CLOSEST_CHANNELS = ("s0", "h", "a0u", "a0v", "au", "av", "bu", "bv", "k3", "k2", "bb")
+_CUBIC_CHANNELS = ("k3 + |k2|", "1 / k3", "shift", "shift²", "shift³", "3 k3", "2 k2")
+
+
+def _cubic_constants(k3: FloatArray, k2: FloatArray) -> list[FloatArray]:
+    """The query-independent intermediates of ``_real_stationary_points``, per segment.
+
+    Each is the very expression the reference evaluates per (query, segment) pair (``k3 >= 0``, so
+    ``|k3| = k3``), so precomputing them changes no bit. ``k3 = 0`` (a straight segment, where the
+    cubic is linear) gives inf/NaN, unused there, as in the reference.
+    """
+    with np.errstate(all="ignore"):
+        inv_k3 = 1.0 / k3
+        shift = k2 * inv_k3 / 3.0
+        return [
+            np.abs(k3) + np.abs(k2),
+            inv_k3,
+            shift,
+            shift * shift,
+            shift * shift * shift,
+            3.0 * k3,
+            2.0 * k2,
+        ]
+
+
+def _stationary_points_batch(
+    k3: FloatArray,
+    k2: FloatArray,
+    k1: FloatArray,
+    k0: FloatArray,
+    cubic: Sequence[FloatArray],
+) -> FloatArray:
+    """``quadratic._real_stationary_points`` for the batch, operation for operation per lane.
+
+    The query-independent intermediates come precomputed (:func:`_cubic_constants`), and a branch
+    (three real roots, one real root, linear) is only evaluated when some lane takes it: every lane
+    gets exactly the operations the reference gives it, in the same order. Call under
+    ``np.errstate(all="ignore")`` (lanes a formula does not apply to may produce inf/NaN there).
+    """
+    k32, inv_k3, shift, shift2, shift3, k3_3, k2_2 = cubic
+    linear = k32 <= _LINEAR_RTOL * (np.abs(k1) + np.abs(k0))
+    c = k1 * inv_k3
+    p3 = c / 3.0 - shift2
+    q2 = shift3 + 0.5 * (k0 * inv_k3 - shift * c)
+    disc = q2 * q2 + p3 * p3 * p3
+    three = disc <= 0.0
+    n_three, size = np.count_nonzero(three), three.size
+    x = np.empty((3, *three.shape))
+    if n_three < size:  # one real root: u³ = −q/2 − sign(q)√disc, and u v = −p/3
+        u = np.cbrt(-q2 - np.copysign(np.sqrt(np.maximum(disc, 0.0)), q2))
+        real = u - p3 / u
+        pair = -0.5 * real
+    if n_three:  # three real roots: t = 2√(−p/3) cos(θ − 2πk/3)
+        neg_p3 = np.maximum(-p3, 0.0)
+        root_p = np.sqrt(neg_p3)
+        cube = neg_p3 * root_p
+        cos3 = np.minimum(np.maximum(-q2 / np.where(cube > 0.0, cube, 1.0), -1.0), 1.0)
+        theta = np.arccos(cos3) / 3.0
+        r_cos, r_sin = 2.0 * root_p * np.cos(theta), 2.0 * root_p * np.sin(theta)
+        half_cos, half_sin = -0.5 * r_cos, _HALF_SQRT3 * r_sin
+        if n_three == size:
+            x[0], x[1], x[2] = r_cos, half_cos + half_sin, half_cos - half_sin
+        else:
+            x[0] = np.where(three, r_cos, real)
+            x[1] = np.where(three, half_cos + half_sin, pair)
+            x[2] = np.where(three, half_cos - half_sin, pair)
+    else:
+        x[0] = real
+        x[1:] = pair
+    x = np.where(linear, -k0 / k1, x - shift) if np.count_nonzero(linear) else x - shift
+    x = np.where(np.isfinite(x), x, 0.0)
+    g = ((k3 * x + k2) * x + k1) * x + k0
+    for step in range(2):  # Newton polish, kept only where it reduces |g| (NaN never does)
+        x_new = x - g / ((k3_3 * x + k2_2) * x + k1)
+        g_new = ((k3 * x_new + k2) * x_new + k1) * x_new + k0
+        better = np.abs(g_new) < np.abs(g)
+        x = np.where(better, x_new, x)
+        if step == 0:
+            g = np.where(better, g_new, g)
+    return x
+
+
 _FRAME_CHANNELS = (
     "s0",
     "a2u",
@@ -448,8 +528,9 @@ class PathSet:
     Build it with :meth:`from_paths`. Path ``p``'s segments are the flat indices
     ``start[p] .. last[p]``, followed by a sentinel at ``last[p] + 1`` whose bounds are +inf, so a
     cursor walking forward stops at the end of its path without a bound check. ``closest``
-    (11, N) holds the closest-point channels ``(s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb)``
-    (``QuadraticPath._scaled``), ``frame`` (18, N) the frame channels ``(s0, a2u, a2v, a1u, a1v,
+    (18, N) holds the closest-point channels ``(s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb)``
+    (``QuadraticPath._scaled``) and the cubic's query-independent intermediates
+    (:func:`_cubic_constants`), ``frame`` (18, N) the frame channels ``(s0, a2u, a2v, a1u, a1v,
     a0u, a0v, wu, wv, arc_start, closed, t0, e, e², safe_e, has_e, ½|w|, F(t0))`` (``w = 2 a2``;
     flags as 0/1) and ``bounds`` (2, N) ``(s_end, s0)``.
     """
@@ -469,7 +550,22 @@ class PathSet:
         offset = 0
         for p in self.paths:
             au, av, bu, bv, k3, k2, bb, s_end = p._scaled
-            c = np.stack([p.s0, p.h, p.a0[:, 0], p.a0[:, 1], au, av, bu, bv, k3, k2, bb])
+            c = np.stack(
+                [
+                    p.s0,
+                    p.h,
+                    p.a0[:, 0],
+                    p.a0[:, 1],
+                    au,
+                    av,
+                    bu,
+                    bv,
+                    k3,
+                    k2,
+                    bb,
+                    *_cubic_constants(k3, k2),
+                ]
+            )
             head = [p.s0, *p.a2.T, *p.a1.T, *p.a0.T, *(2.0 * p.a2).T, p._arc_start[:-1]]
             f = np.concatenate(
                 [np.stack([*head, p._closed_form.astype(np.float64)]), _arc_constants(p)]
@@ -621,14 +717,16 @@ def step_batch(
     first, stop = _window_segments(paths, robots, first, lo, hi)
     k = max(int((stop - first).max()), 1)
     idx = np.minimum(first + robots.ahead[:k, None], stop - 1)  # (K, R)
-    s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb = paths.closest[:, idx[:, None, :]]  # (K, 1, R)
+    channels = paths.closest[:, idx[:, None, :]]  # (C, K, 1, R)
+    s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb = channels[:11]
     cu = a0u - qu
     cv = a0v - qv
     k1 = bb + 2.0 * (au * cu + av * cv)
     k0 = bu * cu + bv * cv
-    roots = _real_stationary_points(k3, k2, k1, k0)  # (3, K, 1, R)
     n = qu.shape[0]
     x = np.empty((k, 5, n))
+    with np.errstate(all="ignore"):
+        roots = _stationary_points_batch(k3, k2, k1, k0, channels[11:])  # (3, K, 1, R)
     x0 = np.minimum(np.maximum((lo - s0) / h, 0.0), 1.0)
     x1 = np.minimum(np.maximum((hi - s0) / h, 0.0), 1.0)
     x[:, :1] = x0
