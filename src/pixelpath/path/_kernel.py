@@ -447,7 +447,7 @@ def _stationary_points_batch(
     k2: FloatArray,
     k1: FloatArray,
     k0: FloatArray,
-    cubic: Sequence[FloatArray],
+    cubic: Sequence[FloatArray] | FloatArray,
 ) -> FloatArray:
     """``quadratic._real_stationary_points`` for the batch, operation for operation per lane.
 
