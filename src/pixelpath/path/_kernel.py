@@ -527,12 +527,12 @@ class PathSet:
 
     Build it with :meth:`from_paths`. Path ``p``'s segments are the flat indices
     ``start[p] .. last[p]``, followed by a sentinel at ``last[p] + 1`` whose bounds are +inf, so a
-    cursor walking forward stops at the end of its path without a bound check. ``closest``
-    (18, N) holds the closest-point channels ``(s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb)``
-    (``QuadraticPath._scaled``) and the cubic's query-independent intermediates
-    (:func:`_cubic_constants`), ``frame`` (18, N) the frame channels ``(s0, a2u, a2v, a1u, a1v,
-    a0u, a0v, wu, wv, arc_start, closed, t0, e, e², safe_e, has_e, ½|w|, F(t0))`` (``w = 2 a2``;
-    flags as 0/1) and ``bounds`` (2, N) ``(s_end, s0)``.
+    cursor walking forward stops at the end of its path without a bound check. One row per segment
+    (a row gather is one copy per index): ``closest`` (N, 18) holds the closest-point channels
+    ``(s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb)`` (``QuadraticPath._scaled``) and the cubic's
+    query-independent intermediates (:func:`_cubic_constants`); ``frame`` (N, 18) the frame
+    channels ``(s0, a2u, a2v, a1u, a1v, a0u, a0v, wu, wv, arc_start, closed, t0, e, e², safe_e,
+    has_e, ½|w|, F(t0))`` (``w = 2 a2``; flags as 0/1). ``bounds`` (2, N) is ``(s_end, s0)``.
     """
 
     paths: tuple[QuadraticPath, ...]
@@ -583,8 +583,8 @@ class PathSet:
             "last": start + n_seg - 1,
             "s_max": np.array([p.s_max for p in self.paths]),
             "length_px": np.array([p.length_px for p in self.paths]),
-            "closest": np.concatenate(blocks_c, axis=1),
-            "frame": np.concatenate(blocks_f, axis=1),
+            "closest": np.ascontiguousarray(np.concatenate(blocks_c, axis=1).T),
+            "frame": np.ascontiguousarray(np.concatenate(blocks_f, axis=1).T),
             "bounds": np.concatenate(blocks_b, axis=1),
         }
         for name, value in values.items():
@@ -683,7 +683,7 @@ def _window_segments(
     ahead (else the cursors walk). Robots are on the last axis, so the counts are fast reductions.
     """
     look = np.minimum(first + robots.ahead[:, None], robots.sent)
-    s_end, s0 = paths.bounds[:, look]
+    s_end, s0 = np.take(paths.bounds, look, axis=1)
     n_in = np.add.reduce(s0 <= hi, axis=0)
     if int(n_in.max()) < robots.ahead.shape[0]:
         return first + np.add.reduce(s_end < lo, axis=0), first + n_in
@@ -717,7 +717,8 @@ def step_batch(
     first, stop = _window_segments(paths, robots, first, lo, hi)
     k = max(int((stop - first).max()), 1)
     idx = np.minimum(first + robots.ahead[:k, None], stop - 1)  # (K, R)
-    channels = paths.closest[:, idx[:, None, :]]  # (C, K, 1, R)
+    # one row gather, (K, 1, R, C), seen channel-first
+    channels = np.moveaxis(paths.closest.take(idx[:, None, :], axis=0), -1, 0)
     s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb = channels[:11]
     cu = a0u - qu
     cv = a0v - qv
@@ -752,7 +753,7 @@ def frame_batch(
     """
     sc = np.minimum(np.maximum(s, 0.0), robots.s_max)
     seg = _advance(paths.bounds[1], segment + 1, sc, strict=False) - 1
-    ch = paths.frame[:, seg]
+    ch = paths.frame.take(seg, axis=0).T
     s0, a2, a1, a0, w = ch[0], ch[1:3], ch[3:5], ch[5:7], ch[7:9]
     arc0, closed, t0, e, e_sq, safe_e, has_e, half, f0 = ch[9:]
     sigma = sc - s0
