@@ -1,6 +1,6 @@
 """Cost of the path reference (windowed closest point + reference frame): numpy today vs the kernels.
 
-    python benchmarks/bench_reference.py [--repeats N] [--steps N] [--json out.json]
+    python benchmarks/bench_reference.py [--repeats N] [--steps N] [--clock wall|cpu] [--json out.json]
 
 "Today" is the numpy reference implementation, per robot:
 ``QuadraticPath.closest(p, near_s=s_prev, window_px=(0, f))``, ``max(s, s_prev)`` and
@@ -11,7 +11,9 @@
 * many robots on one path: ``PathFollower.at`` (the batched kernel).
 
 Robots walk along their paths (about 1 px per frame with noise); medians over ``--steps`` steps,
-then the median over ``--repeats`` runs (time.perf_counter; the machines are shared and noisy).
+then the median over ``--repeats`` runs (``--clock wall``: time.perf_counter, the default; the
+machines are shared and noisy, so ``--clock cpu`` times with time.process_time instead, which
+leaves out the time the process waits for a core, not the slowdown of a shared one).
 Targets (issue 8 part 4): one robot <= 7 us for closest + frame; 100 robots on 100 paths
 <= 1.5 us per robot.
 """
@@ -71,12 +73,16 @@ def _follower(path: QuadraticPath, n_robots: int = 1) -> PathFollower:
     )
 
 
+CLOCK: list[Callable[[], float]] = [time.perf_counter]
+
+
 def _median_step(run: Callable[[int], object], steps: int) -> float:
+    clock = CLOCK[0]
     times = []
     for k in range(1, steps):
-        t0 = time.perf_counter()
+        t0 = clock()
         run(k)
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return statistics.median(times)
 
 
@@ -183,8 +189,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--clock", choices=["wall", "cpu"], default="wall")
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args()
+    CLOCK[0] = time.process_time if args.clock == "cpu" else time.perf_counter
     reps, steps = args.repeats, args.steps
 
     def med(values: list[tuple[float, float]]) -> tuple[float, float]:
@@ -228,7 +236,10 @@ def main() -> None:
             }
         )
 
-    print("path reference cost, medians (today = numpy reference implementation)")
+    print(
+        f"path reference cost, medians of {args.clock} time "
+        "(today = numpy reference implementation)"
+    )
     head = f"{'case':<20} | {'component':<24} | {'today [us]':>11} | {'new [us]':>9} | "
     print(head + f"{'ratio':>6} | {'new/robot [us]':>14}")
     print("-" * (len(head) + 25))

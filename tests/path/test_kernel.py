@@ -385,3 +385,39 @@ def test_the_batched_cubic_solver_is_the_reference_one_lane_by_lane() -> None:
             sub = [c[mask] for c in cubic]
             got = _kernel._stationary_points_batch(k3[mask], k2[mask], k1[mask], k0[mask], sub)
             np.testing.assert_array_equal(got, want[:, mask])
+
+
+def test_a_subset_of_robots_steps_alone_and_a_reset_robot_searches_again() -> None:
+    paths = [QuadraticPath.from_waypoints(DEMO), QuadraticPath.from_waypoints(DEMO[::-1])]
+    followers = [_follower(paths[r % 2], window_forward_px=6.0 + r) for r in range(4)]
+    batch = BatchFollower.from_followers(followers)
+    walks = [_walk(f.path, 20 + r, 120) for r, f in enumerate(followers)]
+    s_ref: list[float | None] = [None] * 4
+
+    def check(r: int, got: tuple[float, ...], q: FloatArray) -> None:
+        f, s_prev = followers[r], s_ref[r]
+        want = (
+            _flatten(f.frame(f.path.closest(q).s)) if s_prev is None else _reference(f, q, s_prev)
+        )
+        s_ref[r] = want[6]
+        np.testing.assert_allclose(got, want, rtol=0, atol=TOL)
+
+    for k in range(120):
+        q = np.array([w[k] for w in walks])
+        # robots 1 and 3 every step, 0 and 2 every third step (given by a mask, then indices)
+        sel = np.array([1, 3]) if k % 3 else np.array([True] * 4)
+        if k == 60:
+            batch.reset([3])
+            assert not batch.started and np.isnan(batch.s_px[3]) and not np.isnan(batch.s_px[1])
+            s_ref[3] = None
+        idx = np.flatnonzero(sel) if sel.dtype == bool else sel
+        out = batch.advance(q[idx, 0], q[idx, 1], sel)
+        for i, r in enumerate(idx):
+            check(int(r), tuple(float(x[i]) for x in out), q[r])
+        assert batch.started or k == 0
+    assert batch.at(0.0, q[[0]], [0]).s_px.shape == (1,)
+    assert all(len(x) == 0 for x in batch.advance([], [], np.array([], dtype=int)))
+    with pytest.raises(ConfigError, match="robots"):
+        batch.advance([1.0], [1.0], [4])
+    with pytest.raises(ConfigError, match="robots"):
+        batch.advance([1.0], [1.0], [[0]])

@@ -108,6 +108,22 @@ class Options:
     window_px: Any
     arc_timing: Any
 
+    def subset(self, robots: IntArray) -> Options:
+        """The options of some robots (per-robot arrays indexed, shared values kept)."""
+        values = [getattr(self, name) for name in _OPTION_FIELDS]
+        return Options(*(v[robots] if isinstance(v, np.ndarray) else v for v in values))
+
+
+_OPTION_FIELDS = (
+    "speed_px_s",
+    "end_sq",
+    "two_decel",
+    "decel_px_s2",
+    "dt_s",
+    "window_px",
+    "arc_timing",
+)
+
 
 def chain_rule(
     ops: Any,
@@ -646,6 +662,17 @@ class Robots:
             paths.length_px[pid],
             np.arange(pid.shape[0]),
             np.arange(ahead),
+        )
+
+    def subset(self, robots: IntArray) -> Robots:
+        """These gathers for some robots (``rows`` renumbered)."""
+        return Robots(
+            self.pid[robots],
+            self.sent[robots],
+            self.s_max[robots],
+            self.length_px[robots],
+            np.arange(robots.shape[0]),
+            self.ahead,
         )
 
     def first_segment(self, paths: PathSet, lo: FloatArray) -> IntArray:

@@ -167,6 +167,11 @@ class PathFrame(FlatReference):
 class PathFollower:
     """Progress along ``path`` for ``n_robots`` robots, and their flat references.
 
+    :meth:`at` returns a :class:`PathFrame`; :meth:`advance1` advances one robot in Python floats
+    and returns a :data:`Frame1` tuple (the fast path for a control loop); :meth:`frame` evaluates
+    the reference at given progress values without updating anything. The options are read-only
+    after construction (the kernels hold them).
+
     Parameters
     ----------
     path : QuadraticPath
@@ -350,12 +355,25 @@ class PathFollower:
     def at(self, t_s: float, position_px: ArrayLike) -> PathFrame:
         """Advance each robot's progress to its closest point and return the references.
 
+        The first call searches the whole path; later ones the window ``[s_prev, s_prev +
+        window_forward_px]``, and progress never decreases. One robot runs the float kernel of
+        :meth:`advance1`; several the batched kernel of :class:`BatchFollower`. The result is that
+        of the reference implementation (``QuadraticPath.closest`` with ``near_s``/``window_px``,
+        ``max(s, s_prev)``, :meth:`frame`) to ~1e-13 px (see :mod:`pixelpath.path._kernel`).
+
         Parameters
         ----------
         t_s : float
             Unused (path references are time-free); kept for the common reference interface.
         position_px : array_like, shape (n_robots, 2)
-            Estimated image positions.
+            Estimated image positions (or shape (2,) for one robot: the fields are then scalars).
+
+        Raises
+        ------
+        PathError
+            Bad shape or a non-finite position.
+        ConfigError
+            A different number of robots than the progress is for (call :meth:`reset` first).
         """
         del t_s
         p = np.asarray(position_px, dtype=np.float64)
@@ -496,8 +514,11 @@ class BatchFollower:
             bool(arc[0]) if np.all(arc == arc[0]) else arc,
         )
         self._robots = _kernel.Robots.of(paths, self.path_index, self._opt.window_px)
-        self._s: FloatArray | None = None
+        # progress and window cursor of each robot; a pending robot's next step is a global search
+        # (its window step runs from s = 0 with the rest and is then replaced)
+        self._s: FloatArray = np.zeros(n)
         self._first: IntArray = paths.start[self.path_index].copy()
+        self._pending = np.ones(n, dtype=bool)
 
     @classmethod
     def from_followers(cls, followers: Sequence[PathFollower]) -> BatchFollower:
@@ -520,64 +541,112 @@ class BatchFollower:
 
     @property
     def started(self) -> bool:
-        """Whether the first (global) search has been made."""
-        return self._s is not None
+        """Whether every robot has made its first (global) search since construction or reset."""
+        return not np.count_nonzero(self._pending)
 
     @property
     def s_px(self) -> FloatArray:
-        """Progress of each robot [px of chord length], (n_robots,); NaN before the first call."""
-        return np.full(self.n_robots, np.nan) if self._s is None else self._s.copy()
+        """Progress of each robot [px of chord length], (n_robots,); NaN until its first call."""
+        return np.where(self._pending, np.nan, self._s)
 
-    def reset(self) -> None:
-        """Forget the progress: the next call searches each robot's whole path again."""
-        self._s = None
-        self._first = self.paths.start[self.path_index].copy()
+    def reset(self, robots: ArrayLike | None = None) -> None:
+        """Forget the progress of ``robots`` (default all): their next step searches globally."""
+        sel = self._select(robots)
+        if sel is None:
+            self._pending[:] = True
+        else:
+            self._pending[sel] = True
 
-    def advance(self, u_px: ArrayLike, v_px: ArrayLike) -> tuple[Any, ...]:
-        """Advance every robot to the closest point of its window; the references as arrays.
+    def _select(self, robots: ArrayLike | None) -> IntArray | None:
+        if robots is None:
+            return None
+        sel = np.asarray(robots)
+        if sel.dtype == np.bool_ and sel.shape == (self.n_robots,):
+            return np.flatnonzero(sel)
+        if sel.ndim != 1 or sel.dtype.kind not in "iu":
+            raise ConfigError(
+                f"robots: must be a 1-d array of indices or a ({self.n_robots},) mask, "
+                f"got {sel.dtype} {sel.shape}"
+            )
+        if sel.size and (sel.min() < 0 or sel.max() >= self.n_robots):
+            raise ConfigError(
+                f"robots: indices must be in [0, {self.n_robots - 1}], got {sel.min()}..{sel.max()}"
+            )
+        return sel.astype(np.intp)
+
+    def advance(
+        self, u_px: ArrayLike, v_px: ArrayLike, robots: ArrayLike | None = None
+    ) -> tuple[Any, ...]:
+        """Advance robots to the closest point of their windows; the references as arrays.
 
         Parameters
         ----------
-        u_px, v_px : array_like, shape (n_robots,)
-            Estimated image positions [px].
+        u_px, v_px : array_like, shape (n,)
+            Estimated image positions [px] of the robots advanced.
+        robots : array_like of int (n,) or bool mask (n_robots,), optional
+            Which robots to advance (default all, ``n = n_robots``); the others keep their
+            progress. Stepping a subset costs a few gathers more than stepping all.
 
         Returns
         -------
-        tuple of 12 ndarrays, shape (n_robots,)
+        tuple of 12 ndarrays, shape (n,)
             In the order of :data:`FRAME1_FIELDS` (``done`` is a bool array).
+
+        Raises
+        ------
+        PathError
+            Positions of the wrong shape or not finite.
+        ConfigError
+            Bad ``robots``.
         """
+        sel = self._select(robots)
         qu = np.asarray(u_px, dtype=np.float64)
         qv = np.asarray(v_px, dtype=np.float64)
-        n = self.n_robots
+        n = self.n_robots if sel is None else sel.shape[0]
         if qu.shape != (n,) or qv.shape != (n,):
             raise PathError(
                 f"position_px: must be {n} positions, got shapes {qu.shape} and {qv.shape}"
             )
-        if not (np.isfinite(qu).all() and np.isfinite(qv).all()):
+        if np.count_nonzero(np.isfinite(qu)) + np.count_nonzero(np.isfinite(qv)) != 2 * n:
             raise PathError("position_px: must be finite, got NaN or inf")
-        paths, robots = self.paths, self._robots
-        if self._s is None:
-            pid = self.path_index
-            s = np.empty(n)
+        if n == 0:
+            return (*(np.empty(0) for _ in range(11)), np.empty(0, dtype=bool))
+        paths = self.paths
+        if sel is None:
+            opt, robots_, s_prev, first, pending = (
+                self._opt,
+                self._robots,
+                self._s,
+                self._first,
+                self._pending,
+            )
+        else:
+            opt, robots_ = self._opt.subset(sel), self._robots.subset(sel)
+            s_prev, first, pending = self._s[sel], self._first[sel], self._pending[sel]
+        s, segment, first = _kernel.step_batch(paths, opt, robots_, first, s_prev, qu, qv)
+        if np.count_nonzero(pending):  # their first call: a global search
+            fresh = np.flatnonzero(pending)
+            pid = robots_.pid[fresh]
+            s_fresh = np.empty(fresh.shape[0])
             for p in np.unique(pid):
                 mine = pid == p
-                query = np.stack([qu[mine], qv[mine]], axis=-1)
-                s[mine] = paths.paths[p].closest(query).s
-            # the window cursor of the next step, and the segment of s (as QuadraticPath._locate)
-            self._first = robots.first_segment(paths, s)
-            start = paths.start[pid]
-            segment = np.maximum(self._first - 1, start)
+                query = np.stack([qu[fresh[mine]], qv[fresh[mine]]], axis=-1)
+                s_fresh[mine] = paths.paths[p].closest(query).s
+            # the window cursor of the next step, and a segment at or before that of s
+            cursor = robots_.subset(fresh).first_segment(paths, s_fresh)
+            s[fresh], first[fresh] = s_fresh, cursor
+            segment[fresh] = np.maximum(cursor - 1, paths.start[pid])
+        if sel is None:
+            self._s, self._first = s, first
+            self._pending[:] = False
         else:
-            s, segment, self._first = _kernel.step_batch(
-                paths, self._opt, robots, self._first, self._s, qu, qv
-            )
-        self._s = s
-        return _kernel.frame_batch(paths, self._opt, robots, s, segment)
+            self._s[sel], self._first[sel], self._pending[sel] = s, first, False
+        return _kernel.frame_batch(paths, opt, robots_, s, segment)
 
-    def at(self, t_s: float, position_px: ArrayLike) -> PathFrame:
-        """:meth:`advance` as a :class:`PathFrame` (``position_px`` (n_robots, 2); ``t_s`` unused)."""
+    def at(self, t_s: float, position_px: ArrayLike, robots: ArrayLike | None = None) -> PathFrame:
+        """:meth:`advance` as a :class:`PathFrame` (``position_px`` (n, 2); ``t_s`` unused)."""
         del t_s
         p = np.asarray(position_px, dtype=np.float64)
-        if p.shape != (self.n_robots, 2):
-            raise PathError(f"position_px: must have shape ({self.n_robots}, 2), got {p.shape}")
-        return _frame_from_arrays(self.advance(p[:, 0], p[:, 1]), (self.n_robots,))
+        if p.ndim != 2 or p.shape[1] != 2:
+            raise PathError(f"position_px: must have shape (n, 2), got {p.shape}")
+        return _frame_from_arrays(self.advance(p[:, 0], p[:, 1], robots), (p.shape[0],))
