@@ -1,24 +1,28 @@
 """The path reference (windowed closest point + reference frame), fused for speed.
 
-Two forms of the same arithmetic as :meth:`QuadraticPath.closest` (with a ``(0, f)`` window) and
-:meth:`PathFollower.frame <pixelpath.path.follow.PathFollower.frame>`, which stay the reference:
+Two forms of the arithmetic of :meth:`QuadraticPath.closest` (with a ``(0, f)`` window),
+``max(s, s_prev)`` and :meth:`PathFollower.frame <pixelpath.path.follow.PathFollower.frame>`,
+which stay the reference implementation:
 
 * **one robot, Python floats** (:class:`FloatPath`, :func:`closest1`, :func:`frame1`): the few
-  segments the window meets are solved one by one in plain floats (no numpy call on the way), with
-  the branches of the cubic taken, not masked;
-* **many robots, each on its own path, numpy** (:class:`PathSet`, :func:`step_batch`): the
-  segments of every path are packed into flat arrays; each robot gathers only the segments its
-  window meets (padded to the largest count this step) and the corrected eq. (17) cubic is solved
-  for all (robot, segment) pairs at once by the very function the reference uses.
+  segments the window meets are solved one by one in plain floats (no numpy call on the way), the
+  branches of the cubic taken rather than masked;
+* **many robots, each on its own path, numpy** (:class:`PathSet`, :class:`Robots`,
+  :func:`step_batch`, :func:`frame_batch`): the segments of every path are packed one row per
+  segment; each robot gathers only the segments its window meets (padded to the largest count of
+  the step) and the corrected eq. (17) cubic is solved for all (segment, robot) pairs at once,
+  lane for lane with the reference's operations (:func:`_stationary_points_batch`).
 
 The speed profile and chain rule, :func:`chain_rule`, are one source for both forms: its few
 non-arithmetic operations go through an ``ops`` namespace, :data:`SCALAR` or :data:`ARRAY` (as in
-:mod:`pixelpath.control._kernel`).
+:mod:`pixelpath.control._kernel`). The cubic is not: the float form branches where the array form
+masks (tests/path/test_kernel.py checks both against the reference).
 
-Every operation is written in the same order as the reference, so the two forms differ from it only
-where a transcendental function differs: numpy may use SIMD implementations of ``arccos``,
-``cbrt``, ``arcsinh`` and ``hypot`` that differ from :mod:`math`'s in the last bit (on AVX-512
-machines they do), and a 16-term Gauss-Legendre sum is added in order here but by BLAS there.
+Every operation is in the reference's order, so the batched form reproduces the reference bit for
+bit (as on every frame of the demo run), and the float form differs only where a transcendental
+does: numpy may use SIMD implementations of
+``arccos``, ``cbrt``, ``arcsinh`` and ``hypot`` that differ from :mod:`math`'s in the last bit (on
+AVX-512 machines they do), and its 16-term Gauss-Legendre sum is added in order, numpy's by BLAS.
 """
 
 from __future__ import annotations
@@ -433,10 +437,6 @@ def frame1(
 
 
 # ----------------------------------------------------------------------------- many robots, numpy
-_CLOSEST_CHANNELS = ("s0", "h", "a0u", "a0v", "au", "av", "bu", "bv", "k3", "k2", "bb")
-_CUBIC_CHANNELS = ("k3 + |k2|", "1 / k3", "shift", "shift²", "shift³", "3 k3", "2 k2")
-
-
 def _cubic_constants(k3: FloatArray, k2: FloatArray) -> list[FloatArray]:
     """The query-independent intermediates of ``_real_stationary_points``, per segment.
 
@@ -513,28 +513,6 @@ def _stationary_points_batch(
         if step == 0:
             g = np.where(better, g_new, g)
     return x
-
-
-_FRAME_CHANNELS = (
-    "s0",
-    "a2u",
-    "a2v",
-    "a1u",
-    "a1v",
-    "a0u",
-    "a0v",
-    "wu",  # 2 a2, = c''
-    "wv",
-    "arc_start",
-    "closed",
-    "t0",
-    "e",
-    "e_sq",
-    "safe_e",
-    "has_e",
-    "half_w",
-    "f0",
-)
 
 
 @dataclass(frozen=True, slots=True, eq=False, repr=False)
