@@ -3,9 +3,9 @@
 The reference is ``QuadraticPath.closest(q, near_s=s_prev, window_px=(0, f))``, then
 ``max(s, s_prev)``, then ``PathFollower.frame``. The one-robot float kernel (``advance1``) and the
 batched kernel (``BatchFollower``, robots on different paths) must give every output of it to
-1e-12 px (on paths longer than 1000 px, a few float64 spacings of the arc length): the float
-kernel uses :mod:`math`'s transcendentals, which may differ from numpy's SIMD ones in the last bit.
-Where the two answers differ by more, the closest point must be ill-conditioned — two (nearly)
+1e-12 px (plus a few float64 spacings of the arc length on paths longer than 1000 px, and of the
+value itself, see ``_tolerance``): the float kernel uses :mod:`math`'s transcendentals, which may
+differ from numpy's SIMD ones in the last bit. Where the two answers differ by more, the closest point must be ill-conditioned — two (nearly)
 equally close points, or a flat minimum whose root the cubic only fixes to ~1e-9 — with both
 answers equally close to the query to 1e-9 px, never a wrong one.
 """
@@ -91,13 +91,15 @@ def _float_step(follower: PathFollower, q: FloatArray, s_prev: float) -> tuple[f
         return tuple(float(x) for x in follower.advance1(float(q[0]), float(q[1])))
 
 
-def _tolerance(path: QuadraticPath) -> float:
-    """1e-12 px, or a few float64 spacings of the arc length on paths longer than 1000 px.
+def _tolerance(path: QuadraticPath, want: FloatArray) -> FloatArray:
+    """1e-12 px, plus a few float64 spacings of the arc length and of each value.
 
     ``remaining = length - arc`` carries the last-bit error of the arc length (its spacing is
-    9.1e-13 px at 4096 px), and the stopping ramp's speed inherits it times ``decel / speed``.
+    9.1e-13 px at 4096 px), and the stopping ramp's speed inherits it times ``decel / speed``;
+    large accelerations (tight turns) carry a few spacings of their own.
     """
-    return TOL * max(1.0, path.length_px / 1000.0)
+    with np.errstate(invalid="ignore"):
+        return TOL * max(1.0, path.length_px / 1000.0) + 1e-13 * np.nan_to_num(np.abs(want))
 
 
 def _assert_agree(
@@ -107,7 +109,7 @@ def _assert_agree(
     with np.errstate(all="ignore"):  # inf - inf
         diff = np.where(a == b, 0.0, np.abs(a - b))
     diff = np.where(np.isnan(a) & np.isnan(b), 0.0, diff)
-    if np.all(diff <= _tolerance(path)):
+    if np.all(diff <= _tolerance(path, b)):
         return
     # only an exact tie may pick another closest point: both as close to the query
     d_got = math.dist(path.point(got[6]), q)
