@@ -6,29 +6,58 @@ namespace, :data:`SCALAR` or :data:`ARRAY`. It composes exactly the published ma
 :func:`pixelpath.control.flatness.flat_pd`, :func:`pixelpath.flatness.flat_input_to_controls`,
 :func:`pixelpath.control.saturate` and :func:`pixelpath.flatness.controls_to_flat_input` — and a test
 checks it against them.
+
+Safety by construction (issue 9): the clamps are NaN-safe in both namespaces (``minimum``/``maximum``
+ignore a NaN argument like :func:`numpy.fmin`, ``clip`` maps NaN to the clipped zero), inputs outside
+:data:`MAX_POSITION_PX`, :data:`MAX_VELOCITY_PX_S`, :data:`MAX_ACCEL_PX_S2` (or NaN/inf) and estimates
+beyond the horizon make the robot *invalid*: it brakes straight ahead at the acceleration limit and
+its probe is re-armed. Whatever the floats, the command is finite with ``0 <= speed <= max_speed``,
+``|turn| <= max_turn`` and ``|speed - prev| <= max_accel dt``.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
-__all__ = ["ARRAY", "SCALAR", "flatness_update"]
+__all__ = [
+    "ARRAY",
+    "MAX_ACCEL_PX_S2",
+    "MAX_POSITION_PX",
+    "MAX_VELOCITY_PX_S",
+    "SCALAR",
+    "flatness_update",
+]
+
+#: Bounds on the sum of the absolute values of one robot's inputs: the estimated and desired
+#: positions (4 numbers, px), velocities (4 numbers, px/s) and the desired acceleration (2, px/s²).
+#: Beyond them (or NaN/inf) the robot's input is invalid.
+MAX_POSITION_PX = 1e6
+MAX_VELOCITY_PX_S = 1e6
+MAX_ACCEL_PX_S2 = 1e8
 
 
 class _ScalarOps:
+    """Python-float versions; ``maximum``/``minimum`` ignore NaN, ``clip`` maps NaN to clip(0)."""
+
     @staticmethod
     def maximum(a: float, b: float) -> float:
-        return a if a > b else b
+        return a if a > b else (b if b == b else a)
 
     @staticmethod
     def minimum(a: float, b: float) -> float:
-        return a if a < b else b
+        return a if a < b else (b if b == b else a)
 
     @staticmethod
     def clip(x: float, lo: float, hi: float) -> float:
+        if x != x:
+            x = 0.0
         return lo if x < lo else (hi if x > hi else x)
+
+    isfinite = staticmethod(math.isfinite)
 
     @staticmethod
     def where(cond: bool, a: float, b: float) -> float:
@@ -51,10 +80,17 @@ class _ScalarOps:
         return not a
 
 
+def _clip(x: NDArray[np.float64], lo: Any, hi: Any) -> NDArray[np.float64]:
+    return np.asarray(np.clip(np.where(np.isnan(x), 0.0, x), lo, hi))
+
+
 class _ArrayOps:
-    maximum = staticmethod(np.maximum)
-    minimum = staticmethod(np.minimum)
-    clip = staticmethod(np.clip)
+    """numpy versions with the same NaN semantics as :class:`_ScalarOps`."""
+
+    maximum = staticmethod(np.fmax)
+    minimum = staticmethod(np.fmin)
+    clip = staticmethod(_clip)
+    isfinite = staticmethod(np.isfinite)
     where = staticmethod(np.where)
     abs = staticmethod(np.abs)
     logical_or = staticmethod(np.logical_or)
@@ -77,8 +113,11 @@ def flatness_update(
     prev: Any,
     probing: Any,
     tracked: Any,
-) -> tuple[Any, Any, Any, Any, Any]:
+) -> tuple[Any, Any, Any, Any, Any, Any]:
     """One update for one robot (floats) or many (arrays of equal shape).
+
+    Array callers run it under ``np.errstate(all="ignore")``: invalid robots compute NaNs that are
+    then discarded.
 
     Parameters
     ----------
@@ -92,13 +131,21 @@ def flatness_update(
 
     Returns
     -------
-    speed_mps, turn_radps, flat_accel_u, flat_accel_v, saturated
+    speed_mps, turn_radps, flat_accel_u, flat_accel_v, saturated, invalid
     """
     l11, l12, l22, p1, p2, cu, cv, s = theta
     k0, k1 = gains
     vmax, wmax, amax, vmin, vprobe = limits
     u, v, du, dv = state
     ru, rv, rdu, rdv, rau, rav = ref
+    prev = ops.clip(prev, 0.0, vmax)
+    # the input is usable: finite and of a sane size (one comparison per group; NaN compares False)
+    pos_sum = ops.abs(u) + ops.abs(v) + ops.abs(ru) + ops.abs(rv)
+    vel_sum = ops.abs(du) + ops.abs(dv) + ops.abs(rdu) + ops.abs(rdv)
+    usable = ops.logical_and(
+        ops.logical_and(pos_sum <= MAX_POSITION_PX, vel_sum <= MAX_VELOCITY_PX_S),
+        ops.abs(rau) + ops.abs(rav) <= MAX_ACCEL_PX_S2,
+    )
 
     # flat-space PD with feedforward
     fu = rau + k1 * (rdu - du) + k0 * (ru - u)
@@ -107,7 +154,10 @@ def flatness_update(
     # image model at c: Q applied to c_dot and to the flat input
     un = (u - cu) / s
     vn = (v - cv) / s
-    d = 1.0 + p1 * un + p2 * vn
+    d0 = 1.0 + p1 * un + p2 * vn
+    sees = d0 > 0.0  # below the horizon (False for NaN)
+    usable = ops.logical_and(usable, sees)
+    d = ops.where(sees, d0, 1.0)
     dun, dvn = du / s, dv / s
     kk = (p1 * dun + p2 * dvn) / d
     y0, y1 = (dun - un * kk) / d, (dvn - vn * kk) / d
@@ -128,6 +178,8 @@ def flatness_update(
     accel = ops.where(probing, (vprobe - prev) / dt, accel)
     turn = ops.where(probing, 0.0, turn)
     lo = ops.where(probing, 0.0, vmin)
+    live = ops.logical_and(ops.logical_and(tracked, usable), ops.isfinite(accel + turn))
+    invalid = ops.logical_and(tracked, ops.logical_not(live))
 
     # integrate nu and saturate, keeping the curvature where the limits allow
     da = amax * dt
@@ -143,9 +195,10 @@ def flatness_update(
     speed = ops.where(over, ops.minimum(speed, speed_turn), speed)
     turn = ops.clip(kappa * speed, -wmax, wmax)
     sat = ops.logical_or(ops.logical_or(step != step_c, sdes != speed), over)
-    sat = ops.logical_and(sat, ops.logical_and(tracked, ops.logical_not(probing)))
-    speed = ops.where(tracked, speed, 0.0)
-    turn = ops.where(tracked, turn, 0.0)
+    sat = ops.logical_and(sat, ops.logical_and(live, ops.logical_not(probing)))
+    # invalid input: brake straight ahead at the acceleration limit; untracked: zero
+    speed = ops.where(live, speed, ops.where(invalid, ops.maximum(prev - da, 0.0), 0.0))
+    turn = ops.where(live, turn, 0.0)
 
     # the image acceleration the applied command implies (for the observer): T u + alpha
     a_app = (speed - prev) / dt
@@ -156,6 +209,9 @@ def flatness_update(
     rot_u = d * (z0 + un * pz) * s
     rot_v = d * (z1 + vn * pz) * s
     gain = a_app / vs + 2.0 * r
-    au = ops.where(tracked, gain * du + turn * rot_u, 0.0)
-    av = ops.where(tracked, gain * dv + turn * rot_v, 0.0)
-    return speed, turn, au, av, sat
+    au = gain * du + turn * rot_u
+    av = gain * dv + turn * rot_v
+    live_a = ops.logical_and(live, ops.isfinite(au + av))
+    au = ops.where(live_a, au, 0.0)
+    av = ops.where(live_a, av, 0.0)
+    return speed, turn, au, av, sat, invalid

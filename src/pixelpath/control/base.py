@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pixelpath.control.gains import RobotLimits
+from pixelpath.control.gains import MAX_SPEED_MPS, RobotLimits, check_range
 from pixelpath.errors import ConfigError
 from pixelpath.flatness.maps import controls_to_flat_input
 from pixelpath.geometry.image_model import ImageModel
@@ -18,6 +19,11 @@ __all__ = ["ControlOutput", "ControllerBase", "ProbeConfig"]
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
+#: Longest accepted start-up probe [s].
+MAX_PROBE_S = 60.0
+#: Longest accepted control period [s].
+MAX_DT_S = 10.0
+
 
 @dataclass(frozen=True, slots=True)
 class ProbeConfig:
@@ -27,10 +33,19 @@ class ProbeConfig:
     duration_s: float = 1.0
 
     def __post_init__(self) -> None:
-        if not self.speed_mps > 0:
-            raise ConfigError(f"controller.probe_speed_mps: must be > 0, got {self.speed_mps}")
-        if not self.duration_s >= 0:
-            raise ConfigError(f"controller.probe_duration_s: must be >= 0, got {self.duration_s}")
+        """``speed_mps`` in ``(0, 20]`` m/s, ``duration_s`` in ``[0, 60]`` s."""
+        speed = check_range("controller.probe_speed_mps", self.speed_mps, MAX_SPEED_MPS)
+        try:
+            duration = float(self.duration_s)
+        except (TypeError, ValueError):
+            duration = math.nan
+        if not 0.0 <= duration <= MAX_PROBE_S:
+            raise ConfigError(
+                f"controller.probe_duration_s: must be in [0, {MAX_PROBE_S:g}] s, got "
+                f"{self.duration_s!r:.40}"
+            )
+        object.__setattr__(self, "speed_mps", speed)
+        object.__setattr__(self, "duration_s", duration)
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,13 +53,16 @@ class ControlOutput:
     """What one update produced, for logging and for the observer's prediction.
 
     command : the held command; flat_accel_px_s2 (..., 2): the image acceleration the applied command
-    implies (fed to the observer); saturated (...): a limit was active; probing (...): in the probe.
+    implies (fed to the observer); saturated (...): a limit was active; probing (...): in the probe;
+    invalid (...): the robot was tracked but its estimate or reference was unusable (NaN, inf,
+    absurdly large, beyond the horizon), so it is braking and its probe is re-armed.
     """
 
     command: Command
     flat_accel_px_s2: FloatArray
     saturated: BoolArray
     probing: BoolArray
+    invalid: BoolArray
 
 
 class ControllerBase:
@@ -59,8 +77,8 @@ class ControllerBase:
         n_robots: int = 1,
         probe: ProbeConfig | None = None,
     ) -> None:
-        if not dt_s > 0:
-            raise ConfigError(f"controller: dt_s must be > 0, got {dt_s}")
+        if not 0 < dt_s <= MAX_DT_S:
+            raise ConfigError(f"controller: dt_s must be in (0, {MAX_DT_S:g}] s, got {dt_s}")
         self.model = model
         self.limits = limits
         self.dt_s = float(dt_s)
@@ -102,20 +120,32 @@ class ControllerBase:
     def _tick_probes(self, ok: BoolArray) -> None:
         self.probe_left_s = np.where(ok, self.probe_left_s - self.dt_s, self.probe_left_s)
 
+    def _rearm(self, invalid: BoolArray, probing: BoolArray) -> BoolArray:
+        """Invalid robots start their probe again once their input is usable."""
+        self.probe_left_s = np.where(invalid, np.nan, self.probe_left_s)
+        return np.asarray(probing & ~invalid)
+
     def brake(self, estimate: FlatState) -> ControlOutput:
-        """The stopping law: straight ahead, decelerating at the acceleration limit to zero."""
+        """The stopping law: straight ahead, decelerating at the acceleration limit to zero.
+
+        Works whatever the estimate (a NaN or infinite estimate gives a zero flat input and
+        ``invalid`` set); the speed state is finite afterwards even if it was not.
+        """
         lim, dt = self.limits, self.dt_s
-        prev = self.speed_mps
+        prev = np.clip(np.nan_to_num(self.speed_mps, nan=0.0), 0.0, lim.max_speed_mps)
         speed = np.maximum(prev - lim.max_accel_mps2 * dt, 0.0)
         turn = np.zeros_like(speed)
-        flat_accel = controls_to_flat_input(
-            self.model,
-            estimate.position_px,
-            estimate.velocity_px_s,
-            np.maximum(prev, lim.min_speed_mps),
-            (speed - prev) / dt,
-            turn,
-        )
+        with np.errstate(all="ignore"):
+            flat_accel = controls_to_flat_input(
+                self.model,
+                estimate.position_px,
+                estimate.velocity_px_s,
+                np.maximum(prev, lim.min_speed_mps),
+                (speed - prev) / dt,
+                turn,
+            )
+        finite = np.all(np.isfinite(flat_accel), axis=-1)
+        flat_accel = np.where(finite[..., None], flat_accel, 0.0)
         self.speed_mps = speed
         none = np.zeros(self.n_robots, dtype=bool)
-        return ControlOutput(Command(speed, turn), flat_accel, none, none)
+        return ControlOutput(Command(speed, turn), flat_accel, none, none, np.asarray(~finite))

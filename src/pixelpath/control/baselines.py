@@ -11,15 +11,22 @@ image speed (``|Q(c) c_dot_d|``), reached within the acceleration limit. They di
   ``delta = psi_path - psi + atan2(-k e, k_soft + |c_dot|)`` with ``e`` the signed cross-track error,
   turned at the rate ``heading_gain * delta``.
 
+Like the flatness controller, a robot whose estimate or reference is unusable (NaN, inf, absurd,
+beyond the horizon) brakes at the acceleration limit and is flagged ``invalid``; the command is
+finite and within the limits whatever the inputs.
+
 Image headings are ``atan2(v_dot, u_dot)`` (v down), and an image heading rate maps to a ground turn rate
 through the handedness of the camera (``sign(det Q)``). Tuning: see ``docs/baselines.md``.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath.control._kernel import MAX_POSITION_PX, MAX_VELOCITY_PX_S
 from pixelpath.control.base import ControllerBase, ControlOutput, ProbeConfig
 from pixelpath.control.gains import RobotLimits
 from pixelpath.control.saturation import saturate
@@ -73,28 +80,75 @@ class _ImageSteering(ControllerBase):
             )
         n = self.n_robots
         ok = np.ones(n, dtype=bool) if tracked is None else np.asarray(tracked, dtype=bool)
-        probing = self._start_probes(ok)
+        estimate, reference, usable = self._sanitize(estimate, reference)
+        live = ok & usable
+        probing = self._start_probes(live)
         c, cd = estimate.position_px, estimate.velocity_px_s
-        lim, dt, prev = self.limits, self.dt_s, self.speed_mps
-        target = np.linalg.norm(self.model.ground_velocity(c, reference.velocity_px_s), axis=-1)
-        target = np.where(probing, self.probe_speed_mps, target)
-        accel = (target - prev) / dt
-        psi_dot = self._image_turn_rate(estimate, reference)
-        turn = np.where(probing, 0.0, self.model.handedness * psi_dot)
-        speed, turn, saturated = saturate(
-            lim, prev, accel, turn, dt, min_speed_mps=np.where(probing, 0.0, lim.min_speed_mps)
-        )
+        lim, dt = self.limits, self.dt_s
+        prev = np.clip(np.nan_to_num(self.speed_mps, nan=0.0), 0.0, lim.max_speed_mps)
+        with np.errstate(all="ignore"):
+            target = np.linalg.norm(self.model.ground_velocity(c, reference.velocity_px_s), axis=-1)
+            target = np.where(probing, self.probe_speed_mps, target)
+            accel = (target - prev) / dt
+            psi_dot = self._image_turn_rate(estimate, reference)
+            turn = np.where(probing, 0.0, self.model.handedness * psi_dot)
+            live = live & np.isfinite(accel) & np.isfinite(turn)
+            speed, turn, saturated = saturate(
+                lim, prev, accel, turn, dt, min_speed_mps=np.where(probing, 0.0, lim.min_speed_mps)
+            )
+        invalid = ok & ~live
         # reaching the target speed is not "saturation"; only the turn and speed caps are
-        saturated = saturated & (np.abs(turn) >= lim.max_turn_radps - 1e-12) & ok & ~probing
-        speed = np.where(ok, speed, 0.0)
-        turn = np.where(ok, turn, 0.0)
-        flat_accel = controls_to_flat_input(
-            self.model, c, cd, np.maximum(speed, lim.min_speed_mps), (speed - prev) / dt, turn
-        )
-        flat_accel = np.where(ok[..., None], flat_accel, 0.0)
+        saturated = saturated & (np.abs(turn) >= lim.max_turn_radps - 1e-12) & live & ~probing
+        # invalid input: brake straight ahead at the acceleration limit; untracked: zero
+        brake = np.maximum(prev - lim.max_accel_mps2 * dt, 0.0)
+        speed = np.where(live, speed, np.where(invalid, brake, 0.0))
+        turn = np.where(live, turn, 0.0)
+        with np.errstate(all="ignore"):
+            flat_accel = controls_to_flat_input(
+                self.model, c, cd, np.maximum(speed, lim.min_speed_mps), (speed - prev) / dt, turn
+            )
+        good = live & np.all(np.isfinite(flat_accel), axis=-1)
+        flat_accel = np.where(good[..., None], flat_accel, 0.0)
         self.speed_mps = speed
         self._tick_probes(ok)
-        return ControlOutput(Command(speed, turn), flat_accel, saturated, probing)
+        if invalid.any():
+            probing = self._rearm(invalid, probing)
+        return ControlOutput(Command(speed, turn), flat_accel, saturated, probing, invalid)
+
+    def _sanitize(
+        self, estimate: FlatState, reference: PathFrame
+    ) -> tuple[FlatState, PathFrame, NDArray[np.bool_]]:
+        """Which robots have usable inputs; the others' inputs replaced by harmless values."""
+        c = np.asarray(estimate.position_px, dtype=np.float64)
+        cd = np.asarray(estimate.velocity_px_s, dtype=np.float64)
+        shape = c.shape
+        rp = np.broadcast_to(np.asarray(reference.position_px, dtype=np.float64), shape)
+        rv = np.broadcast_to(np.asarray(reference.velocity_px_s, dtype=np.float64), shape)
+        tan = np.broadcast_to(np.asarray(reference.tangent, dtype=np.float64), shape)
+        arc = np.broadcast_to(np.asarray(reference.arc_px, dtype=np.float64), shape[:-1])
+        with np.errstate(all="ignore"):
+            pos = np.sum(np.abs(c) + np.abs(rp), axis=-1)
+            vel = np.sum(np.abs(cd) + np.abs(rv), axis=-1)
+            usable = (
+                (pos <= MAX_POSITION_PX)
+                & (vel <= MAX_VELOCITY_PX_S)
+                & (np.abs(arc) <= MAX_POSITION_PX)
+                & (np.sum(np.abs(tan), axis=-1) <= 2.0)
+                & self.model.sees_ground(np.where(np.isfinite(c), c, 0.0))
+            )
+        if usable.all():
+            return estimate, reference, usable
+        keep = usable[..., None]
+        centre = self.model.center_px
+        estimate = FlatState(np.where(keep, c, centre), np.where(keep, cd, 0.0))
+        reference = replace(
+            reference,
+            position_px=np.where(keep, rp, centre),
+            velocity_px_s=np.where(keep, rv, 0.0),
+            tangent=np.where(keep, tan, [1.0, 0.0]),
+            arc_px=np.where(usable, arc, 0.0),
+        )
+        return estimate, reference, usable
 
 
 class PurePursuitController(_ImageSteering):

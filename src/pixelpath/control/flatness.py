@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 from pixelpath.control._kernel import ARRAY, SCALAR, flatness_update
 from pixelpath.control.base import ControllerBase, ControlOutput, ProbeConfig
 from pixelpath.control.gains import Gains, RobotLimits
+from pixelpath.errors import ConfigError
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.records import Command, FlatReference, FlatState
 
@@ -53,7 +54,7 @@ class FlatnessController(ControllerBase):
     gains : Gains
     limits : RobotLimits
     dt_s : float
-        Control period (the camera period).
+        Control period (the camera period) [s], in ``(0, 10]``; ``omega_n dt_s <= 1`` is required.
     n_robots : int
     probe : ProbeConfig
     """
@@ -69,6 +70,11 @@ class FlatnessController(ControllerBase):
         probe: ProbeConfig | None = None,
     ) -> None:
         super().__init__(model, limits, dt_s, n_robots=n_robots, probe=probe)
+        if gains.k0 * self.dt_s**2 > 1.0:
+            raise ConfigError(
+                f"controller.natural_freq_radps: must be <= 1 / dt_s = {1.0 / self.dt_s:.4g} rad/s "
+                f"(the loop cannot close faster than the camera rate), got {gains.k0**0.5:.6g}"
+            )
         self.gains = gains
         m = model
         self._theta = (m._l11, m._l12, m._l22, m._p1, m._p2, m._cu, m._cv, m.scale_px)
@@ -92,7 +98,11 @@ class FlatnessController(ControllerBase):
         """One control update (``controller.step(t, estimate, reference)``).
 
         ``tracked`` (bool, per robot) says which robots the observer has a state for; the others are
-        commanded to zero. Returns the applied command with what the observer needs.
+        commanded to zero. A tracked robot whose estimate or reference is unusable (NaN, inf, beyond
+        the bounds of :mod:`pixelpath.control._kernel`, or beyond the horizon) is *invalid*: it
+        brakes straight ahead at the acceleration limit, its probe is re-armed, and
+        ``ControlOutput.invalid`` says so. Returns the applied command with what the observer needs;
+        whatever the inputs, it is finite and within the limits.
         """
         del t_s  # the law is time-invariant; the reference carries the time
         n = self.n_robots
@@ -120,24 +130,28 @@ class FlatnessController(ControllerBase):
             turn = np.array([out[1]])
             flat_accel = np.array([[out[2], out[3]]])
             saturated = np.array([out[4]])
+            invalid = np.array([out[5]])
         else:
             rp = np.broadcast_to(reference.position_px, c.shape)
             rd = np.broadcast_to(reference.velocity_px_s, c.shape)
             ra = np.broadcast_to(reference.accel_px_s2, c.shape)
-            out = flatness_update(
-                ARRAY,
-                self._theta,
-                self._gains,
-                self._limits,
-                self.dt_s,
-                (c[..., 0], c[..., 1], cd[..., 0], cd[..., 1]),
-                (rp[..., 0], rp[..., 1], rd[..., 0], rd[..., 1], ra[..., 0], ra[..., 1]),
-                self.speed_mps,
-                probing,
-                ok,
-            )
-            speed, turn, saturated = out[0], out[1], out[4]
+            with np.errstate(all="ignore"):
+                out = flatness_update(
+                    ARRAY,
+                    self._theta,
+                    self._gains,
+                    self._limits,
+                    self.dt_s,
+                    (c[..., 0], c[..., 1], cd[..., 0], cd[..., 1]),
+                    (rp[..., 0], rp[..., 1], rd[..., 0], rd[..., 1], ra[..., 0], ra[..., 1]),
+                    self.speed_mps,
+                    probing,
+                    ok,
+                )
+            speed, turn, saturated, invalid = out[0], out[1], out[4], out[5]
             flat_accel = np.stack([out[2], out[3]], axis=-1)
         self.speed_mps = speed
         self._tick_probes(ok)
-        return ControlOutput(Command(speed, turn), flat_accel, saturated, probing)
+        if invalid.any():
+            probing = self._rearm(invalid, probing)
+        return ControlOutput(Command(speed, turn), flat_accel, saturated, probing, invalid)

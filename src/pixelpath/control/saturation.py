@@ -29,6 +29,11 @@ def saturate(
        with ``|omega| = max_turn`` — as far as the deceleration limit and the speed floor allow; past
        that the curvature is reduced instead.
 
+    NaN-safe (issue 9): a non-finite or negative ``prev_speed_mps`` is read as 0 (at rest), a NaN
+    acceleration or turn rate as 0, ``±inf`` as the limit. The result is always finite, within
+    ``[0, max_speed]``, ``|turn| <= max_turn`` and ``|speed - prev| <= max_accel dt`` (for a
+    ``prev`` within the limits).
+
     Returns
     -------
     speed_mps, turn_radps : ndarray, shape (...)
@@ -36,25 +41,31 @@ def saturate(
     saturated : ndarray of bool, shape (...)
         Whether any limit was active.
     """
-    lo = limits.min_speed_mps if min_speed_mps is None else min_speed_mps
-    prev = np.asarray(prev_speed_mps, dtype=np.float64)
+    vmax = limits.max_speed_mps
+    lo_in = limits.min_speed_mps if min_speed_mps is None else min_speed_mps
+    prev = _clip(np.asarray(prev_speed_mps, dtype=np.float64), 0.0, vmax)
     a = np.asarray(accel_mps2, dtype=np.float64)
     w = np.asarray(turn_radps, dtype=np.float64)
-    da = limits.max_accel_mps2 * dt_s
-    step = np.clip(a * dt_s, -da, da)
-    speed_des = prev + step
-    # below the floor (e.g. from rest) rise towards it no faster than the acceleration limit
-    lo = np.minimum(lo, prev + da)
-    speed = np.clip(speed_des, lo, limits.max_speed_mps)
-    wmax = limits.max_turn_radps
-    over = np.abs(w) > wmax
-    # curvature-preserving speed, bounded below by what the deceleration limit and the floor allow
-    kappa = w / speed
-    floor = np.maximum(np.minimum(prev - da, speed), lo)
-    speed_turn = np.where(over, np.maximum(wmax / np.maximum(np.abs(kappa), 1e-12), floor), speed)
-    speed = np.minimum(speed, speed_turn)
-    turn = np.clip(kappa * speed, -wmax, wmax)
-    saturated = (
-        (np.abs(a * dt_s) > da) | (speed_des != np.clip(speed_des, lo, limits.max_speed_mps)) | over
-    )
+    with np.errstate(all="ignore"):
+        da = limits.max_accel_mps2 * dt_s
+        lo = _clip(np.asarray(lo_in, dtype=np.float64), 0.0, vmax)
+        step = _clip(a * dt_s, -da, da)
+        speed_des = prev + step
+        # below the floor (e.g. from rest) rise towards it no faster than the acceleration limit
+        lo = np.fmin(lo, prev + da)
+        speed = _clip(speed_des, lo, vmax)
+        wmax = limits.max_turn_radps
+        over = np.abs(w) > wmax
+        # curvature-preserving speed, bounded below by what the deceleration limit and the floor allow
+        kappa = w / speed
+        floor = np.fmax(np.fmin(prev - da, speed), lo)
+        speed_turn = np.where(over, np.fmax(wmax / np.fmax(np.abs(kappa), 1e-12), floor), speed)
+        speed = np.fmin(speed, speed_turn)
+        turn = _clip(kappa * speed, -wmax, wmax)
+        saturated = (np.abs(a * dt_s) > da) | (speed_des != _clip(speed_des, lo, vmax)) | over
     return speed, turn, saturated
+
+
+def _clip(x: FloatArray, lo: ArrayLike, hi: ArrayLike) -> FloatArray:
+    """``np.clip`` with NaN mapped to the clipped zero (so a NaN never passes a limit)."""
+    return np.asarray(np.clip(np.where(np.isnan(x), 0.0, x), lo, hi))
