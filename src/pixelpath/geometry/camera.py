@@ -24,6 +24,13 @@ __all__ = ["PinholeCamera", "image_corners_px", "in_image", "sees_ground_everywh
 
 FloatArray = NDArray[np.float64]
 
+#: Physical bounds on a camera (generous; they refuse nonsense such as 1e-300 or 1e300 with the
+#: field named, instead of a singular homography later): image sides up to 100,000 px, focal length
+#: 1 px to 1e6 px (a 1e6 px focal length at 1280 px is a 0.07° field of view), height up to 10 km.
+MAX_IMAGE_SIDE_PX = 100_000
+FOCAL_RANGE_PX = (1.0, 1e6)
+MAX_HEIGHT_M = 1e4
+
 
 def image_corners_px(width_px: int, height_px: int) -> FloatArray:
     """The outer corners of the image, shape (4, 2): TL, TR, BR, BL (pixel-edge positions)."""
@@ -70,13 +77,14 @@ class PinholeCamera:
     Attributes
     ----------
     width_px, height_px : int
-        Image size.
+        Image size, each in ``[1, 100000]`` px.
     focal_px : float
-        Focal length in pixels (square pixels, no skew).
+        Focal length in pixels (square pixels, no skew), in ``[1, 1e6]``.
     height_m : float
-        Height of the optical centre above the floor.
+        Height of the optical centre above the floor, in ``(0, 1e4]`` m.
     tilt_deg, yaw_deg, roll_deg : float
-        Orientation (see the module docstring); ``tilt_deg = 0`` looks straight down.
+        Orientation (see the module docstring); ``tilt_deg = 0`` looks straight down. ``tilt_deg`` in
+        ``(-89, 89)``, the others finite within ±3600.
     principal_px : (2,) array or None
         Principal point; ``None`` means the image centre.
     """
@@ -92,23 +100,34 @@ class PinholeCamera:
     world_to_image: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        if self.width_px <= 0 or self.height_px <= 0:
+        for name in ("width_px", "height_px"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | np.integer) and 1 <= value <= MAX_IMAGE_SIDE_PX):
+                raise ConfigError(
+                    f"camera.{name}: image size must be an integer in [1, {MAX_IMAGE_SIDE_PX}], "
+                    f"got {value!r:.40}"
+                )
+        lo, hi = FOCAL_RANGE_PX
+        if not (np.isfinite(self.focal_px) and lo <= self.focal_px <= hi):
             raise ConfigError(
-                f"camera: image size must be positive, got {self.width_px}x{self.height_px}"
+                f"camera.focal_px: must be in [{lo:g}, {hi:g}] px, got {self.focal_px:.6g}"
             )
-        if not (np.isfinite(self.focal_px) and self.focal_px > 0):
-            raise ConfigError(f"camera.focal_px: must be > 0, got {self.focal_px}")
-        if not (np.isfinite(self.height_m) and self.height_m > 0):
-            raise ConfigError(f"camera.height_m: must be > 0, got {self.height_m}")
+        if not (np.isfinite(self.height_m) and 0 < self.height_m <= MAX_HEIGHT_M):
+            raise ConfigError(
+                f"camera.height_m: must be in (0, {MAX_HEIGHT_M:g}] m, got {self.height_m:.6g}"
+            )
         if not -89.0 < self.tilt_deg < 89.0:
             raise ConfigError(f"camera.tilt_deg: must be in (-89, 89), got {self.tilt_deg}")
         for name in ("yaw_deg", "roll_deg"):
-            if not np.isfinite(getattr(self, name)):
+            if not (np.isfinite(getattr(self, name)) and abs(getattr(self, name)) <= 3600.0):
                 raise ConfigError(
-                    f"camera.{name}: must be a finite number, got {getattr(self, name)}"
+                    f"camera.{name}: must be a finite angle within ±3600 deg, got "
+                    f"{getattr(self, name):.6g}"
                 )
         if self.principal_px is not None and (
-            np.shape(self.principal_px) != (2,) or not np.all(np.isfinite(self.principal_px))
+            np.shape(self.principal_px) != (2,)
+            or not np.all(np.isfinite(self.principal_px))
+            or not np.all(np.abs(self.principal_px) <= 10 * MAX_IMAGE_SIDE_PX)
         ):
             raise ConfigError(
                 f"camera.principal_px: must be 2 finite numbers, got {self.principal_px!r}"

@@ -127,7 +127,13 @@ class Homography:
     matrix: FloatArray
 
     def __post_init__(self) -> None:
-        m = _readonly(self.matrix)
+        """Refuse anything but a finite, invertible 3x3 matrix (ConfigError)."""
+        try:
+            m = _readonly(self.matrix)
+        except (TypeError, ValueError):
+            raise ConfigError(
+                f"homography: must be a 3x3 matrix of numbers, got {self.matrix!r:.60}"
+            ) from None
         if m.shape != (3, 3):
             raise ConfigError(f"homography: must be a 3x3 matrix, got shape {m.shape}")
         if not np.all(np.isfinite(m)):

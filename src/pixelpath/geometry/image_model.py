@@ -40,6 +40,35 @@ def _normalizer(center_px: FloatArray, scale_px: float) -> FloatArray:
     return np.array([[scale_px, 0.0, center_px[0]], [0.0, scale_px, center_px[1]], [0.0, 0.0, 1.0]])
 
 
+def _as_homography(name: str, value: object) -> Homography:
+    """``value`` as a Homography (a Homography, or a 3x3 array_like), or a ConfigError naming it."""
+    if isinstance(value, Homography):
+        return value
+    try:
+        return Homography(np.asarray(value, dtype=np.float64))
+    except (TypeError, ValueError) as exc:
+        got = np.shape(value) if not isinstance(value, str) else "a string"
+        detail = str(exc).removeprefix("homography: ")
+        raise ConfigError(
+            f"{name}: must be a Homography or a finite invertible 3x3 array_like ({detail}); got "
+            f"{type(value).__name__} of shape {got}"
+        ) from None
+
+
+def _as_center(name: str, center_px: ArrayLike, scale_px: float) -> FloatArray:
+    try:
+        center = np.asarray(center_px, dtype=np.float64)
+    except (TypeError, ValueError):
+        center = np.full(1, np.nan)
+    if center.shape != (2,) or not np.all(np.isfinite(center)):
+        raise ConfigError(f"{name}: center_px must be 2 finite numbers, got {center_px!r:.60}")
+    if not (
+        isinstance(scale_px, int | float | np.floating) and np.isfinite(scale_px) and scale_px > 0
+    ):
+        raise ConfigError(f"{name}: scale_px must be a finite number > 0, got {scale_px!r:.40}")
+    return center
+
+
 def canonicalize(image_to_ground_n: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Factor a normalised image-to-ground homography as ``H_n ~ E N`` (MATH.md §1).
 
@@ -152,20 +181,44 @@ class ImageModel:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_image_to_ground(
-        cls, image_to_ground: Homography, center_px: ArrayLike, scale_px: float = 500.0
+        cls, image_to_ground: Homography | ArrayLike, center_px: ArrayLike, scale_px: float = 500.0
     ) -> ImageModel:
-        """Canonicalise a full image-to-ground homography (pixels -> metres)."""
-        center = np.asarray(center_px, dtype=np.float64)
-        h_n = image_to_ground.matrix @ _normalizer(center, scale_px)
+        """Canonicalise a full image-to-ground homography (pixels -> metres).
+
+        Parameters
+        ----------
+        image_to_ground : Homography or array_like, shape (3, 3)
+        center_px : array_like, shape (2,)
+            Normalisation centre [px].
+        scale_px : float
+            Normalisation scale [px], > 0.
+
+        Raises
+        ------
+        ConfigError
+            The homography is not a finite invertible 3x3 matrix (the message names the argument),
+            or ``center_px``/``scale_px`` are not finite.
+        CalibrationError
+            The image centre does not see the ground.
+        """
+        h = _as_homography("ImageModel.from_image_to_ground: image_to_ground", image_to_ground)
+        center = _as_center("ImageModel.from_image_to_ground", center_px, scale_px)
+        h_n = h.matrix @ _normalizer(center, scale_px)
         theta, _, _ = canonicalize(h_n)
         return cls(theta, center, scale_px)
 
     @classmethod
     def from_ground_to_image(
-        cls, ground_to_image: Homography, center_px: ArrayLike, scale_px: float = 500.0
+        cls, ground_to_image: Homography | ArrayLike, center_px: ArrayLike, scale_px: float = 500.0
     ) -> ImageModel:
-        """Canonicalise a full ground-to-image homography (metres -> pixels)."""
-        return cls.from_image_to_ground(ground_to_image.inverse, center_px, scale_px)
+        """Canonicalise a full ground-to-image homography (metres -> pixels).
+
+        ``ground_to_image`` is a :class:`Homography` or an array_like ``(3, 3)``; the other
+        arguments and the errors are those of :meth:`from_image_to_ground`.
+        """
+        h = _as_homography("ImageModel.from_ground_to_image: ground_to_image", ground_to_image)
+        _as_center("ImageModel.from_ground_to_image", center_px, scale_px)
+        return cls.from_image_to_ground(h.inverse, center_px, scale_px)
 
     # ------------------------------------------------------------------ matrices
     @property

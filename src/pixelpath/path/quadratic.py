@@ -39,6 +39,9 @@ EndCondition: TypeAlias = Literal["midpoint", "linear", "tangent", "min_energy"]
 END_CONDITIONS: tuple[EndCondition, ...] = ("midpoint", "linear", "tangent", "min_energy")
 """Every accepted value of ``end``, the default first."""
 
+MAX_WAYPOINT_PX = 1e6
+"""Largest accepted |coordinate| of a waypoint [px] (about 100 times any real image)."""
+
 # Gauss–Legendre rule for arc lengths of nearly straight segments (closed form loses digits there).
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(16)
 _GL_T: FloatArray = 0.5 * (_GL_X + 1.0)  # nodes on [0, 1]
@@ -460,11 +463,19 @@ class QuadraticPath:
         Raises
         ------
         PathError
-            Wrong shape or dtype, a NaN or infinite coordinate, a waypoint outside the image, fewer
+            Wrong shape or dtype, a NaN or infinite coordinate, a coordinate beyond ±1e6 px
+            (:data:`MAX_WAYPOINT_PX`), a waypoint outside the image, fewer
             than two distinct waypoints, an unknown ``end``, or a missing, zero or misplaced
             ``initial_tangent``. The message names the offending index or argument.
         """
         points = _as_points(points_px, "points_px", batch=False)
+        far = np.abs(points).max(axis=-1) > MAX_WAYPOINT_PX
+        if far.any():
+            i = int(np.flatnonzero(far)[0])
+            raise PathError(
+                f"points_px[{i}]: coordinates must be within ±{MAX_WAYPOINT_PX:g} px, got "
+                f"({points[i, 0]:.6g}, {points[i, 1]:.6g})"
+            )
         try:
             tol = float(merge_tol_px)
         except (TypeError, ValueError):
