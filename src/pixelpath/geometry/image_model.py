@@ -47,7 +47,10 @@ def _as_homography(name: str, value: object) -> Homography:
     try:
         return Homography(np.asarray(value, dtype=np.float64))
     except (TypeError, ValueError) as exc:
-        got = np.shape(value) if not isinstance(value, str) else "a string"
+        try:
+            got: object = np.shape(value)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            got = "?"
         detail = str(exc).removeprefix("homography: ")
         raise ConfigError(
             f"{name}: must be a Homography or a finite invertible 3x3 array_like ({detail}); got "
