@@ -48,7 +48,7 @@ def _as_homography(name: str, value: object) -> Homography:
         return Homography(np.asarray(value, dtype=np.float64))
     except (TypeError, ValueError) as exc:
         try:
-            got: object = np.shape(value)  # type: ignore[arg-type]
+            got: object = np.shape(value)  # type: ignore[call-overload]
         except (TypeError, ValueError):
             got = "?"
         detail = str(exc).removeprefix("homography: ")
