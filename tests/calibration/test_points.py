@@ -182,3 +182,55 @@ def test_core_does_not_import_opencv() -> None:
         "assert 'cv2' not in sys.modules and 'matplotlib' not in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@pytest.mark.parametrize("n", [4, 40, 300])
+def test_analytic_covariance_matches_monte_carlo_for_any_count(n: int) -> None:
+    """The O(N) first-order covariance (null-vector perturbation) against 400 noisy re-solves."""
+    rng = np.random.default_rng(10 + n)
+    pts = CORNERS if n == 4 else rng.uniform([0.0, 0.0], SIZE, (n, 2))
+    g2i, ground = _pairs(7, pts)
+    image = g2i.apply(ground)
+    sigma = 0.5
+    cal = calibrate_points(image, ground, center_px=CENTER, noise_px=sigma)
+    normalizer = np.array([[500.0, 0.0, CENTER[0]], [0.0, 500.0, CENTER[1]], [0.0, 0.0, 1.0]])
+    draws = np.array(
+        [
+            canonicalize(
+                dlt_homography(image + sigma * rng.standard_normal(image.shape), ground)
+                @ normalizer
+            )[0]
+            for _ in range(400)
+        ]
+    )
+    ratio = np.std(draws, axis=0) / cal.theta_std
+    assert np.all((ratio > 0.8) & (ratio < 1.25)), ratio
+    # and the full covariance, not only its diagonal: the correlations agree too
+    mc = np.corrcoef(draws.T)
+    sd = cal.theta_std
+    model = cal.covariance / np.outer(sd, sd)
+    assert np.abs(mc - model).max() < 0.2
+
+
+def test_a_thousand_points_in_well_under_a_second() -> None:
+    """Issue 9 §4: 1,000 points took 287 s (4N full SVDs for the covariance)."""
+    import time
+
+    rng = np.random.default_rng(11)
+    g2i, ground = _pairs(8, rng.uniform([0.0, 0.0], SIZE, (1000, 2)))
+    image = g2i.apply(ground) + 0.5 * rng.standard_normal(ground.shape)
+    start = time.perf_counter()
+    cal = calibrate_points(image, ground, center_px=CENTER)
+    elapsed = time.perf_counter() - start
+    assert elapsed < 1.0, elapsed
+    assert cal.valid_samples == 1000 and np.all(np.isfinite(cal.covariance))
+
+
+def test_too_many_points_are_refused_before_any_work() -> None:
+    from pixelpath.calibration.points import MAX_POINTS
+
+    pts = np.zeros((MAX_POINTS + 1, 2))
+    with pytest.raises(ConfigError, match=f"at most {MAX_POINTS} point pairs"):
+        calibrate_points(pts, pts, center_px=CENTER)
+    with pytest.raises(ConfigError, match="must be numbers"):
+        calibrate_points([["a", "b"]] * 4, CORNERS, center_px=CENTER)

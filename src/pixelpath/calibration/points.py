@@ -7,7 +7,11 @@ denormalised. The limited parameters follow by canonicalisation (MATH.md §1); t
 too (metric, in the user's ground frame).
 
 The covariance is a first-order propagation of isotropic image noise through the whole pipeline
-(DLT + canonicalisation): ``C = sigma^2 G G^T`` with ``G = d theta / d c`` by central differences.
+(DLT + canonicalisation): ``C = sigma^2 G G^T`` with ``G = d theta / d c``, the DLT part by
+first-order perturbation of its null vector through the other singular vectors (one SVD for all
+points, linear in N: 1,000 points take milliseconds where 4N SVDs took minutes), the
+canonicalisation by central differences on the nine entries of ``H``. A test checks it against a
+Monte Carlo estimate.
 Errors in the ground coordinates are not modelled separately: the noise level estimated from the
 reprojection residuals contains both, seen in the image.
 """
@@ -26,13 +30,20 @@ from pixelpath.calibration.result import (
     predicted_speed_map_error,
 )
 from pixelpath.errors import CalibrationError, ConfigError
-from pixelpath.geometry.homography import Homography, apply_homography, dlt_homography
+from pixelpath.geometry.homography import (
+    Homography,
+    _dlt_source_jacobian,
+    apply_homography,
+    dlt_homography,
+)
 from pixelpath.geometry.image_model import ImageModel, canonicalize
 
 __all__ = ["calibrate_points", "dlt_homography"]
 
 FloatArray = NDArray[np.float64]
 
+#: Most point pairs accepted (the solve is linear in N: about a second for this many).
+MAX_POINTS = 100_000
 #: A triple of points counts as collinear when its height is below this fraction of its longest side.
 COLLINEAR_TOL = 0.02
 _ADD = "mark points spread over the floor, e.g. the four corners of the work area"
@@ -47,6 +58,22 @@ def _collinearity(a: FloatArray, b: FloatArray, c: FloatArray) -> float:
 
 def _triple_measure(sets: tuple[FloatArray, ...], i: int, j: int, k: int) -> float:
     return min(_collinearity(s[i], s[j], s[k]) for s in sets)
+
+
+def _triple_many(sets: tuple[FloatArray, ...], i: int, j: int, ks: NDArray[np.intp]) -> FloatArray:
+    """:func:`_triple_measure` of ``(i, j, k)`` for every ``k`` in ``ks`` at once, shape (len(ks),)."""
+    out = np.full(len(ks), np.inf)
+    for s in sets:
+        a, b, c = s[i], s[j], s[ks]
+        cross = np.abs((b[0] - a[0]) * (c[:, 1] - a[1]) - (b[1] - a[1]) * (c[:, 0] - a[0]))
+        longest = np.maximum(
+            np.maximum(np.sum((b - a) ** 2), np.sum((c - a) ** 2, axis=1)),
+            np.sum((c - b) ** 2, axis=1),
+        )
+        with np.errstate(divide="ignore", invalid="ignore"):
+            measure = np.where(longest > 0, cross / longest, 0.0)
+        out = np.minimum(out, measure)
+    return out
 
 
 def _check_geometry(image: FloatArray, ground: FloatArray) -> None:
@@ -71,16 +98,18 @@ def _check_geometry(image: FloatArray, ground: FloatArray) -> None:
     d0 = np.linalg.norm(image - image.mean(axis=0), axis=1)
     a = int(np.argmax(d0))
     b = int(np.argmax(np.linalg.norm(image - image[a], axis=1)))
-    others = [k for k in range(n) if k not in (a, b)]
-    c = max(others, key=lambda k: _triple_measure(sets, a, b, k))
-    rest = [k for k in others if k != c]
-    d = max(
-        rest,
-        key=lambda k: min(
-            _triple_measure(sets, a, b, k),
-            _triple_measure(sets, a, c, k),
-            _triple_measure(sets, b, c, k),
-        ),
+    others = np.array([k for k in range(n) if k not in (a, b)])
+    c = int(others[np.argmax(_triple_many(sets, a, b, others))])
+    rest = others[others != c]
+    d = int(
+        rest[
+            np.argmax(
+                np.minimum(
+                    np.minimum(_triple_many(sets, a, b, rest), _triple_many(sets, a, c, rest)),
+                    _triple_many(sets, b, c, rest),
+                )
+            )
+        ]
     )
     worst = min(
         _triple_measure(sets, a, b, c),
@@ -99,6 +128,24 @@ def _theta_of(image: FloatArray, ground: FloatArray, normalizer: FloatArray) -> 
     h = dlt_homography(image, ground)
     theta, _, _ = canonicalize(h @ normalizer)
     return theta
+
+
+def _theta_jacobian(image: FloatArray, ground: FloatArray, normalizer: FloatArray) -> FloatArray:
+    """``d theta / d image``, shape (5, 2N) (columns ``2 k + axis``), to first order, in O(N).
+
+    The DLT part is analytic (:func:`pixelpath.geometry.homography._dlt_source_jacobian`); the
+    canonicalisation (9 -> 5 numbers) by central differences on the entries of ``H``.
+    """
+    h, dh = _dlt_source_jacobian(image, ground)
+    step = 1e-6 * float(np.abs(h).max())
+    jac = np.empty((5, 9))
+    for i in range(9):
+        e = np.zeros(9)
+        e[i] = step
+        plus = canonicalize((h + e.reshape(3, 3)) @ normalizer)[0]
+        minus = canonicalize((h - e.reshape(3, 3)) @ normalizer)[0]
+        jac[:, i] = (plus - minus) / (2.0 * step)
+    return np.asarray(jac @ dh.reshape(-1, 9).T)
 
 
 def _ransac_inliers(image: FloatArray, ground: FloatArray, ransac_px: float) -> NDArray[np.bool_]:
@@ -141,7 +188,7 @@ def calibrate_points(
     Parameters
     ----------
     image_px : array_like, shape (N, 2)
-        Image positions [px] of ground points, N >= 4.
+        Image positions [px] of ground points, 4 <= N <= 100,000 (time and memory are linear in N).
     ground_m : array_like, shape (N, 2)
         Their positions on the floor [m], in any metric (right-handed) ground frame.
     center_px : array_like, shape (2,)
@@ -174,15 +221,18 @@ def calibrate_points(
     Raises
     ------
     ConfigError
-        Wrong shapes, NaN or infinite coordinates.
+        Wrong shapes, NaN or infinite coordinates, more than :data:`MAX_POINTS` pairs.
     CalibrationError
         Fewer than four pairs (or inliers), three of four collinear, no four points in general
         position, a homography whose image centre does not see the floor, or a predicted
         speed-map error above ``max_predicted_error``.
     """
-    image = np.array(image_px, dtype=np.float64)
-    ground = np.array(ground_m, dtype=np.float64)
-    center = np.asarray(center_px, dtype=np.float64)
+    try:
+        image = np.array(image_px, dtype=np.float64)
+        ground = np.array(ground_m, dtype=np.float64)
+        center = np.asarray(center_px, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"calibrate_points: the points must be numbers ({exc})") from None
     for name, arr in (("image_px", image), ("ground_m", ground)):
         if arr.ndim != 2 or arr.shape[1] != 2:
             raise ConfigError(f"calibrate_points: {name} must have shape (N, 2), got {arr.shape}")
@@ -205,6 +255,11 @@ def calibrate_points(
     if noise_px is not None and not (np.isfinite(noise_px) and noise_px > 0):
         raise ConfigError(f"calibrate_points: noise_px must be > 0, got {noise_px}")
     n_total = image.shape[0]
+    if n_total > MAX_POINTS:
+        raise ConfigError(
+            f"calibrate_points: at most {MAX_POINTS} point pairs are accepted, got {n_total}; "
+            f"a few dozen well-spread points determine the camera as well as more"
+        )
     if n_total < 4:
         raise CalibrationError(f"need at least 4 point pairs, got {n_total}; {_ADD}")
     if image_size_px is None:
@@ -236,17 +291,7 @@ def calibrate_points(
     else:
         sigma = float(noise_px)
 
-    # first-order propagation: d theta / d image (central differences)
-    step = 1e-3
-    grad = np.empty((5, 2 * n))
-    for k in range(n):
-        for axis in range(2):
-            plus, minus = image.copy(), image.copy()
-            plus[k, axis] += step
-            minus[k, axis] -= step
-            grad[:, 2 * k + axis] = (
-                _theta_of(plus, ground, normalizer) - _theta_of(minus, ground, normalizer)
-            ) / (2 * step)
+    grad = _theta_jacobian(image, ground, normalizer)
     cov = sigma**2 * grad @ grad.T
 
     model = ImageModel(theta, center, scale_px)

@@ -68,6 +68,84 @@ def _hartley(points: FloatArray) -> FloatArray:
     return np.array([[s, 0.0, -s * mean[0]], [0.0, s, -s * mean[1]], [0.0, 0.0, 1.0]])
 
 
+def _dlt_rows(
+    src: FloatArray, dst: FloatArray, t_src: FloatArray, t_dst: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The DLT matrix ``A`` (2N, 9) in normalised coordinates: rows ``k`` are
+    ``[0, -z c_k, y c_k]`` and rows ``N + k`` are ``[z c_k, 0, -x c_k]``; also ``c`` and ``w``."""
+    c = homogenize(src) @ t_src.T
+    w = homogenize(dst) @ t_dst.T
+    zero = np.zeros_like(c)
+    x, y, z = w[:, 0:1], w[:, 1:2], w[:, 2:3]
+    rows = np.concatenate(
+        [
+            np.concatenate([zero, -z * c, y * c], axis=1),
+            np.concatenate([z * c, zero, -x * c], axis=1),
+        ],
+        axis=0,
+    )
+    return rows, c, w
+
+
+def _dlt_svd(rows: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Singular values (padded with zeros to nine) and the nine right singular vectors of the DLT
+    matrix, in O(N) time and memory: the SVD of the 9x9 ``R`` of a QR factorisation (the same
+    values and vectors, without the (2N, 2N) ``U`` that the plain SVD builds)."""
+    if rows.shape[0] >= 9:
+        rows = np.linalg.qr(rows, mode="r")
+    _, sv, vt = np.linalg.svd(rows, full_matrices=True)
+    return np.concatenate([sv, np.zeros(9 - sv.size)]), vt
+
+
+def _dlt_source_jacobian(source: ArrayLike, target: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """First-order derivative of the DLT homography with respect to the source points, in O(N).
+
+    The DLT solution is the eigenvector ``h`` of ``M = A^T A`` of the smallest eigenvalue
+    ``lambda_8``. Moving one source coordinate changes two rows of ``A`` (by ``dA``), and first-order
+    perturbation of a symmetric eigenproblem gives
+    ``dh = -sum_{i<8} v_i v_i^T (dA^T A h + A^T dA h) / (lambda_i - lambda_8)``, with ``v_i`` and
+    ``lambda_i = sigma_i^2`` from the one SVD of ``A``. The Hartley normalisations are held fixed:
+    they change the (algebraic) weighting only, whose effect on the solution is of second order
+    (residual times perturbation).
+
+    Returns
+    -------
+    h : ndarray, shape (3, 3)
+        The DLT homography, denormalised but not scaled to ``det = 1``.
+    dh : ndarray, shape (N, 2, 3, 3)
+        ``d h / d source[k, axis]``, at the same scale.
+    """
+    src = np.asarray(source, dtype=np.float64).reshape(-1, 2)
+    dst = np.asarray(target, dtype=np.float64).reshape(-1, 2)
+    n = src.shape[0]
+    t_src, t_dst = _hartley(src), _hartley(dst)
+    rows, _, w = _dlt_rows(src, dst, t_src, t_dst)
+    sv, vt = _dlt_svd(rows)
+    h = vt[-1]
+    lam = sv * sv
+    r = rows @ h
+    r0, r1 = r[:n], r[n:]
+    x, y, z = w[:, 0], w[:, 1], w[:, 2]
+    scale = t_src[0, 0]  # d c / d source = scale * e_axis
+    dmh = np.empty((n, 2, 9))
+    for axis in (0, 1):
+        # dA h: rows k and N + k only
+        e0 = scale * (-z * h[3 + axis] + y * h[6 + axis])
+        e1 = scale * (z * h[axis] - x * h[6 + axis])
+        term = rows[:n] * e0[:, None] + rows[n:] * e1[:, None]  # A^T (dA h)
+        # dA^T (A h): dA_k = [0, -z dc, y dc], dA_{N+k} = [z dc, 0, -x dc]
+        term[:, 3 + axis] -= scale * z * r0
+        term[:, 6 + axis] += scale * y * r0
+        term[:, axis] += scale * z * r1
+        term[:, 6 + axis] -= scale * x * r1
+        dmh[:, axis] = term
+    with np.errstate(divide="ignore", invalid="ignore"):  # a repeated smallest value: infinite
+        coef = 1.0 / (lam[:8] - lam[8])
+    dh = -((dmh @ vt[:8].T) * coef) @ vt[:8]
+    t_inv = np.linalg.inv(t_dst)
+    return t_inv @ h.reshape(3, 3) @ t_src, t_inv @ dh.reshape(n, 2, 3, 3) @ t_src
+
+
 def dlt_homography(source: ArrayLike, target: ArrayLike) -> FloatArray:
     """Hartley-normalised DLT: the least-squares ``H`` with ``target ~ H source`` (no outlier test).
 
@@ -91,18 +169,8 @@ def dlt_homography(source: ArrayLike, target: ArrayLike) -> FloatArray:
             f"dlt_homography: need N >= 4 matching points, got {src.shape} and {dst.shape}"
         )
     t_src, t_dst = _hartley(src), _hartley(dst)
-    c = homogenize(src) @ t_src.T
-    w = homogenize(dst) @ t_dst.T
-    zero = np.zeros_like(c)
-    x, y, z = w[:, 0:1], w[:, 1:2], w[:, 2:3]
-    rows = np.concatenate(
-        [
-            np.concatenate([zero, -z * c, y * c], axis=1),
-            np.concatenate([z * c, zero, -x * c], axis=1),
-        ],
-        axis=0,
-    )
-    _, _, vt = np.linalg.svd(rows)
+    rows, _, _ = _dlt_rows(src, dst, t_src, t_dst)
+    _, vt = _dlt_svd(rows)
     h = np.linalg.inv(t_dst) @ vt[-1].reshape(3, 3) @ t_src
     det = float(np.linalg.det(h))
     if det != 0.0 and np.isfinite(det):
