@@ -92,7 +92,7 @@ def _dlt_svd(rows: FloatArray) -> tuple[FloatArray, FloatArray]:
     matrix, in O(N) time and memory: the SVD of the 9x9 ``R`` of a QR factorisation (the same
     values and vectors, without the (2N, 2N) ``U`` that the plain SVD builds)."""
     if rows.shape[0] >= 9:
-        rows = np.linalg.qr(rows, mode="r")
+        rows = np.asarray(np.linalg.qr(rows, mode="r"), dtype=np.float64)
     _, sv, vt = np.linalg.svd(rows, full_matrices=True)
     return np.concatenate([sv, np.zeros(9 - sv.size)]), vt
 
