@@ -290,3 +290,66 @@ def test_predicted_error_is_zero_without_covariance_and_grows_with_it() -> None:
     assert predicted_speed_map_error(d.model, 0.0 * cov, SIZE).full_image == 0.0
     assert big.work_area == pytest.approx(2.0 * small.work_area)
     assert small.full_image >= small.work_area > 0
+
+
+# --------------------------------------------------------------------------- plausibility (issue 9)
+def _scaled(
+    track: MotionTrack, *, time: float = 1.0, speed: float = 1.0, turn: float = 1.0
+) -> MotionTrack:
+    return MotionTrack(
+        track.t_s * time, track.position_px, track.speed_mps * speed, track.turn_radps * turn
+    )
+
+
+@pytest.fixture(scope="module")
+def good_drive() -> MotionTrack:
+    return excite(TILTED, np.random.default_rng(21), px_noise=0.5, speed_noise=0.02).track
+
+
+def test_consistent_data_passes_the_plausibility_checks(good_drive: MotionTrack) -> None:
+    from pixelpath.calibration.motion import _turn_consistency
+
+    cal = calibrate_motion(good_drive, center_px=CENTER)
+    slope, total = _turn_consistency(good_drive, dead_reckon(good_drive), cal.theta, CENTER, 500.0)
+    assert abs(slope - 1.0) < 0.05 and total > 10.0
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        # issue 9: t_s times 1e6 gave l11 = 3276 (true ~1.6) with a predicted error of 8 %
+        ({"time": 1e6}, "implausible time stamps.*t_s must be in seconds"),
+        ({"time": 1000.0}, "implausible time stamps"),  # milliseconds
+        ({"time": 3.0}, r"turns 0\.3[34] rad per radian of commanded turning"),
+        ({"time": 1.5}, r"turns 0\.6[67] rad per radian"),
+        ({"turn": 180.0 / np.pi}, "turn_radps in rad/s"),  # degrees per second
+        ({"speed": 100.0}, "speed_mps.*must be in m/s"),  # cm/s
+        ({"speed": 30.0}, "implausible scale"),
+    ],
+)
+def test_implausible_data_is_refused_with_what_is_wrong(
+    good_drive: MotionTrack, change: dict[str, float], message: str
+) -> None:
+    with pytest.raises(CalibrationError, match=message):
+        calibrate_motion(_scaled(good_drive, **change), center_px=CENTER, max_predicted_error=10.0)
+
+
+def test_scaled_commands_are_caught_even_when_the_predicted_error_is_small(
+    good_drive: MotionTrack,
+) -> None:
+    """Before the checks, t_s x 3 calibrated with a predicted error of a few percent (and a scale
+    wrong by 3x); the turning the image shows exposes it."""
+    from pixelpath.calibration.motion import _turn_consistency
+
+    bad = _scaled(good_drive, time=3.0)
+    cal = calibrate_motion(good_drive, center_px=CENTER)
+    slope, _ = _turn_consistency(bad, dead_reckon(bad), cal.theta, CENTER, 500.0)
+    assert slope == pytest.approx(1.0 / 3.0, rel=0.05)
+
+
+def test_turn_rates_beyond_any_robot_are_refused(good_drive: MotionTrack) -> None:
+    turns = np.array(good_drive.turn_radps)
+    turns[5] = 500.0
+    bad = MotionTrack(good_drive.t_s, good_drive.position_px, good_drive.speed_mps, turns)
+    with pytest.raises(CalibrationError, match=r"turn_radps\[5\] = 500.*must be in rad/s"):
+        calibrate_motion(bad, center_px=CENTER)

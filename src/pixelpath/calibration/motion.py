@@ -51,6 +51,15 @@ Loss = Literal["linear", "soft_l1", "huber", "cauchy", "arctan"]
 TurnSignSource = Literal["auto", "turns", "convention"]
 _LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
 
+#: Plausibility bounds (issue 9 §5): median frame interval [s] (1 Hz to 10 kHz cameras); image
+#: turning per radian of commanded turning; metres per pixel at the image centre (a 1280 px image
+#: 0.13 m to 128 m wide); commanded speeds [m/s] and turn rates [rad/s] (those of RobotLimits).
+FRAME_INTERVAL_RANGE_S = (1e-4, 1.0)
+TURN_CONSISTENCY_RANGE = (0.75, 4.0 / 3.0)
+METRES_PER_PIXEL_RANGE = (1e-4, 0.1)
+MAX_SPEED_MPS = 20.0
+MAX_TURN_RADPS = 100.0
+
 _EXCITE = "drive an excitation manoeuvre (pixelpath.calibration.excitation_manoeuvre)"
 
 
@@ -265,6 +274,108 @@ def _check_data(
         "all motion was along parallel lines (one direction); drive at least three "
         f"non-parallel segments or an arc ({_EXCITE})"
     )
+
+
+def _check_units(track: MotionTrack) -> None:
+    """Refuse a time axis that no camera has (a median frame interval outside [1e-4, 1] s: t_s in
+    milliseconds, microseconds, or scaled) and commands no robot has (speeds in cm/s, turns in
+    deg/s)."""
+    if len(track) < 2:
+        return
+    for name, values, hi, unit in (
+        ("speed_mps", track.speed_mps, MAX_SPEED_MPS, "m/s"),
+        ("turn_radps", track.turn_radps, MAX_TURN_RADPS, "rad/s"),
+    ):
+        worst = int(np.argmax(np.abs(values)))
+        if abs(values[worst]) > hi:
+            raise CalibrationError(
+                f"implausible commands: {name}[{worst}] = {values[worst]:.4g}, expected at most "
+                f"{hi:g} {unit}; {name} must be in {unit}"
+            )
+    dt_med = float(np.median(np.diff(track.t_s)))
+    lo, hi = FRAME_INTERVAL_RANGE_S
+    if not lo <= dt_med <= hi:
+        raise CalibrationError(
+            f"implausible time stamps: the median interval between rows is {dt_med:.4g} s (a camera "
+            f"at {1.0 / dt_med:.4g} Hz), expected {lo:g} to {hi:g} s; t_s must be in seconds"
+        )
+
+
+def _wrap(angle: FloatArray) -> FloatArray:
+    return np.asarray((angle + np.pi) % (2.0 * np.pi) - np.pi)
+
+
+def _turn_consistency(
+    track: MotionTrack, odo: FloatArray, theta: FloatArray, center: FloatArray, scale_px: float
+) -> tuple[float, float]:
+    """How much the image track turns per radian of commanded turning, and how much was commanded.
+
+    Chords of ``L`` rows of the fitted virtual-ground track and of the dead-reckoned track
+    (``L`` such that the commanded turn over a chord stays below 0.5 rad); the change of chord
+    direction between consecutive chords, image ``a_i`` against odometry ``b_i``, over moving
+    chords. Returns the least-squares slope ``sum a b / sum b^2`` (1 for consistent data: the
+    turning seen does not depend on the unknown scale; ``1 / f`` if ``t_s`` was multiplied by
+    ``f``) and ``sum |b|`` [rad].
+    """
+    n = len(track)
+    dt_med = float(np.median(np.diff(track.t_s)))
+    w_max = float(np.max(np.abs(track.turn_radps))) if n else 0.0
+    lag = int(max(1, min(n // 4, np.floor(0.5 / max(w_max * dt_med, 1e-12)))))
+    valid = track.valid
+    w = np.full((n, 2), np.nan)
+    w[valid] = _ground(theta, (track.position_px[valid] - center) / scale_px)[0]
+    k = np.arange(max(n - 2 * lag, 0))
+    a, b, c = k, k + lag, k + 2 * lag
+    ok = valid[a] & valid[b] & valid[c]
+    o1, o2 = odo[b, :2] - odo[a, :2], odo[c, :2] - odo[b, :2]
+    n1, n2 = np.hypot(o1[:, 0], o1[:, 1]), np.hypot(o2[:, 0], o2[:, 1])
+    lengths = np.concatenate([n1, n2])
+    if not np.any(lengths > 0):
+        return 1.0, 0.0
+    moving = 0.3 * float(np.median(lengths[lengths > 0]))
+    ok &= (n1 >= moving) & (n2 >= moving)
+    if not ok.any():
+        return 1.0, 0.0
+    i1, i2 = w[b] - w[a], w[c] - w[b]
+    turn_img = _wrap(np.arctan2(i2[ok, 1], i2[ok, 0]) - np.arctan2(i1[ok, 1], i1[ok, 0]))
+    turn_odo = _wrap(np.arctan2(o2[ok, 1], o2[ok, 0]) - np.arctan2(o1[ok, 1], o1[ok, 0]))
+    total = float(np.sum(np.abs(turn_odo)))
+    if total <= 0.0:
+        return 1.0, 0.0
+    return float(turn_img @ turn_odo / (turn_odo @ turn_odo)), total
+
+
+def _check_plausible(
+    track: MotionTrack,
+    odo: FloatArray,
+    model: ImageModel,
+    center: FloatArray,
+    scale_px: float,
+    *,
+    trust_turn_sign: bool,
+) -> None:
+    """Refuse a fit that the data contradict: commanded turns that the image track does not make
+    (wrong time units, a time axis scaled, turn rates in deg/s), or a physically absurd scale.
+
+    Without ``trust_turn_sign`` (the mirror bit from the convention) only the magnitude of the
+    turning is compared."""
+    slope, total = _turn_consistency(track, odo, model.theta, center, scale_px)
+    if not trust_turn_sign:
+        slope = abs(slope)
+    lo, hi = TURN_CONSISTENCY_RANGE
+    if total >= 1.0 and not lo <= slope <= hi:
+        raise CalibrationError(
+            f"the commands do not match the image track: it turns {slope:.2f} rad per radian of "
+            f"commanded turning (expected {lo:.2f} to {hi:.2f}); check that t_s is in seconds and "
+            "turn_radps in rad/s, counter-clockwise positive"
+        )
+    m_per_px = float(model.speed_scale(center))
+    lo, hi = METRES_PER_PIXEL_RANGE
+    if not lo <= m_per_px <= hi:
+        raise CalibrationError(
+            f"implausible scale: {m_per_px:.3g} m per pixel at the image centre (expected {lo:g} to "
+            f"{hi:g}); check that speed_mps is in m/s and t_s in seconds"
+        )
 
 
 def _turn_sign(track: MotionTrack, odo: FloatArray, lag: int) -> tuple[float, float]:
@@ -733,7 +844,10 @@ def calibrate_motion(
     CalibrationError
         Data that cannot determine the five parameters (no detections, too short, barely moving, one
         straight line, parallel lines, two directions only, numerically rank-deficient), with what
-        motion to add.
+        motion to add; or implausible data (issue 9 §5): a median time step outside
+        :data:`FRAME_INTERVAL_RANGE_S`, commanded turns that the image track does not make
+        (:func:`_turn_consistency` outside :data:`TURN_CONSISTENCY_RANGE`, e.g. ``t_s`` scaled),
+        or a scale outside :data:`METRES_PER_PIXEL_RANGE`.
     """
     center = np.asarray(center_px, dtype=np.float64)
     if center.shape != (2,) or not np.all(np.isfinite(center)):
@@ -756,6 +870,7 @@ def calibrate_motion(
 
     odo = dead_reckon(track) if len(track) > 0 else np.zeros((0, 3))
     _check_data(track, odo, min_duration_s=min_duration_s, min_valid_samples=min_valid_samples)
+    _check_units(track)
 
     prob, lag_max = _build_problem(track, odo, center, scale_px, window_s)
     cn_all = (track.position_px - center) / scale_px
@@ -836,6 +951,7 @@ def calibrate_motion(
     cov = noise.covariance
 
     model = ImageModel(theta, center, scale_px)
+    _check_plausible(track, odo, model, center, scale_px, trust_turn_sign=mirror == "turns")
     err = predicted_speed_map_error(model, cov, image_size_px, work_fraction=work_fraction)
     if not err.work_area <= max_predicted_error:
         raise CalibrationError(
