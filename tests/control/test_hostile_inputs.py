@@ -127,7 +127,7 @@ def test_arbitrary_floats_give_finite_commands_within_the_limits(
 def _plausible(rng: np.random.Generator, n: int) -> tuple[FlatState, FlatReference]:
     c = rng.uniform([200, 200], [1000, 500], size=(n, 2))
     cd = rng.normal(0.0, 30.0, size=(n, 2))
-    ref = FlatReference(c + rng.normal(0, 5, (n, 2)), cd, rng.normal(0, 10, (n, 2)))
+    ref = FlatReference(c + rng.normal(0, 5, (n, 2)), cd.copy(), rng.normal(0, 10, (n, 2)))
     return FlatState(c, cd), ref
 
 
@@ -147,7 +147,8 @@ def test_hostile_values_in_one_field_flag_only_that_robot(corrupt: list[tuple[in
         out = ctl.step(k * DT, FlatState(flat[0], flat[1]), FlatReference(*flat[2:]))
         _check(out, prev, np.ones(3, dtype=bool), ctl)
         assert not out.invalid[0] and not out.invalid[2]
-        bad = any(not math.isfinite(v) or abs(v) >= 1e100 for _, v in corrupt)
+        final = dict(corrupt)  # a later poke of the same field overwrites an earlier one
+        bad = any(not math.isfinite(v) or abs(v) >= 1e100 for v in final.values())
         if bad:
             assert out.invalid[1]
 
