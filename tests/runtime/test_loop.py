@@ -181,9 +181,8 @@ class _Rogue(ControllerBase):
         speed = np.full(n, value)
         turn = np.full(n, -value if self.mode == "flip" else value)
         self.speed_mps = speed
-        return ControlOutput(
-            Command(speed, turn), np.full((n, 2), value), np.zeros(n, bool), np.zeros(n, bool)
-        )
+        none = np.zeros(n, bool)
+        return ControlOutput(Command(speed, turn), np.full((n, 2), value), none, none, none)
 
 
 @pytest.mark.parametrize("mode", ["nan", "inf", "ten_x", "flip"])
