@@ -85,6 +85,7 @@ PUBLIC = {
         "FlatState",
         "LoopOutput",
         "Measurement",
+        "MeasurementBatch",
         "RobotId",
         "RobotState",
         "SupervisorEvent",

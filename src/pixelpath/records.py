@@ -24,6 +24,7 @@ __all__ = [
     "FlatState",
     "LoopOutput",
     "Measurement",
+    "MeasurementBatch",
     "RobotId",
     "RobotState",
     "SupervisorEvent",
@@ -68,6 +69,34 @@ class Measurement:
         object.__setattr__(self, "position_px", p)
         object.__setattr__(self, "t_s", float(self.t_s))
         object.__setattr__(self, "heading_img_rad", float(self.heading_img_rad))
+
+
+@dataclass(frozen=True, slots=True)
+class MeasurementBatch:
+    """Many robots' measurements of one frame at once (a simulator or a tracker of many robots).
+
+    Attributes
+    ----------
+    t_s : float
+        Capture time of the frame [s].
+    robots : tuple
+        The robot of each row.
+    position_px : ndarray, shape (M, 2)
+        Image positions [px]; a row with NaN is a broken measurement (the supervisor faults that
+        robot), not a missing one: leave missing robots out.
+    """
+
+    t_s: float
+    robots: tuple[RobotId, ...]
+    position_px: FloatArray
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.position_px, dtype=np.float64)
+        if p.shape != (len(self.robots), 2):
+            raise ConfigError(
+                f"measurements.position_px: must have shape ({len(self.robots)}, 2), got {p.shape}"
+            )
+        object.__setattr__(self, "position_px", p)
 
 
 @dataclass(frozen=True, slots=True)

@@ -29,8 +29,16 @@ def test_the_campaign_catches_a_supervisor_that_lets_commands_through(
         none = np.zeros(len(speed), dtype=bool)
         return SupervisorVerdict(np.asarray(speed, float), np.asarray(turn, float), none, none)
 
+    def passthrough1(
+        self: Supervisor, t_s: float, speed: float, turn: float
+    ) -> tuple[float, float, bool, bool]:
+        self.applied_speed_mps[0] = speed
+        return speed, turn, False, False
+
     monkeypatch.setattr(Supervisor, "check", passthrough)
+    monkeypatch.setattr(Supervisor, "check1", passthrough1)
     monkeypatch.setattr(Supervisor, "blocked", lambda self: np.zeros(len(self.robots), dtype=bool))
+    monkeypatch.setattr(Supervisor, "watch1", lambda self, *args: False)
     counts = run_fault_campaign(30, seed=3)
     assert counts.late_loss_stops + counts.late_stall_stops > 0
 

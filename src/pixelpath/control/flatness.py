@@ -19,6 +19,8 @@ the flat map, singular at ``nu = 0``, is used. The controller sees only image qu
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -155,3 +157,39 @@ class FlatnessController(ControllerBase):
         if invalid.any():
             probing = self._rearm(invalid, probing)
         return ControlOutput(Command(speed, turn), flat_accel, saturated, probing, invalid)
+
+    def step1(
+        self, state: tuple[float, float, float, float], reference: tuple[float, ...], tracked: bool
+    ) -> tuple[float, float, float, float, bool, bool, bool]:
+        """:meth:`step` for a controller of one robot, on Python floats (no arrays in or out).
+
+        ``state`` is ``(u, v, u_dot, v_dot)``, ``reference`` starts with ``(u_d, v_d, u_dot_d,
+        v_dot_d, u_ddot_d, v_ddot_d)`` (a path follower's frame tuple will do). Returns ``(speed,
+        turn, flat_accel_u, flat_accel_v, saturated, probing, invalid)``; the same arithmetic as
+        :meth:`step` (the one fused kernel, on floats).
+        """
+        dt = self.dt_s
+        left = float(self.probe_left_s[0])
+        if tracked and left != left:  # NaN: not started, start the probe
+            left = self.probe.duration_s
+        probing = tracked and left > 0.5 * dt
+        out = flatness_update(
+            SCALAR,
+            self._theta,
+            self._gains,
+            self._limits,
+            dt,
+            state,
+            reference[:6],  # type: ignore[arg-type]
+            float(self.speed_mps[0]),
+            probing,
+            tracked,
+        )
+        speed, turn, au, av, saturated, invalid = out
+        self.speed_mps[0] = speed
+        if tracked:
+            left -= dt
+        if invalid:
+            left, probing = math.nan, False
+        self.probe_left_s[0] = left
+        return speed, turn, au, av, bool(saturated), probing, bool(invalid)

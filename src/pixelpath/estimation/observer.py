@@ -332,6 +332,15 @@ class ImageObserver:
         while len(self._inputs) > 1 and self._inputs[1][0] <= horizon:
             self._inputs.popleft()
 
+    def push_input1(self, t_s: float, au_px_s2: float, av_px_s2: float) -> None:
+        """:meth:`push_input` for an observer of one robot, on Python floats."""
+        if not (abs(au_px_s2) <= MAX_FLAT_ACCEL_PX_S2 and abs(av_px_s2) <= MAX_FLAT_ACCEL_PX_S2):
+            au_px_s2 = av_px_s2 = 0.0
+        self._inputs.append((t_s, au_px_s2, av_px_s2))
+        horizon = t_s - self.latency_s - 2.0 * self.gains.dt_s
+        while len(self._inputs) > 1 and self._inputs[1][0] <= horizon:
+            self._inputs.popleft()
+
     def _read(self, name: str, values: ArrayLike) -> tuple[Any, Any]:
         """Two columns of an ``(n_robots, 2)`` array: floats for one robot, ``(n,)`` arrays else."""
         try:
@@ -414,14 +423,25 @@ class ImageObserver:
             return self._update(t, y)
 
     def _step_one(self, t_s: float, measured_px: ArrayLike) -> FlatState:
-        """:meth:`step` for one robot on Python floats: :func:`_fuse` written out with branches
-        (a test checks that it gives exactly what the array path gives)."""
+        """:meth:`step` for one robot on Python floats (see :meth:`step1`)."""
         t = t_s if type(t_s) is float and -math.inf < t_s < math.inf else _finite_time("step", t_s)
         y = measured_px
         if type(y) is np.ndarray and y.shape == (1, 2) and y.dtype is _F64:
             ((yu, yv),) = y.tolist()
         else:
             yu, yv = self._read("step: measured_px", measured_px)
+        pu, pv, vu, vv = self.step1(t, yu, yv)
+        return FlatState(np.array([[pu, pv]]), np.array([[vu, vv]]))
+
+    def step1(self, t_s: float, u_px: float, v_px: float) -> tuple[float, float, float, float]:
+        """:meth:`step` for an observer of one robot, on Python floats (no arrays in or out).
+
+        ``(u_px, v_px)`` is the measurement (NaN: none); returns ``(u, v, u_dot, v_dot)`` at
+        ``t_s``. :func:`_fuse` written out with branches; a test checks that it gives exactly what
+        the array path gives.
+        """
+        t = t_s
+        yu, yv = u_px, v_px
         lat = self.latency_s
         t_cap = t - lat
         pu, pv, vu, vv = self._x
@@ -469,7 +489,13 @@ class ImageObserver:
         self._x = (pu, pv, vu, vv)
         if lat > 0:
             pu, pv, vu, vv = self._propagate(self._x, t_cap, t)
-        return FlatState(np.array([[pu, pv]]), np.array([[vu, vv]]))
+        return pu, pv, vu, vv
+
+    def state1(self) -> tuple[bool, float, float, float, float, float]:
+        """One robot's ``(tracked, last measurement time, u, v, u_dot, v_dot)`` at the last
+        capture, as Python values (the loop's one-robot path)."""
+        pu, pv, vu, vv = self._x
+        return bool(self._tracked), float(self._last_t), pu, pv, vu, vv
 
     def _update(self, t: float, y: FloatArray) -> FlatState:
         t_cap = t - self.latency_s

@@ -557,6 +557,18 @@ class BatchFollower:
         else:
             self._pending[sel] = True
 
+    def restore(self, robots: ArrayLike, s_px: ArrayLike) -> None:
+        """Set the progress of ``robots`` to ``s_px`` (e.g. carried over from another follower);
+        their next step searches their window from there, not the whole path."""
+        sel = self._select(robots)
+        sel = np.arange(self.n_robots) if sel is None else sel
+        s = np.asarray(s_px, dtype=np.float64).reshape(-1)
+        if s.shape != sel.shape or not np.all(np.isfinite(s)):
+            raise ConfigError(f"s_px: must be {sel.shape[0]} finite numbers, got {s!r:.60}")
+        self._s[sel] = s
+        self._first[sel] = self._robots.subset(sel).first_segment(self.paths, s)
+        self._pending[sel] = False
+
     def _select(self, robots: ArrayLike | None) -> IntArray | None:
         if robots is None:
             return None

@@ -13,6 +13,13 @@ operator (the console, a test, the simulator's referee) changes tasks and stops 
 through :meth:`Loop.set_task`, :meth:`go`, :meth:`pause`, :meth:`stop`, :meth:`emergency_stop` and
 :meth:`reset`; those calls are queued (thread-safe) and take effect at the start of the next step, so
 a step always sees one consistent set of tasks.
+
+**Speed.** A step is one pass of array arithmetic over all robots: the observer, the curves
+(:class:`~pixelpath.path.references.CurveSet`) and the paths
+(:class:`~pixelpath.path.follow.BatchFollower`, every robot on its own path, in one call) are
+batched, and so are the controllers and the supervisor. With one robot the same stages run on
+Python floats instead (numpy's per-call overhead dominates arrays of one element); the two forms
+agree to ~1e-12 px, and a test runs both (``docs/architecture.md``).
 """
 
 from __future__ import annotations
@@ -21,11 +28,11 @@ import math
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
-from pixelpath._types import BoolArray, FloatArray
+from pixelpath._types import BoolArray, FloatArray, IntArray
 from pixelpath.control.base import ControllerBase, ControlOutput
 from pixelpath.control.baselines import PurePursuitController, StanleyController
 from pixelpath.control.flatness import FlatnessController
@@ -34,13 +41,15 @@ from pixelpath.errors import ConfigError
 from pixelpath.estimation.observer import ImageObserver, ObserverGains
 from pixelpath.flatness.maps import controls_to_flat_input
 from pixelpath.geometry.image_model import ImageModel
-from pixelpath.path.follow import PathFollower, PathFrame
+from pixelpath.path.follow import BatchFollower, PathFollower, PathFrame
+from pixelpath.path.references import CurveSet
 from pixelpath.records import (
     Command,
     FlatReference,
     FlatState,
     LoopOutput,
     Measurement,
+    MeasurementBatch,
     RobotId,
     RobotState,
 )
@@ -48,9 +57,26 @@ from pixelpath.runtime.specs import ControllerSpec, ObserverSpec, RobotSpec
 from pixelpath.runtime.supervisor import Supervisor, SupervisorConfig
 from pixelpath.runtime.tasks import CurveTask, PathTask, Task, make_follower
 
-__all__ = ["CommandFilter", "Loop"]
+__all__ = ["STATES", "CommandFilter", "Loop"]
 
-_MOVING: frozenset[RobotState] = frozenset({"running", "braking", "paused"})
+#: The robot states, by code (``docs/runtime.md``).
+STATES: tuple[RobotState, ...] = ("idle", "ready", "running", "braking", "arrived", "paused")
+_IDLE, _READY, _RUNNING, _BRAKING, _ARRIVED, _PAUSED = range(6)
+_NAMES = np.array(STATES, dtype=object)
+_NAN2 = (math.nan, math.nan)
+
+
+class FilterResult(Protocol):
+    """What a safety filter returns (``pixelpath.control.safety.SafetyResult``)."""
+
+    @property
+    def command(self) -> Command: ...
+
+    @property
+    def intervened(self) -> BoolArray: ...
+
+    @property
+    def infeasible(self) -> BoolArray: ...
 
 
 class CommandFilter(Protocol):
@@ -71,25 +97,29 @@ class CommandFilter(Protocol):
     ) -> FilterResult: ...
 
 
-class FilterResult(Protocol):
-    @property
-    def command(self) -> Command: ...
-
-    @property
-    def intervened(self) -> BoolArray: ...
-
-    @property
-    def infeasible(self) -> BoolArray: ...
-
-
 @dataclass(slots=True)
 class _Group:
     """Robots (indices into the loop's arrays) that share one controller."""
 
     controller: ControllerBase
-    index: list[int]
+    index: IntArray
     spec: ControllerSpec
     limits: RobotLimits
+    whole: bool = False  # every robot of the loop, in order: index with a full slice
+
+    def rows(self) -> IntArray | slice:
+        return slice(None) if self.whole else self.index
+
+
+@dataclass(slots=True)
+class _References:
+    """Every robot's reference of this step (rows of robots without one hold their estimate)."""
+
+    position_px: FloatArray
+    velocity_px_s: FloatArray
+    accel_px_s2: FloatArray
+    progress_px: FloatArray  # arc length along the path; NaN for curves and no task
+    path: tuple[FloatArray, ...] | None  # s, arc, remaining, tangent (R, 2), done (R,)
 
 
 def _make_controller(
@@ -140,6 +170,25 @@ class Loop:
         Runs between the controllers and the supervisor.
     start : bool
         Start every given task at the first step (default) or wait for :meth:`go`.
+    batched : bool
+        Always use the array form, even for one robot (the float form is faster for one robot and
+        agrees with it to ~1e-12 px; tests compare them).
+
+    Examples
+    --------
+    >>> from pixelpath.geometry import ImageModel, PinholeCamera
+    >>> from pixelpath.path import QuadraticPath
+    >>> from pixelpath.records import Measurement
+    >>> from pixelpath.runtime import Loop, PathTask, RobotSpec
+    >>> cam = PinholeCamera(1280, 720, focal_px=1000, height_m=3.0, tilt_deg=20)
+    >>> model = ImageModel.from_ground_to_image(cam.ground_to_image, cam.principal)
+    >>> path = QuadraticPath.from_waypoints([[300, 400], [600, 350], [900, 420]])
+    >>> loop = Loop([RobotSpec("ada", task=PathTask(path, 30.0))], model, dt_s=1 / 30)
+    >>> out = loop.step(0.0, [Measurement(0.0, "ada", [300.0, 400.0])])
+    >>> out.state, out.robots
+    (('running',), ('ada',))
+    >>> bool(0.0 < out.command.speed_mps[0] < 0.05)  # the start-up probe, from rest
+    True
     """
 
     def __init__(
@@ -152,6 +201,7 @@ class Loop:
         supervisor: SupervisorConfig | None = None,
         safety: CommandFilter | None = None,
         start: bool = True,
+        batched: bool = False,
     ) -> None:
         if not robots:
             raise ConfigError("loop: needs at least one robot")
@@ -168,6 +218,7 @@ class Loop:
         obs = observer if observer is not None else ObserverSpec()
         self.observer_spec = obs
         n = len(names)
+        self._n = n
         gains = ObserverGains.steady_state_kalman(dt_s, obs.accel_noise_px_s2, obs.meas_noise_px)
         self.observer = ImageObserver(gains, n_robots=n, latency_s=obs.latency_s)
         self.supervisor = Supervisor(
@@ -177,16 +228,25 @@ class Loop:
             dt_s,
         )
         self.safety = safety
+        self._one = n == 1 and not batched
         self._index = {name: i for i, name in enumerate(names)}
-        self.state: list[RobotState] = ["idle"] * n
+        self._batch_index: dict[int, IntArray] = {}
+        self._code = np.zeros(n, dtype=np.int8)
         self.tasks: list[Task | None] = [None] * n
         self._follower: list[PathFollower | None] = [None] * n
-        self._task_t0: list[float] = [0.0] * n
+        self._task_t0 = np.zeros(n)
+        self._floor = np.array([s.limits.min_speed_mps for s in robots])
         self._groups: list[_Group] = []
         self._group_of: list[tuple[int, int]] = [(0, 0)] * n  # (group, position in group)
         self._ops: deque[Callable[[float], None]] = deque()
         self._last_frame_t: float | None = None
         self._t: float | None = None
+        # the batched references, rebuilt when a task changes
+        self._dirty = True
+        self._curve_idx: IntArray = np.zeros(0, dtype=np.intp)
+        self._curves: CurveSet | None = None
+        self._path_idx: IntArray = np.zeros(0, dtype=np.intp)
+        self._paths: BatchFollower | None = None
         self._build_groups()
         for i, spec in enumerate(robots):
             if spec.task is not None:
@@ -209,9 +269,15 @@ class Loop:
     ) -> None:
         ctrl = _make_controller(spec, self.model, limits, self.dt_s, len(index), task)
         g = len(self._groups)
-        self._groups.append(_Group(ctrl, index, spec, limits))
+        whole = index == list(range(self._n))
+        self._groups.append(_Group(ctrl, np.array(index, dtype=np.intp), spec, limits, whole))
         for j, i in enumerate(index):
             self._group_of[i] = (g, j)
+
+    @property
+    def state(self) -> list[RobotState]:
+        """Every robot's state (``docs/runtime.md``), in the loop's order."""
+        return [STATES[c] for c in self._code.tolist()]
 
     def index(self, robot: RobotId) -> int:
         """Position of ``robot`` in the loop's arrays; ConfigError for an unknown robot."""
@@ -219,7 +285,7 @@ class Loop:
             return self._index[robot]
         except (KeyError, TypeError):
             raise ConfigError(
-                f"robot: unknown robot {robot!r}; the loop has {list(self.robots)}"
+                f"robot: unknown robot {robot!r:.60}; the loop has {list(self.robots)[:20]}"
             ) from None
 
     # ------------------------------------------------------------------ operator interface
@@ -256,7 +322,7 @@ class Loop:
         self._ops.append(lambda t: self.supervisor.reset(t, i))
 
     def _select(self, robot: RobotId | None) -> list[int]:
-        return list(range(len(self.robots))) if robot is None else [self.index(robot)]
+        return list(range(self._n)) if robot is None else [self.index(robot)]
 
     def _assign(self, t_s: float, i: int, task: Task | None, start: bool) -> None:
         g, j = self._group_of[i]
@@ -264,8 +330,9 @@ class Loop:
         group.controller.stop([j])
         self.tasks[i] = task
         self._follower[i] = None
+        self._dirty = True
         if task is None:
-            self.state[i] = "idle"
+            self._code[i] = _IDLE
             self.supervisor.record(t_s, self.robots[i], "task", "no task: holding still")
             return
         if isinstance(task, PathTask):
@@ -273,24 +340,50 @@ class Loop:
             if group.spec.kind != "flatness":  # the baselines hold their path
                 ctrl = _make_controller(group.spec, self.model, group.limits, self.dt_s, 1, task)
                 group.controller = ctrl
-        self.state[i] = "ready"
+        self._code[i] = _READY
         self.supervisor.record(t_s, self.robots[i], "task", type(task).__name__)
         if start:
             self._go(t_s, [i])
 
     def _go(self, t_s: float, which: list[int]) -> None:
         for i in which:
-            if self.state[i] in ("ready", "paused"):
-                if self.state[i] == "ready":
+            if self._code[i] in (_READY, _PAUSED):
+                if self._code[i] == _READY:
                     self._task_t0[i] = t_s
-                self.state[i] = "running"
+                self._code[i] = _RUNNING
                 self.supervisor.record(t_s, self.robots[i], "started", "task running")
 
     def _pause(self, t_s: float, which: list[int]) -> None:
         for i in which:
-            if self.state[i] in ("running", "braking"):
-                self.state[i] = "paused"
+            if self._code[i] in (_RUNNING, _BRAKING):
+                self._code[i] = _PAUSED
                 self.supervisor.record(t_s, self.robots[i], "paused", "braking to a stop")
+
+    def _rebuild_references(self) -> None:
+        """The batched curves and paths of the current tasks (paths keep their progress)."""
+        self._dirty = False
+        curve = [i for i, t in enumerate(self.tasks) if isinstance(t, CurveTask)]
+        self._curve_idx = np.array(curve, dtype=np.intp)
+        self._curves = (
+            CurveSet([t.reference for t in self.tasks if isinstance(t, CurveTask)])
+            if curve
+            else None
+        )
+        old_idx, old = self._path_idx, self._paths
+        kept: dict[int, float] = {}
+        if old is not None and old.started:
+            s_old = old.s_px
+            for k, i in enumerate(old_idx.tolist()):
+                follower = self._follower[i]
+                if follower is not None and math.isfinite(s_old[k]):
+                    kept[i] = float(s_old[k])
+        path = [i for i, f in enumerate(self._follower) if f is not None]
+        self._path_idx = np.array(path, dtype=np.intp)
+        followers = [f for f in self._follower if f is not None]
+        self._paths = BatchFollower.from_followers(followers) if followers else None
+        keep = [k for k, i in enumerate(path) if i in kept]
+        if self._paths is not None and keep:
+            self._paths.restore(np.array(keep), [kept[path[k]] for k in keep])
 
     # ------------------------------------------------------------------ the step
     def predictions(self) -> FloatArray:
@@ -303,23 +396,12 @@ class Loop:
         pred = state.position_px + self.dt_s * state.velocity_px_s
         return np.where(self.observer.tracked[:, None], pred, np.nan)
 
-    def _measurements(self, t_s: float, measurements: Iterable[Measurement]) -> FloatArray:
-        y = np.full((len(self.robots), 2), np.nan)
-        for m in measurements:
-            i = self._index.get(m.robot)
-            if i is None:
-                continue
-            p = m.position_px
-            if not (math.isfinite(p[0]) and math.isfinite(p[1])):
-                self.supervisor.latch(
-                    t_s, i, "nonfinite_measurement", f"measurement {p.tolist()} px"
-                )
-                continue
-            y[i] = p
-        return y
-
     def step(
-        self, t_s: float, measurements: Iterable[Measurement] = (), *, frame: bool = True
+        self,
+        t_s: float,
+        measurements: Iterable[Measurement] | MeasurementBatch = (),
+        *,
+        frame: bool = True,
     ) -> LoopOutput:
         """One camera period at loop time ``t_s``.
 
@@ -327,7 +409,7 @@ class Loop:
         ----------
         t_s : float
             Loop time [s]; strictly increasing from step to step.
-        measurements : iterable of Measurement
+        measurements : iterable of Measurement, or MeasurementBatch
             This frame's detections (at most one per robot; unknown robots are ignored).
         frame : bool
             False when no frame arrived (the source stalled): the watchdogs run, nothing is fused.
@@ -339,55 +421,86 @@ class Loop:
         """
         t = float(t_s)
         if not math.isfinite(t) or (self._t is not None and not t > self._t):
-            raise ConfigError(f"loop.step: t_s must increase, got {t_s!r} after {self._t!r}")
+            raise ConfigError(f"loop.step: t_s must increase, got {t_s!r:.40} after {self._t!r}")
         self._t = t
         while self._ops:
             self._ops.popleft()(t)
-        sup = self.supervisor
-        n = len(self.robots)
-        y = self._measurements(t, measurements) if frame else np.full((n, 2), np.nan)
         if frame:
             self._last_frame_t = t
+        if self._one:
+            return self._step1(t, measurements, frame)
+        return self._step_n(t, measurements, frame)
+
+    # ------------------------------------------------------------------ many robots: arrays
+    def _ingest(
+        self, t: float, measurements: Iterable[Measurement] | MeasurementBatch, frame: bool
+    ) -> FloatArray:
+        y = np.full((self._n, 2), np.nan)
+        if not frame:
+            return y
+        if isinstance(measurements, MeasurementBatch):
+            key = id(measurements.robots)
+            index = self._batch_index.get(key)
+            if index is None or len(index) != len(measurements.robots):
+                index = np.array(
+                    [self._index.get(r, -1) for r in measurements.robots], dtype=np.intp
+                )
+                self._batch_index = {key: index}
+            p = measurements.position_px
+            known = index >= 0
+            bad = known & ~np.isfinite(p).all(axis=-1)
+            for k in np.flatnonzero(bad):
+                self._bad_measurement(t, int(index[k]), p[k])
+            ok = known & ~bad
+            y[index[ok]] = p[ok]
+            return y
+        for m in measurements:
+            i = self._index.get(m.robot)
+            if i is None:
+                continue
+            p = m.position_px
+            if not (math.isfinite(p[0]) and math.isfinite(p[1])):
+                self._bad_measurement(t, i, p)
+                continue
+            y[i] = p
+        return y
+
+    def _bad_measurement(self, t: float, i: int, p: FloatArray) -> None:
+        text = ", ".join(f"{x!r:.24}" for x in p.tolist())
+        self.supervisor.latch(t, i, "nonfinite_measurement", f"measurement ({text}) px")
+
+    def _step_n(
+        self, t: float, measurements: Iterable[Measurement] | MeasurementBatch, frame: bool
+    ) -> LoopOutput:
+        sup = self.supervisor
+        y = self._ingest(t, measurements, frame)
         est = self.observer.step(t, y)
-        bad_state = ~np.all(np.isfinite(est.position_px) & np.isfinite(est.velocity_px_s), axis=-1)
+        bad_state = ~np.isfinite(est.position_px + est.velocity_px_s).all(axis=-1)
         for i in np.flatnonzero(bad_state):
             sup.latch(t, int(i), "nonfinite_state", "observer state is not finite")
         since_frame = math.inf if self._last_frame_t is None else t - self._last_frame_t
         last = self.observer.last_measurement_t_s
-        t0 = np.array(self._task_t0)
-        since = t - np.maximum(np.where(np.isfinite(last), last, -math.inf), t0)
-        moving = np.array([s in ("running", "braking") for s in self.state], dtype=bool)
+        since = t - np.maximum(last, self._task_t0)
+        code = self._code
+        moving = (code == _RUNNING) | (code == _BRAKING)
         sup.watch(t, since, since_frame, moving)
         blocked = sup.blocked() | bad_state
-
-        refs = self._references(t, est, blocked)
+        refs = self._references(t, est)
+        n = self._n
         speed = np.zeros(n)
         turn = np.zeros(n)
         flat_accel = np.zeros((n, 2))
         saturated = np.zeros(n, dtype=bool)
         probing = np.zeros(n, dtype=bool)
+        tracked = self.observer.tracked
         for group in self._groups:
-            self._control(t, group, est, refs, blocked, speed, turn, flat_accel, saturated, probing)
-
+            self._control(
+                t, group, est, refs, blocked, tracked, speed, turn, flat_accel, saturated, probing
+            )
         if self.safety is not None:
-            active = moving & ~blocked
-            if active.any():
-                res = self.safety.filter(
-                    est.position_px,
-                    est.velocity_px_s,
-                    sup.applied_speed_mps,
-                    Command(speed, turn),
-                    active=active,
-                )
-                changed = active & (
-                    (res.command.speed_mps != speed) | (res.command.turn_radps != turn)
-                )
-                speed = np.where(active, res.command.speed_mps, speed)
-                turn = np.where(active, res.command.turn_radps, turn)
-                for i in np.flatnonzero(res.infeasible & active):
-                    sup.record(t, self.robots[i], "safety_infeasible", "braking: no safe input")
-                flat_accel = self._implied(flat_accel, est, changed, speed, turn)
-
+            speed, turn, flat_accel = self._filter(
+                t, est, moving & ~blocked, speed, turn, flat_accel
+            )
         prev = sup.applied_speed_mps
         verdict = sup.check(t, speed, turn)
         changed = (verdict.speed_mps != speed) | (verdict.turn_radps != turn)
@@ -395,76 +508,95 @@ class Loop:
             flat_accel = self._implied(
                 flat_accel, est, changed, verdict.speed_mps, verdict.turn_radps, prev
             )
-        flat_accel = np.where(np.isfinite(flat_accel), flat_accel, 0.0)
         self.observer.push_input(t, flat_accel)
         for group in self._groups:
-            idx = group.index
-            group.controller.speed_mps = verdict.speed_mps[idx].copy()
-        self._advance_states(t, verdict.speed_mps, blocked)
-        events = tuple(sup.take_events())
-        reference_px = np.array(
-            [r.position_px[0] if r is not None else (np.nan, np.nan) for r in refs]
-        )
-        progress = np.array(
-            [float(r.arc_px[0]) if isinstance(r, PathFrame) else np.nan for r in refs]
-        )
+            group.controller.speed_mps = verdict.speed_mps[group.rows()].copy()
+        arrived = (self._code == _BRAKING) & (verdict.speed_mps == 0.0) & ~blocked
+        for i in np.flatnonzero(arrived):
+            self._code[i] = _ARRIVED
+            sup.record(t, self.robots[i], "arrived", "stopped at the goal")
+        has_ref = ~np.isnan(refs.progress_px) | self._curve_mask(moving | (code == _PAUSED))
         return LoopOutput(
             t_s=t,
             robots=self.robots,
             command=Command(verdict.speed_mps, verdict.turn_radps),
             estimate=est,
-            reference_px=reference_px.reshape(n, 2),
+            reference_px=np.where(has_ref[:, None], refs.position_px, np.nan),
             measured_px=y,
-            progress_px=progress,
-            state=tuple(self.state),
+            progress_px=refs.progress_px,
+            state=tuple(_NAMES[self._code].tolist()),
             saturated=saturated & ~verdict.halted,
             probing=probing & ~verdict.halted,
             clamped=verdict.clamped,
             halted=verdict.halted,
-            events=events,
+            events=tuple(sup.take_events()),
         )
 
-    # ------------------------------------------------------------------ step parts
-    def _references(
-        self, t: float, est: FlatState, blocked: BoolArray
-    ) -> list[FlatReference | None]:
-        refs: list[FlatReference | None] = []
-        for i, task in enumerate(self.tasks):
-            if task is None or self.state[i] not in _MOVING:
-                refs.append(None)
-                continue
-            follower = self._follower[i]
-            if follower is not None:
-                frame = follower.at(t, est.position_px[i : i + 1])
-                refs.append(frame)
-                if self.state[i] == "running" and bool(frame.done[0]):
-                    self.state[i] = "braking"
-            else:
-                assert isinstance(task, CurveTask)
-                r = task.reference.at(t - self._task_t0[i])
-                refs.append(
-                    FlatReference(r.position_px[None], r.velocity_px_s[None], r.accel_px_s2[None])
-                )
-        return refs
+    def _curve_mask(self, active: BoolArray) -> BoolArray:
+        mask = np.zeros(self._n, dtype=bool)
+        mask[self._curve_idx] = active[self._curve_idx]
+        return mask
+
+    def _references(self, t: float, est: FlatState) -> _References:
+        """Every robot's reference: curves and paths each in one batched call."""
+        if self._dirty:
+            self._rebuild_references()
+        n = self._n
+        code = self._code
+        active = (code == _RUNNING) | (code == _BRAKING) | (code == _PAUSED)
+        pos = est.position_px.copy()
+        vel = np.zeros((n, 2))
+        acc = np.zeros((n, 2))
+        progress = np.full(n, np.nan)
+        path_out: tuple[FloatArray, ...] | None = None
+        if self._curves is not None:
+            idx = self._curve_idx
+            r = self._curves.at(t - self._task_t0[idx])
+            on = active[idx]
+            sel = idx[on]
+            pos[sel], vel[sel], acc[sel] = r.position_px[on], r.velocity_px_s[on], r.accel_px_s2[on]
+        if self._paths is not None:
+            idx = self._path_idx
+            on = active[idx]
+            if on.any():
+                sel = idx[on]
+                out = self._paths.advance(pos[sel, 0], pos[sel, 1], np.flatnonzero(on))
+                pos[sel] = np.stack(out[0:2], axis=-1)
+                vel[sel] = np.stack(out[2:4], axis=-1)
+                acc[sel] = np.stack(out[4:6], axis=-1)
+                progress[sel] = out[7]
+                done = out[11]
+                going = code[sel] == _RUNNING
+                code[sel[done & going]] = _BRAKING
+                s_all, arc_all, rem_all = np.zeros(n), np.zeros(n), np.zeros(n)
+                tan_all = np.zeros((n, 2))
+                done_all = np.zeros(n, dtype=bool)
+                s_all[sel], arc_all[sel], rem_all[sel] = out[6], out[7], out[8]
+                tan_all[sel] = np.stack(out[9:11], axis=-1)
+                done_all[sel] = done
+                path_out = (s_all, arc_all, rem_all, tan_all, done_all)
+        return _References(pos, vel, acc, progress, path_out)
 
     def _control(
         self,
         t: float,
         group: _Group,
         est: FlatState,
-        refs: list[FlatReference | None],
+        refs: _References,
         blocked: BoolArray,
+        tracked: BoolArray,
         speed: FloatArray,
         turn: FloatArray,
         flat_accel: FloatArray,
         saturated: BoolArray,
         probing: BoolArray,
     ) -> None:
-        idx = group.index
+        idx = group.rows()
         ctrl = group.controller
-        states = [self.state[i] for i in idx]
-        run = np.array([s == "running" for s in states], dtype=bool) & ~blocked[idx]
-        brake = np.array([s in ("braking", "paused") for s in states], dtype=bool) & ~blocked[idx]
+        code = self._code[idx]
+        free = ~blocked[idx]
+        run = (code == _RUNNING) & free
+        brake = ((code == _BRAKING) | (code == _PAUSED)) & free
         idle = ~(run | brake)
         if idle.any():
             ctrl.stop(np.flatnonzero(idle))
@@ -474,31 +606,63 @@ class Loop:
         prev = ctrl.speed_mps.copy()
         outs: list[tuple[BoolArray, ControlOutput]] = []
         if run.any():
-            ref = self._stack([refs[i] for i in idx], sub)
-            tracked = self.observer.tracked[idx] & run
-            outs.append((run, ctrl.step(t, sub, ref, tracked=tracked)))
+            ref: FlatReference = FlatReference(
+                refs.position_px[idx], refs.velocity_px_s[idx], refs.accel_px_s2[idx]
+            )
+            if group.spec.kind != "flatness":
+                assert refs.path is not None  # baselines follow paths (checked at set_task)
+                s, arc, rem, tan, done = (a[idx] for a in refs.path)
+                ref = PathFrame(
+                    ref.position_px,
+                    ref.velocity_px_s,
+                    ref.accel_px_s2,
+                    s,
+                    arc,
+                    rem,
+                    tan,
+                    done.astype(bool),
+                )
+            outs.append((run, ctrl.step(t, sub, ref, tracked=tracked[idx] & run)))
         if brake.any():
             ctrl.speed_mps = prev
             outs.append((brake, ctrl.brake(sub)))
         for mask, out in outs:
-            sel = [i for i, m in zip(idx, mask, strict=True) if m]
+            sel = group.index[mask]
             speed[sel] = out.command.speed_mps[mask]
             turn[sel] = out.command.turn_radps[mask]
             flat_accel[sel] = out.flat_accel_px_s2[mask]
             saturated[sel] = out.saturated[mask]
             probing[sel] = out.probing[mask]
 
-    @staticmethod
-    def _stack(refs: list[FlatReference | None], est: FlatState) -> FlatReference:
-        if len(refs) == 1 and refs[0] is not None:
-            return refs[0]
-        pos = est.position_px.copy()
-        vel = np.zeros_like(pos)
-        acc = np.zeros_like(pos)
-        for j, r in enumerate(refs):
-            if r is not None:
-                pos[j], vel[j], acc[j] = r.position_px[0], r.velocity_px_s[0], r.accel_px_s2[0]
-        return FlatReference(pos, vel, acc)
+    def _filter(
+        self,
+        t: float,
+        est: FlatState,
+        active: BoolArray,
+        speed: FloatArray,
+        turn: FloatArray,
+        flat_accel: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The safety filter between the controllers and the supervisor."""
+        assert self.safety is not None
+        if not active.any():
+            return speed, turn, flat_accel
+        sup = self.supervisor
+        res = self.safety.filter(
+            est.position_px,
+            est.velocity_px_s,
+            sup.applied_speed_mps,
+            Command(speed, turn),
+            active=active,
+        )
+        safe_speed = np.where(active, res.command.speed_mps, speed)
+        safe_turn = np.where(active, res.command.turn_radps, turn)
+        for i in np.flatnonzero(res.infeasible & active):
+            sup.record(t, self.robots[i], "safety_infeasible", "braking: no safe input")
+        changed = (safe_speed != speed) | (safe_turn != turn)
+        if changed.any():
+            flat_accel = self._implied(flat_accel, est, changed, safe_speed, safe_turn)
+        return safe_speed, safe_turn, flat_accel
 
     def _implied(
         self,
@@ -512,23 +676,137 @@ class Loop:
         """Replace the observer input of ``which`` robots by the image acceleration that the
         command actually sent implies (a stop: the velocity brought to rest within one period)."""
         p = self.supervisor.applied_speed_mps if prev is None else prev
-        floor = np.array([s.limits.min_speed_mps for s in self.specs])
-        implied = controls_to_flat_input(
-            self.model,
-            est.position_px,
-            est.velocity_px_s,
-            np.maximum(p, floor),
-            (speed - p) / self.dt_s,
-            turn,
-        )
+        with np.errstate(all="ignore"):
+            implied = controls_to_flat_input(
+                self.model,
+                est.position_px,
+                est.velocity_px_s,
+                np.maximum(p, self._floor),
+                (speed - p) / self.dt_s,
+                turn,
+            )
         stop = (speed == 0.0) & (turn == 0.0)
         implied = np.where(stop[:, None], -est.velocity_px_s / self.dt_s, implied)
+        implied = np.where(np.isfinite(implied), implied, 0.0)
         return np.where(which[:, None], implied, flat_accel)
 
-    def _advance_states(self, t: float, applied: FloatArray, blocked: BoolArray) -> None:
-        for i, state in enumerate(self.state):
-            if applied[i] != 0.0 or blocked[i]:
-                continue
-            if state == "braking":
-                self.state[i] = "arrived"
-                self.supervisor.record(t, self.robots[i], "arrived", "stopped at the goal")
+    # ------------------------------------------------------------------ one robot: floats
+    def _step1(
+        self, t: float, measurements: Iterable[Measurement] | MeasurementBatch, frame: bool
+    ) -> LoopOutput:
+        """:meth:`_step_n` for one robot, stage for stage on Python floats (same decisions)."""
+        sup = self.supervisor
+        yu = yv = math.nan
+        if frame:
+            y = (
+                self._ingest(t, measurements, frame)
+                if isinstance(measurements, MeasurementBatch)
+                else None
+            )
+            if y is not None:
+                yu, yv = y[0].tolist()
+            else:
+                for m in measurements:  # type: ignore[union-attr]
+                    if m.robot != self.robots[0]:
+                        continue
+                    mu, mv = m.position_px.tolist()
+                    if mu - mu != 0.0 or mv - mv != 0.0:  # NaN or inf
+                        self._bad_measurement(t, 0, m.position_px)
+                    else:
+                        yu, yv = mu, mv
+        pu, pv, vu, vv = self.observer.step1(t, yu, yv)
+        bad_state = pu - pu != 0.0 or pv - pv != 0.0 or vu - vu != 0.0 or vv - vv != 0.0
+        if bad_state:
+            sup.latch(t, 0, "nonfinite_state", "observer state is not finite")
+        tracked, last_t, *_ = self.observer.state1()
+        since_frame = math.inf if self._last_frame_t is None else t - self._last_frame_t
+        t0 = float(self._task_t0[0])
+        since = t - (last_t if last_t > t0 else t0)
+        code = int(self._code[0])
+        blocked = sup.watch1(t, since, since_frame, code in (_RUNNING, _BRAKING)) or bad_state
+        task = self.tasks[0]
+        ref: tuple[Any, ...] = (pu, pv, 0.0, 0.0, 0.0, 0.0)
+        progress = math.nan
+        has_ref = False
+        if task is not None and code in (_RUNNING, _BRAKING, _PAUSED):
+            has_ref = True
+            follower = self._follower[0]
+            if follower is not None:
+                ref = follower.advance1(pu, pv)
+                progress = ref[7]
+                if code == _RUNNING and ref[11]:
+                    code = _BRAKING
+                    self._code[0] = _BRAKING
+            else:
+                assert isinstance(task, CurveTask)
+                r = task.reference.at(t - t0)
+                ref = (*r.position_px.tolist(), *r.velocity_px_s.tolist(), *r.accel_px_s2.tolist())
+        group = self._groups[0]
+        ctrl = group.controller
+        speed = turn = au = av = 0.0
+        sat = probe = False
+        if blocked or code not in (_RUNNING, _BRAKING, _PAUSED):
+            ctrl.stop([0])
+        elif code == _RUNNING and isinstance(ctrl, FlatnessController):
+            speed, turn, au, av, sat, probe, _ = ctrl.step1((pu, pv, vu, vv), ref, tracked)
+        else:  # a baseline, or the stopping law: their array form, for one robot
+            est1 = FlatState(np.array([[pu, pv]]), np.array([[vu, vv]]))
+            if code == _RUNNING:
+                frame1 = _frame1(ref)
+                out = ctrl.step(t, est1, frame1, tracked=np.array([tracked]))
+            else:
+                out = ctrl.brake(est1)
+            speed, turn = float(out.command.speed_mps[0]), float(out.command.turn_radps[0])
+            au, av = out.flat_accel_px_s2[0].tolist()
+            sat, probe = bool(out.saturated[0]), bool(out.probing[0])
+        prev = float(sup.applied_speed_mps[0])
+        s, w, clamped, halted = sup.check1(t, speed, turn)
+        if s != speed or w != turn:
+            est1 = FlatState(np.array([[pu, pv]]), np.array([[vu, vv]]))
+            au, av = self._implied(
+                np.array([[au, av]]),
+                est1,
+                np.array([True]),
+                np.array([s]),
+                np.array([w]),
+                np.array([prev]),
+            )[0].tolist()
+        self.observer.push_input1(t, au, av)
+        ctrl.speed_mps[0] = s
+        if code == _BRAKING and s == 0.0 and not blocked:
+            self._code[0] = _ARRIVED
+            sup.record(t, self.robots[0], "arrived", "stopped at the goal")
+        flags = np.array([[sat and not halted, probe and not halted, clamped, halted]])
+        data = np.array(
+            [[s, w, pu, pv, vu, vv, *(ref[:2] if has_ref else _NAN2), yu, yv, progress]]
+        )
+        return LoopOutput(
+            t_s=t,
+            robots=self.robots,
+            command=Command(data[:, 0], data[:, 1]),
+            estimate=FlatState(data[:, 2:4], data[:, 4:6]),
+            reference_px=data[:, 6:8],
+            measured_px=data[:, 8:10],
+            progress_px=data[:, 10],
+            state=(STATES[int(self._code[0])],),
+            saturated=flags[:, 0],
+            probing=flags[:, 1],
+            clamped=flags[:, 2],
+            halted=flags[:, 3],
+            events=tuple(sup.take_events()),
+        )
+
+
+def _frame1(ref: tuple[Any, ...]) -> PathFrame:
+    """A path follower's float frame as a one-robot :class:`PathFrame` (for the baselines)."""
+    a = np.array([ref[:11]])
+    return PathFrame(
+        a[:, 0:2],
+        a[:, 2:4],
+        a[:, 4:6],
+        a[:, 6],
+        a[:, 7],
+        a[:, 8],
+        a[:, 9:11],
+        np.array([bool(ref[11])]),
+    )

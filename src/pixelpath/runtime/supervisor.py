@@ -108,6 +108,7 @@ class Supervisor:
         self.max_speed_mps, self.max_turn_radps, self.max_accel_mps2 = _limit_arrays(list(limits))
         n = len(self.robots)
         self.fault: list[str | None] = [None] * n  # latched reason per robot
+        self._faulted = np.zeros(n, dtype=bool)  # fault[i] is not None, as an array
         self.emergency = False
         self.lost = np.zeros(n, dtype=bool)
         self.stalled = False
@@ -125,6 +126,7 @@ class Supervisor:
         """Fault robot ``index`` (kept until :meth:`reset`); the first reason is kept."""
         if self.fault[index] is None:
             self.fault[index] = reason
+            self._faulted[index] = True
             self.record(t_s, self.robots[index], kind, reason)
 
     def emergency_stop(self, t_s: float, reason: str = "emergency stop") -> None:
@@ -139,16 +141,19 @@ class Supervisor:
             cleared = self.emergency or any(f is not None for f in self.fault)
             self.emergency = False
             self.fault = [None] * len(self.robots)
+            self._faulted[:] = False
             if cleared:
                 self.record(t_s, None, "reset", "faults and emergency stop cleared")
         elif self.fault[index] is not None:
             self.fault[index] = None
+            self._faulted[index] = False
             self.record(t_s, self.robots[index], "reset", "fault cleared")
 
     def blocked(self) -> BoolArray:
         """Robots that must be at zero now: faulted, lost, stalled or emergency-stopped."""
-        faulted = np.array([f is not None for f in self.fault], dtype=bool)
-        return np.asarray(faulted | self.lost | self.stalled | self.emergency)
+        if self.stalled or self.emergency:
+            return np.ones(len(self.robots), dtype=bool)
+        return self._faulted | self.lost
 
     # ------------------------------------------------------------------ watchdogs
     def watch(
@@ -214,6 +219,64 @@ class Supervisor:
         self.halt_count += halted
         self.applied_speed_mps = s
         return SupervisorVerdict(s, w, clamped, halted)
+
+    # ------------------------------------------------------------------ one robot, on floats
+    def watch1(
+        self, t_s: float, since_measurement_s: float, since_frame_s: float, expected: bool
+    ) -> bool:
+        """:meth:`watch` for a supervisor of one robot, on floats; returns :meth:`blocked`'s value."""
+        cfg = self.config
+        stalled = not (since_frame_s <= cfg.frame_timeout_s)
+        if stalled != self.stalled:
+            if stalled:
+                self.record(t_s, None, "stalled", f"no camera frame for {since_frame_s:.2f} s")
+            else:
+                self.record(t_s, None, "resumed", "camera frames are back")
+            self.stalled = stalled
+        lost = expected and not (since_measurement_s <= cfg.lost_after_s)
+        if lost != bool(self.lost[0]):
+            if lost:
+                gap = since_measurement_s
+                what = "never seen" if not math.isfinite(gap) else f"not seen for {gap:.2f} s"
+                self.record(t_s, self.robots[0], "lost", what)
+            else:
+                self.record(t_s, self.robots[0], "reacquired", "seen again")
+            self.lost[0] = lost
+        return self.fault[0] is not None or lost or stalled or self.emergency
+
+    def check1(
+        self, t_s: float, speed_mps: float, turn_radps: float
+    ) -> tuple[float, float, bool, bool]:
+        """:meth:`check` for a supervisor of one robot, on floats: ``(speed, turn, clamped,
+        halted)``, the same decisions by the same comparisons."""
+        bad = not (math.isfinite(speed_mps) and math.isfinite(turn_radps))
+        if bad:
+            self.latch(
+                t_s, 0, "nonfinite_command", f"command ({speed_mps!r}, {turn_radps!r}) m/s, rad/s"
+            )
+        halted = bad or self.fault[0] is not None or bool(self.lost[0]) or self.stalled
+        halted = halted or self.emergency
+        prev = float(self.applied_speed_mps[0])
+        step = float(self.max_accel_mps2[0]) * self.dt_s
+        vmax, wmax = float(self.max_speed_mps[0]), float(self.max_turn_radps[0])
+        lo = prev - step
+        lo = lo if lo > 0.0 else 0.0
+        hi = prev + step
+        hi = hi if hi < vmax else vmax
+        sp = speed_mps if speed_mps >= lo else lo
+        sp = sp if sp <= hi else hi
+        w = turn_radps if turn_radps >= -wmax else -wmax
+        w = w if w <= wmax else wmax
+        stop = speed_mps == 0.0 and turn_radps == 0.0
+        if stop:
+            sp = 0.0
+        clamped = not halted and not stop and (sp != speed_mps or w != turn_radps)
+        if halted:
+            sp = w = 0.0
+        self.clamp_count[0] += clamped
+        self.halt_count[0] += halted
+        self.applied_speed_mps[0] = sp
+        return sp, w, clamped, halted
 
     def take_events(self) -> list[SupervisorEvent]:
         """The events since the last call (and forget them)."""
