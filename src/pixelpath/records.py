@@ -201,12 +201,26 @@ RobotState = Literal[
 class LoopOutput:
     """What one step of the loop produced, for every robot (arrays of shape (R, ...)).
 
+    The numbers are kept packed in two arrays (one per dtype) and each field below is a view of
+    them, made when it is read: a step builds two arrays, not fifteen.
+
     Attributes
     ----------
     t_s : float
         Loop time of the step [s].
     robots : tuple
         The robots, in the loop's order (the order of every array).
+    state : tuple of RobotState
+    events : tuple of SupervisorEvent
+        What happened in this step.
+    values : ndarray, shape (R, 11)
+        Packed: speed, turn, estimate u, v, u_dot, v_dot, reference u, v, measurement u, v,
+        progress (read the properties instead).
+    flags : ndarray of bool, shape (R, 4)
+        Packed: saturated, probing, clamped, halted.
+
+    Properties
+    ----------
     command : Command
         The commands to send now, ``(R,)``: finite and within limits.
     estimate : FlatState
@@ -217,27 +231,55 @@ class LoopOutput:
         The measurement fused in this step; NaN where there was none.
     progress_px : ndarray, shape (R,)
         Arc length travelled along the path; NaN for curves and idle robots.
-    state : tuple of RobotState
     saturated, probing, clamped, halted : ndarray of bool, shape (R,)
         A controller limit was active; in the start-up probe; the supervisor clamped the command;
         the supervisor zeroed it (fault, watchdog, stop).
-    events : tuple of SupervisorEvent
-        What happened in this step.
     """
 
     t_s: float
     robots: tuple[RobotId, ...]
-    command: Command
-    estimate: FlatState
-    reference_px: FloatArray
-    measured_px: FloatArray
-    progress_px: FloatArray
     state: tuple[RobotState, ...]
-    saturated: NDArray[np.bool_]
-    probing: NDArray[np.bool_]
-    clamped: NDArray[np.bool_]
-    halted: NDArray[np.bool_]
+    values: FloatArray
+    flags: NDArray[np.bool_]
     events: tuple[SupervisorEvent, ...] = ()
+
+    @property
+    def command(self) -> Command:
+        v = self.values
+        return Command(v[:, 0], v[:, 1])
+
+    @property
+    def estimate(self) -> FlatState:
+        v = self.values
+        return FlatState(v[:, 2:4], v[:, 4:6])
+
+    @property
+    def reference_px(self) -> FloatArray:
+        return self.values[:, 6:8]
+
+    @property
+    def measured_px(self) -> FloatArray:
+        return self.values[:, 8:10]
+
+    @property
+    def progress_px(self) -> FloatArray:
+        return self.values[:, 10]
+
+    @property
+    def saturated(self) -> NDArray[np.bool_]:
+        return self.flags[:, 0]
+
+    @property
+    def probing(self) -> NDArray[np.bool_]:
+        return self.flags[:, 1]
+
+    @property
+    def clamped(self) -> NDArray[np.bool_]:
+        return self.flags[:, 2]
+
+    @property
+    def halted(self) -> NDArray[np.bool_]:
+        return self.flags[:, 3]
 
     def index(self, robot: RobotId) -> int:
         """Position of ``robot`` in the arrays."""

@@ -516,20 +516,26 @@ class Loop:
             self._code[i] = _ARRIVED
             sup.record(t, self.robots[i], "arrived", "stopped at the goal")
         has_ref = ~np.isnan(refs.progress_px) | self._curve_mask(moving | (code == _PAUSED))
+        values = np.empty((self._n, 11))
+        values[:, 0] = verdict.speed_mps
+        values[:, 1] = verdict.turn_radps
+        values[:, 2:4] = est.position_px
+        values[:, 4:6] = est.velocity_px_s
+        values[:, 6:8] = np.where(has_ref[:, None], refs.position_px, np.nan)
+        values[:, 8:10] = y
+        values[:, 10] = refs.progress_px
+        flags = np.empty((self._n, 4), dtype=bool)
+        flags[:, 0] = saturated & ~verdict.halted
+        flags[:, 1] = probing & ~verdict.halted
+        flags[:, 2] = verdict.clamped
+        flags[:, 3] = verdict.halted
         return LoopOutput(
-            t_s=t,
-            robots=self.robots,
-            command=Command(verdict.speed_mps, verdict.turn_radps),
-            estimate=est,
-            reference_px=np.where(has_ref[:, None], refs.position_px, np.nan),
-            measured_px=y,
-            progress_px=refs.progress_px,
-            state=tuple(_NAMES[self._code].tolist()),
-            saturated=saturated & ~verdict.halted,
-            probing=probing & ~verdict.halted,
-            clamped=verdict.clamped,
-            halted=verdict.halted,
-            events=tuple(sup.take_events()),
+            t,
+            self.robots,
+            tuple(_NAMES[self._code].tolist()),
+            values,
+            flags,
+            tuple(sup.take_events()),
         )
 
     def _curve_mask(self, active: BoolArray) -> BoolArray:
@@ -777,24 +783,10 @@ class Loop:
             self._code[0] = _ARRIVED
             sup.record(t, self.robots[0], "arrived", "stopped at the goal")
         flags = np.array([[sat and not halted, probe and not halted, clamped, halted]])
-        data = np.array(
-            [[s, w, pu, pv, vu, vv, *(ref[:2] if has_ref else _NAN2), yu, yv, progress]]
-        )
-        return LoopOutput(
-            t_s=t,
-            robots=self.robots,
-            command=Command(data[:, 0], data[:, 1]),
-            estimate=FlatState(data[:, 2:4], data[:, 4:6]),
-            reference_px=data[:, 6:8],
-            measured_px=data[:, 8:10],
-            progress_px=data[:, 10],
-            state=(STATES[int(self._code[0])],),
-            saturated=flags[:, 0],
-            probing=flags[:, 1],
-            clamped=flags[:, 2],
-            halted=flags[:, 3],
-            events=tuple(sup.take_events()),
-        )
+        ru, rv = ref[:2] if has_ref else _NAN2
+        values = np.array([[s, w, pu, pv, vu, vv, ru, rv, yu, yv, progress]])
+        events = tuple(sup.take_events()) if sup.events else ()
+        return LoopOutput(t, self.robots, (STATES[self._code.item(0)],), values, flags, events)
 
 
 def _frame1(ref: tuple[Any, ...]) -> PathFrame:

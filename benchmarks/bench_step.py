@@ -1,0 +1,217 @@
+"""The loop's per-robot step: observer + reference (closest point) + controller + supervisor.
+
+    python benchmarks/bench_step.py [--repeats 5] [--baseline-python OLD/bin/python] [--json out.json]
+
+Cases (the runtime issue's targets):
+
+* one robot on the demo's waypoint path (target <= 20 us per step);
+* 100 robots, each on its own waypoint path (target <= 3 us per robot);
+* 1000 robots on timed curves (target <= 0.5 us per robot).
+
+Each case replays realistic measurements (the robots' true positions along their paths with 0.5 px
+noise) through ``Loop.step`` and takes the median over frames of the wall time of one step, then
+the median over repeats. ``--baseline-python`` runs the same one-robot case on an older pixelpath
+(e.g. commit ba8244a installed in a virtualenv), where the loop was written inline in the
+simulator: there the step is the same composition of the observer, ``PathFollower.at`` and
+``FlatnessController.step`` that the old simulator made each frame. The machine is shared: quote
+medians and ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+DEMO = [
+    [150, 560],
+    [270, 500],
+    [420, 520],
+    [560, 430],
+    [610, 260],
+    [760, 190],
+    [920, 280],
+    [950, 470],
+    [1060, 580],
+    [1170, 560],
+]
+FRAMES = 400
+
+
+def _camera() -> Any:
+    from pixelpath.geometry import ImageModel, PinholeCamera
+
+    cam = PinholeCamera(1280, 720, focal_px=1000, height_m=3.0, tilt_deg=20, yaw_deg=5, roll_deg=1)
+    return cam, ImageModel.from_ground_to_image(cam.ground_to_image, cam.principal)
+
+
+def _track(path: Any, n: int, speed_px_s: float, rng: np.random.Generator) -> np.ndarray:
+    """Positions along ``path`` at constant image speed, with 0.5 px noise, (n, 2)."""
+    arc = np.minimum(np.arange(n) * speed_px_s / 30.0, path.length_px)
+    return np.asarray(path.point(path.s_at_arc_length(arc))) + 0.5 * rng.standard_normal((n, 2))
+
+
+def _median_step(step: Any, frames: int) -> float:
+    times = []
+    for k in range(frames):
+        t0 = time.perf_counter()
+        step(k)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times[20:])
+
+
+def one_robot_new(repeats: int) -> float:
+    from pixelpath.control import RobotLimits
+    from pixelpath.path import QuadraticPath
+    from pixelpath.records import Measurement
+    from pixelpath.runtime import Loop, PathTask, RobotSpec
+
+    _, model = _camera()
+    path = QuadraticPath.from_waypoints(DEMO)
+    out = []
+    for r in range(repeats):
+        track = _track(path, FRAMES, 30.0, np.random.default_rng(r))
+        loop = Loop([RobotSpec("a", RobotLimits(), task=PathTask(path, 30.0))], model, dt_s=1 / 30)
+        meas = [[Measurement(k / 30, "a", track[k])] for k in range(FRAMES)]
+        out.append(_median_step(lambda k, loop=loop, meas=meas: loop.step(k / 30, meas[k]), FRAMES))
+    return statistics.median(out)
+
+
+def one_robot_old(repeats: int) -> float:
+    """The same frame on the pre-runtime code: observer, PathFollower.at, controller, as the old
+    simulator's inline loop composed them (no supervisor existed)."""
+    from pixelpath.control import FlatnessController, Gains, RobotLimits
+    from pixelpath.estimation.observer import ImageObserver, ObserverGains
+    from pixelpath.path import QuadraticPath
+    from pixelpath.path.follow import PathFollower
+
+    _, model = _camera()
+    path = QuadraticPath.from_waypoints(DEMO)
+    out = []
+    for r in range(repeats):
+        track = _track(path, FRAMES, 30.0, np.random.default_rng(r))
+        obs = ImageObserver(ObserverGains.steady_state_kalman(1 / 30, 10.0, 0.5))
+        fol = PathFollower(path, speed_px_s=30.0, dt_s=1 / 30, window_forward_px=20.0)
+        ctl = FlatnessController(model, Gains.from_natural_frequency(1.5), RobotLimits(), 1 / 30)
+
+        def step(
+            k: int, obs: Any = obs, fol: Any = fol, ctl: Any = ctl, track: Any = track
+        ) -> None:
+            t = k / 30
+            est = obs.step(t, track[k][None])
+            ref = fol.at(t, est.position_px)
+            o = ctl.step(t, est, ref, tracked=obs.tracked)
+            obs.push_input(t, o.flat_accel_px_s2)
+
+        out.append(_median_step(step, FRAMES))
+    return statistics.median(out)
+
+
+def many_paths(repeats: int, n: int = 100) -> float:
+    from pixelpath.control import RobotLimits
+    from pixelpath.path import QuadraticPath
+    from pixelpath.records import MeasurementBatch
+    from pixelpath.runtime import Loop, PathTask, RobotSpec
+
+    _, model = _camera()
+    out = []
+    for r in range(repeats):
+        rng = np.random.default_rng(100 + r)
+        paths, tracks = [], []
+        for _ in range(n):
+            start = rng.uniform([150, 150], [600, 550])
+            pts = [start]
+            heading = rng.uniform(-0.5, 0.5)
+            for _ in range(5):
+                heading += rng.uniform(-0.8, 0.8)
+                pts.append(
+                    pts[-1] + rng.uniform(60, 110) * np.array([np.cos(heading), np.sin(heading)])
+                )
+            p = QuadraticPath.from_waypoints(np.clip(pts, 20, [1260, 700]))
+            paths.append(p)
+            tracks.append(_track(p, FRAMES, 30.0, rng))
+        specs = [RobotSpec(i, RobotLimits(), task=PathTask(p, 30.0)) for i, p in enumerate(paths)]
+        loop = Loop(specs, model, dt_s=1 / 30)
+        pos = np.stack(tracks, axis=1)  # (frames, n, 2)
+        names = loop.robots
+        batches = [MeasurementBatch(k / 30, names, pos[k]) for k in range(FRAMES)]
+        out.append(_median_step(lambda k, loop=loop, b=batches: loop.step(k / 30, b[k]), FRAMES))
+    return statistics.median(out) / n
+
+
+def many_curves(repeats: int, n: int = 1000) -> float:
+    from pixelpath.control import RobotLimits
+    from pixelpath.path.references import CircleReference
+    from pixelpath.records import MeasurementBatch
+    from pixelpath.runtime import CurveTask, Loop, RobotSpec
+
+    _, model = _camera()
+    out = []
+    for r in range(repeats):
+        rng = np.random.default_rng(200 + r)
+        centers = rng.uniform([300, 250], [900, 450], (n, 2))
+        refs = [CircleReference((float(c[0]), float(c[1])), 30.0, radius_px=100.0) for c in centers]
+        loop = Loop(
+            [RobotSpec(i, RobotLimits(), task=CurveTask(c)) for i, c in enumerate(refs)],
+            model,
+            dt_s=1 / 30,
+        )
+        t = np.arange(FRAMES) / 30
+        pos = np.stack([np.asarray(c.at(t).position_px) for c in refs], axis=1)
+        pos = pos + 0.5 * rng.standard_normal(pos.shape)
+        names = loop.robots
+        batches = [MeasurementBatch(k / 30, names, pos[k]) for k in range(FRAMES)]
+        out.append(_median_step(lambda k, loop=loop, b=batches: loop.step(k / 30, b[k]), FRAMES))
+    return statistics.median(out) / n
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--baseline-python", metavar="PYTHON", help="an older install to compare with")
+    ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("--old-only", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.old_only:
+        print(json.dumps({"one_robot_old_us": 1e6 * one_robot_old(args.repeats)}))
+        return
+    rows: dict[str, float] = {}
+    rows["one_robot_us"] = 1e6 * one_robot_new(args.repeats)
+    rows["paths_100_us_per_robot"] = 1e6 * many_paths(args.repeats)
+    rows["curves_1000_us_per_robot"] = 1e6 * many_curves(args.repeats)
+    old = None
+    if args.baseline_python:
+        res = subprocess.run(
+            [args.baseline_python, __file__, "--old-only", "--repeats", str(args.repeats)],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        old = json.loads(res.stdout.strip().splitlines()[-1])["one_robot_old_us"]
+        rows["one_robot_baseline_us"] = old
+    print(f"{'case':<42} {'median':>12} {'target':>10} {'baseline':>12}")
+    print(
+        f"{'one robot, demo path (per step)':<42} {rows['one_robot_us']:>9.1f} us {'<= 20 us':>10} "
+        f"{(f'{old:.1f} us' if old else '-'):>12}"
+    )
+    print(
+        f"{'100 robots, own paths (per robot)':<42} {rows['paths_100_us_per_robot']:>9.2f} us {'<= 3 us':>10} {'-':>12}"
+    )
+    print(
+        f"{'1000 robots, curves (per robot)':<42} {rows['curves_1000_us_per_robot']:>9.3f} us {'<= 0.5 us':>10} {'-':>12}"
+    )
+    if old:
+        print(f"one robot: {old / rows['one_robot_us']:.1f}x faster than the baseline")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(rows, fh, indent=2)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
