@@ -31,6 +31,15 @@ def step_unicycle(
     Returns
     -------
     ndarray, shape (..., 3)
+
+    Examples
+    --------
+    >>> step_unicycle([0.0, 0.0, 0.0], 0.5, 0.0, 2.0).tolist()  # straight ahead
+    [1.0, 0.0, 0.0]
+    >>> import math
+    >>> x, y, heading = step_unicycle([0.0, 0.0, 0.0], 1.0, math.pi, 1.0)  # a half circle
+    >>> round(float(x), 12), round(float(y), 6), round(float(heading), 6)
+    (0.0, 0.63662, 3.141593)
     """
     p = np.asarray(pose, dtype=np.float64)
     v = np.asarray(speed_mps, dtype=np.float64)

@@ -54,6 +54,12 @@ class Measurement:
 
     A measurement is what a sensor claims it saw: the loop's supervisor, not this record, decides
     what a non-finite value means (a broken sensor: that robot is stopped and faulted).
+
+    Examples
+    --------
+    >>> m = Measurement(1.5, "ada", [640.0, 360.0])
+    >>> m.position_px.tolist(), m.position_px.flags.writeable
+    ([640.0, 360.0], False)
     """
 
     t_s: float

@@ -59,6 +59,20 @@ class FlatnessController(ControllerBase):
         Control period (the camera period) [s], in ``(0, 10]``; ``omega_n dt_s <= 1`` is required.
     n_robots : int
     probe : ProbeConfig
+
+    Examples
+    --------
+    >>> from pixelpath.control import Gains, RobotLimits
+    >>> from pixelpath.geometry import ImageModel, PinholeCamera
+    >>> from pixelpath.records import FlatReference, FlatState
+    >>> cam = PinholeCamera(1280, 720, focal_px=1000, height_m=3.0, tilt_deg=20)
+    >>> model = ImageModel.from_ground_to_image(cam.ground_to_image, cam.principal)
+    >>> ctrl = FlatnessController(model, Gains.from_natural_frequency(1.5), RobotLimits(), 1 / 30)
+    >>> est = FlatState(np.array([[640.0, 360.0]]), np.array([[0.0, 0.0]]))
+    >>> ref = FlatReference(est.position_px, np.array([[30.0, 0.0]]), np.zeros((1, 2)))
+    >>> out = ctrl.step(0.0, est, ref)  # from rest: the start-up probe, straight ahead
+    >>> bool(out.probing[0]), float(out.command.turn_radps[0])
+    (True, 0.0)
     """
 
     def __init__(

@@ -223,6 +223,15 @@ class ImageObserver:
         is rejected as an outlier. Default 250 px (7500 px/s of unmodelled motion at 30 Hz).
     reacquire_frames : int
         After this many consecutive rejected measurements the track restarts at the measurement.
+
+    Examples
+    --------
+    >>> obs = ImageObserver(ObserverGains.steady_state_kalman(1 / 30, 10.0, 0.5))
+    >>> for k in range(90):  # a robot moving at 30 px/s along u, measured exactly
+    ...     est = obs.step(k / 30, [[100.0 + k, 200.0]])
+    ...     obs.push_input(k / 30, [[0.0, 0.0]])
+    >>> est.velocity_px_s.round(1).tolist()
+    [[30.0, 0.0]]
     """
 
     def __init__(

@@ -190,6 +190,15 @@ class Homography:
 
     ``matrix`` is stored as given (copied, read-only); :meth:`apply` divides out the scale, so
     ``Homography(M)`` and ``Homography(3 * M)`` map points identically.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> h = Homography(np.array([[2.0, 0.0, 10.0], [0.0, 2.0, 5.0], [0.0, 0.0, 1.0]]))
+    >>> h.apply([[1.0, 1.0], [0.0, 0.0]]).tolist()
+    [[12.0, 7.0], [10.0, 5.0]]
+    >>> h.inverse.apply(h.apply([3.0, 4.0])).round(12).tolist()
+    [3.0, 4.0]
     """
 
     matrix: FloatArray

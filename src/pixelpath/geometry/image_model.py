@@ -145,6 +145,17 @@ class ImageModel:
         Normalisation centre (usually the image centre).
     scale_px : float
         Normalisation scale ``f0`` in pixels.
+
+    Examples
+    --------
+    >>> from pixelpath.geometry import PinholeCamera
+    >>> cam = PinholeCamera(1280, 720, focal_px=1000, height_m=3.0, tilt_deg=20)
+    >>> model = ImageModel.from_ground_to_image(cam.ground_to_image, cam.principal)
+    >>> model.handedness  # a downward camera with v pointing down
+    -1
+    >>> xi = model.ground_velocity([[639.5, 359.5]], [[100.0, 0.0]])  # 100 px/s at the centre
+    >>> round(float((xi**2).sum() ** 0.5), 4)  # m/s on the floor: 3 m away, f = 1000 px
+    0.3193
     """
 
     theta: FloatArray

@@ -330,6 +330,15 @@ class QuadraticPath:
         Segment parameter lengths [px], all > 0.
     s0 : ndarray, shape (n_segments,)
         Parameter at the start of each segment [px]; ``s0[0] == 0``.
+
+    Examples
+    --------
+    >>> path = QuadraticPath.from_waypoints([[100, 100], [300, 150], [500, 100]])
+    >>> path.point(path.waypoint_s).round(9).tolist()  # through every waypoint
+    [[100.0, 100.0], [300.0, 150.0], [500.0, 100.0]]
+    >>> hit = path.closest([[300.0, 170.0]])  # exact, batched over queries
+    >>> round(float(hit.distance_px[0]), 6)
+    20.0
     """
 
     waypoints_px: FloatArray

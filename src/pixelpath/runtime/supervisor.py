@@ -89,6 +89,20 @@ class Supervisor:
     config : SupervisorConfig
     dt_s : float
         The control period [s] (for the acceleration limit).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pixelpath.control import RobotLimits
+    >>> sup = Supervisor(["ada"], [RobotLimits(max_speed_mps=0.5)], SupervisorConfig(), 1 / 30)
+    >>> v = sup.check(0.0, np.array([float("nan")]), np.array([0.0]))  # garbage in
+    >>> v.speed_mps.tolist(), v.halted.tolist(), sup.fault[0]
+    ([0.0], [True], 'command (nan, 0.0) m/s, rad/s')
+    >>> sup.check(0.1, np.array([0.03]), np.array([0.0])).speed_mps.tolist()  # latched
+    [0.0]
+    >>> sup.reset(0.2)
+    >>> sup.check(0.2, np.array([5.0]), np.array([0.0])).speed_mps.round(4).tolist()  # clamped
+    [0.0333]
     """
 
     def __init__(
@@ -198,7 +212,10 @@ class Supervisor:
         bad = ~(np.isfinite(speed) & np.isfinite(turn))
         for i in np.flatnonzero(bad):
             self.latch(
-                t_s, int(i), "nonfinite_command", f"command ({speed[i]!r}, {turn[i]!r}) m/s, rad/s"
+                t_s,
+                int(i),
+                "nonfinite_command",
+                f"command ({float(speed[i])!r:.24}, {float(turn[i])!r:.24}) m/s, rad/s",
             )
         halted = self.blocked() | bad
         prev = self.applied_speed_mps
@@ -252,7 +269,10 @@ class Supervisor:
         bad = not (math.isfinite(speed_mps) and math.isfinite(turn_radps))
         if bad:
             self.latch(
-                t_s, 0, "nonfinite_command", f"command ({speed_mps!r}, {turn_radps!r}) m/s, rad/s"
+                t_s,
+                0,
+                "nonfinite_command",
+                f"command ({float(speed_mps)!r:.24}, {float(turn_radps)!r:.24}) m/s, rad/s",
             )
         halted = bad or self.fault[0] is not None or bool(self.lost[0]) or self.stalled
         halted = halted or self.emergency
