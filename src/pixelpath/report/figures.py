@@ -17,20 +17,30 @@ if TYPE_CHECKING:
 __all__ = ["write_figures"]
 
 
-def _plt() -> Any:
-    import matplotlib
+class _Figures:
+    """Figures without pyplot (no global state, no GUI backend, faster to import)."""
 
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    @staticmethod
+    def subplots(*args: Any, figsize: tuple[float, float], **kwargs: Any) -> tuple[Any, Any]:
+        from matplotlib.figure import Figure
 
-    return plt
+        fig = Figure(figsize=figsize)
+        return fig, fig.subplots(*args, **kwargs)
+
+    @staticmethod
+    def close(fig: Any) -> None:
+        del fig  # nothing global to release
+
+
+def _plt() -> _Figures:
+    return _Figures()
 
 
 def _save(fig: Any, path: Path) -> None:
     buf = io.BytesIO()
     # a fixed layout (each figure sets its margins): a "tight" bounding box would draw every
     # figure twice, which was most of the time a run spent on its figures
-    fig.savefig(buf, format="png", dpi=110)
+    fig.savefig(buf, format="png", dpi=110, pil_kwargs={"compress_level": 3})
     atomic_write_bytes(path, buf.getvalue())
 
 
@@ -140,7 +150,7 @@ def path_figure(result: RunResult, path: Path) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("u [px]")
     ax.set_ylabel("v [px]")
-    ax.set_title(f"Image plane — status: {result.status}")
+    ax.set_title(f"Image plane — status: {result.status}", y=1.0)  # y: no title auto-layout
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
     _save(fig, path)
     plt.close(fig)
@@ -163,7 +173,7 @@ def speeds_figure(result: RunResult, path: Path) -> None:
     for y in (-rob.max_turn_radps, rob.max_turn_radps):
         a2.axhline(y, ls=":", color="0.4", lw=1)
     a1.set_ylabel("speed [m/s]")
-    a1.set_title("Commanded forward speed and turn rate")
+    a1.set_title("Commanded forward speed and turn rate", y=1.0)
     a2.set_ylabel("turn rate [rad/s]")
     a2.set_xlabel("t [s]")
     if many:
@@ -195,7 +205,7 @@ def error_figure(result: RunResult, path: Path, *, label: str = "image error") -
             )
     ax.set_xlabel("t [s]")
     ax.set_ylabel(f"{label} [px]")
-    ax.set_title(f"{label.capitalize()} over time")
+    ax.set_title(f"{label.capitalize()} over time", y=1.0)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     _save(fig, path)

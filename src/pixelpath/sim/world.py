@@ -157,6 +157,7 @@ class SimWorld:
         n = len(self.robots)
         self._measured: FloatArray = np.full((n, 2), np.nan)
         self._pose_cap: FloatArray = np.zeros((n, 3))
+        self._true_px: FloatArray = np.zeros((n, 2))
         self._t_cap = 0.0
 
     # ------------------------------------------------------------------ truth
@@ -174,25 +175,30 @@ class SimWorld:
     def _judge(self) -> None:
         """The referee: end the episode of a robot that left the view or hit something."""
         w, h = self.size_px
-        active = [r for r in self.robots if r.status is None]
-        for r in active:
-            true_px = self.to_image.apply(r.poses[-1][:2])
-            if not in_image(true_px, w, h):
+        pose = np.array([r.poses[-1] for r in self.robots])
+        self._true_px = true_px = self.to_image.apply(pose[:, :2])
+        inside = in_image(true_px, w, h)
+        active = [i for i, r in enumerate(self.robots) if r.status is None]
+        for i in active:
+            r = self.robots[i]
+            if not inside[i]:
                 r.ending = "left_view"
             elif any(
-                bool(np.all((true_px >= lo) & (true_px <= hi)))
-                and bool(polygon_contains(p, true_px))
+                lo[0] <= true_px[i, 0] <= hi[0]
+                and lo[1] <= true_px[i, 1] <= hi[1]
+                and bool(polygon_contains(p, true_px[i]))
                 for p, lo, hi in self.obstacles
             ):
                 r.ending = "collided"
-        for k, a in enumerate(active):
-            for b in active[k + 1 :]:
-                gap = math.dist(a.poses[-1][:2], b.poses[-1][:2])
-                if gap < 2.0 * self.body_radius_m:
+        for k, i in enumerate(active):
+            for j in active[k + 1 :]:
+                if math.dist(pose[i, :2], pose[j, :2]) < 2.0 * self.body_radius_m:
+                    a, b = self.robots[i], self.robots[j]
                     for x, y in ((a, b), (b, a)):
                         x.ending = x.ending or "collided"
                         x.collided_with = x.collided_with or str(y.name)
-        for r in active:
+        for i in active:
+            r = self.robots[i]
             if r.ending is not None:
                 self.loop.stop(r.name, f"simulator: {r.ending}")
 
@@ -202,8 +208,11 @@ class SimWorld:
         self._judge()
         t_cap = t_s - self.latency_s
         self._t_cap = t_cap
-        for i, r in enumerate(self.robots):
-            self._pose_cap[i] = self._pose_at(r, t_cap)
+        if self.latency_s > 0.0:
+            for i, r in enumerate(self.robots):
+                self._pose_cap[i] = self._pose_at(r, t_cap)
+        else:
+            self._pose_cap = np.array([r.poses[-1] for r in self.robots])
         self._measured = np.asarray(
             self.sensor.measure(t_cap, self._pose_cap, self.rng, predicted_px=predicted_px),
             dtype=np.float64,
@@ -218,34 +227,32 @@ class SimWorld:
         """Log this tick, integrate every robot's command over one period, close ended episodes."""
         t = output.t_s
         events = {(e.robot, e.kind) for e in output.events}
-        speed_all = output.command.speed_mps.tolist()
-        turn_all = output.command.turn_radps.tolist()
+        values = output.values
+        flags = output.flags
+        pose_now = np.array([r.poses[-1] for r in self.robots])
+        pose_next = step_unicycle(pose_now, values[:, 0], values[:, 1], self.dt_s)
         for i, r in enumerate(self.robots):
             if r.status is not None:
                 continue
-            pose = r.poses[-1]
-            true_px = self.to_image.apply(pose[:2])
-            speed, turn = speed_all[i], turn_all[i]
-            ref = output.reference_px[i]
-            meas = self._measured[i]
-            r.rows.append(
-                [t, *pose.tolist(), *true_px.tolist(), *meas.tolist(), *ref.tolist(), speed, turn]
-            )
-            r.rows[-1] += [math.nan, float(output.progress_px[i])]
-            r.saturated.append(bool(output.saturated[i]))
-            r.probing.append(bool(output.probing[i]))
+            v = values[i].tolist()
+            speed, turn = v[0], v[1]
+            row = [t, *pose_now[i].tolist(), *self._true_px[i].tolist()]
+            row.extend([*self._measured[i].tolist(), v[6], v[7], speed, turn, math.nan, v[10]])
+            r.rows.append(row)
+            r.saturated.append(bool(flags[i, 0]))
+            r.probing.append(bool(flags[i, 1]))
             if self.video is not None and i == 0:
                 self.video.add(
                     self._t_cap,
                     self._pose_cap[0],
                     frame=self.sensor.last_frame,
-                    true_px=true_px,
-                    reference_px=ref,
-                    measured_px=meas,
+                    true_px=self._true_px[0],
+                    reference_px=values[0, 6:8],
+                    measured_px=self._measured[0],
                 )
             r.speeds.append(speed)
             r.turns.append(turn)
-            r.poses.append(step_unicycle(pose, speed, turn, self.dt_s))
+            r.poses.append(pose_next[i])
             if r.ending is None and self.end_on_loss and (r.name, "lost") in events:
                 r.ending = "tracking_lost"
             if r.ending is None and (r.name, "arrived") in events:
