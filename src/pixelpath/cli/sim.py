@@ -15,14 +15,23 @@ __all__ = ["add_demo_parser", "add_sim_parser"]
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
-    from pixelpath.io.outputs import check_output_dir, check_output_file, staged_output_dir
-    from pixelpath.io.run_files import write_run_files
-    from pixelpath.report.figures import write_figures
-    from pixelpath.scenario import load_example, load_scenario
-    from pixelpath.sim.world import simulate
+    from pixelpath.report.figures import FigureWorker
 
     if (args.scenario is None) == (args.example is None):
         raise ConfigError("sim: give a SCENARIO.toml or --example NAME (exactly one)")
+    figures = FigureWorker()  # starts importing matplotlib now, beside the simulation
+    try:
+        return _sim(args, figures)
+    finally:
+        figures.close()
+
+
+def _sim(args: argparse.Namespace, figures: Any) -> int:
+    from pixelpath.io.outputs import check_output_dir, check_output_file, staged_output_dir
+    from pixelpath.io.run_files import write_run_files
+    from pixelpath.scenario import load_example, load_scenario
+    from pixelpath.sim.world import simulate
+
     scenario = load_example(args.example) if args.example else load_scenario(args.scenario)
     name = args.example if args.example else Path(args.scenario).stem
     # every output is checked before the run: a bad path fails in a second, not after a long run
@@ -37,8 +46,9 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     with staged_output_dir(out_dir, "--out") as staging:
+        figures.start(result, staging)
         files = write_run_files(result, staging)
-        files += write_figures(result, staging)
+        files += figures.finish()
     if track_path is not None:
         from pixelpath.io.track_csv import write_motion_track
 
@@ -67,7 +77,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def add_sim_parser(sub: Any) -> None:
     """Add ``sim`` to the CLI's subparsers."""
-    from pixelpath.scenario import EXAMPLES
+    from pixelpath.scenarios import EXAMPLES
 
     sim = sub.add_parser("sim", help="run a closed-loop simulation of a scenario")
     sim.add_argument("scenario", nargs="?", metavar="SCENARIO.toml", help="scenario file")

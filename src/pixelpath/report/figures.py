@@ -2,19 +2,21 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from pixelpath.errors import OutputError
 from pixelpath.io.atomic import atomic_write_bytes
 from pixelpath.report.metrics import CONVERGED_PX
 
 if TYPE_CHECKING:
     from pixelpath.sim.result import RunResult, Trace
 
-__all__ = ["write_figures"]
+__all__ = ["FigureWorker", "write_figures"]
 
 
 class _Figures:
@@ -220,3 +222,75 @@ def write_figures(result: RunResult, out_dir: Path) -> list[Path]:
     label = "cross-track error" if paths_only else "image error"
     error_figure(result, paths[2], label=label)
     return paths
+
+
+class FigureWorker:
+    """Draws a run's figures in a forked process, so that importing matplotlib and drawing overlap
+    with the simulation and the writing of the other files (two cores instead of one).
+
+    Create it first thing; :meth:`start` hands it the result, :meth:`finish` waits for the files;
+    :meth:`close` always. Where ``fork`` is not available the figures are drawn in this process.
+    """
+
+    def __init__(self) -> None:
+        import multiprocessing as mp
+
+        self._conn: Any = None
+        self._proc: Any = None
+        self._pending: tuple[RunResult, Path] | None = None
+        try:
+            ctx = mp.get_context("fork")
+        except ValueError:  # no fork on this platform: draw in-process
+            return
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_serve_figures, args=(child,), daemon=True)
+        proc.start()
+        child.close()
+        self._conn, self._proc = parent, proc
+
+    def start(self, result: RunResult, out_dir: Path) -> None:
+        """Begin drawing ``result``'s figures into ``out_dir``."""
+        if self._conn is None:
+            self._pending = (result, out_dir)
+        else:
+            self._conn.send((result, str(out_dir)))
+
+    def finish(self) -> list[Path]:
+        """Wait for the figures; their paths. :class:`OutputError` if drawing or writing failed."""
+        if self._conn is None:
+            assert self._pending is not None
+            return write_figures(*self._pending)
+        try:
+            status, payload = self._conn.recv()
+        except EOFError:
+            raise OutputError("figures: the drawing process ended without writing them") from None
+        if status != "ok":
+            raise OutputError(f"figures: cannot write them: {payload}")
+        return [Path(p) for p in payload]
+
+    def close(self) -> None:
+        """Stop the drawing process (at once if it is still waiting or drawing)."""
+        if self._proc is not None:
+            if self._proc.is_alive():
+                self._proc.terminate()
+            self._proc.join(timeout=5)
+            self._conn.close()
+            self._proc = self._conn = None
+
+
+def _serve_figures(conn: Any) -> None:
+    """The drawing process: import matplotlib at once, then draw the one result it is sent."""
+    try:
+        import matplotlib.figure  # noqa: F401  (warm: the import is most of the first figure)
+
+        message = conn.recv()
+        if message is None:
+            return
+        result, folder = message
+        paths = write_figures(result, Path(folder))
+        conn.send(("ok", [str(p) for p in paths]))
+    except EOFError:  # the parent went away
+        return
+    except BaseException as exc:  # report it to the parent, which turns it into one line
+        with contextlib.suppress(Exception):
+            conn.send(("error", f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__))

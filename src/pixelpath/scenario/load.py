@@ -16,7 +16,7 @@ from pixelpath.scenario.schema import ScenarioConfig
 
 __all__ = ["EXAMPLES", "example_text", "load_example", "load_scenario", "parse_scenario"]
 
-EXAMPLES = ("circle", "ellipse", "figure8", "waypoints", "demo", "fleet")
+from pixelpath.scenarios import EXAMPLES
 
 
 def parse_scenario(
