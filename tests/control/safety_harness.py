@@ -55,6 +55,7 @@ class SwapRun:
     interventions: int = 0
     infeasible: int = 0
     arrival_time_s: float = float("nan")
+    poses: list[FloatArray] = field(default_factory=list)
 
 
 def swap_setup(n: int, *, circle_radius_m: float = 0.95) -> tuple[FloatArray, FloatArray, float]:
@@ -79,6 +80,8 @@ def run_swap(
     limits: RobotLimits | None = None,
     circle_radius_m: float = 0.95,
     arrive_tol_m: float = 0.05,
+    record: bool = False,
+    reprobe: bool = True,
 ) -> SwapRun:
     """One swap run. ``safety``: True (our filter), False (none), or a filter function."""
     rng = np.random.default_rng(seed)
@@ -126,6 +129,10 @@ def run_swap(
     run = SwapRun(n, np.inf, radius, np.zeros(n, bool), np.zeros(n), steps)
     history = [pose.copy()] * (LATENCY_FRAMES + 1)
     iu, ju = np.triu_indices(n, 1)
+    goal_px = g2i.apply(goals)
+    # half the arrival tolerance, in pixels where the image is coarsest
+    arrive_px = 0.5 * float(np.min(np.linalg.norm(g2i.apply(goals + [arrive_tol_m, 0.0]) - goal_px, axis=1)))
+    done = np.zeros(n, dtype=bool)
     t0 = time.perf_counter()
     arrived_at = np.full(n, np.nan)
     for k in range(steps):
@@ -147,21 +154,36 @@ def run_swap(
         ref = FlatReference(cdes, cdes_dot, cdes_ddot)
         prev = ctrl.speed_mps.copy()
         out = ctrl.step(t, est, ref, tracked=obs.tracked)
-        cmd = out.command
+        # the stopping law: a robot whose reference has ended and whose estimate is at its goal
+        # brakes to rest and stays there (no ground truth: the goal test is in the image)
+        done |= ~moving[:, 0] & (np.linalg.norm(est.position_px - goal_px, axis=1) < arrive_px)
+        brake = np.maximum(prev - lim.max_accel_mps2 * DT_S, 0.0)
+        cmd = Command(
+            np.where(done, brake, out.command.speed_mps), np.where(done, 0.0, out.command.turn_radps)
+        )
         if filt is not None:
-            act = obs.tracked.copy()
+            act = obs.tracked & ~done
             tf = time.perf_counter()
             cmd = filt(est.position_px, est.velocity_px_s, prev, cmd, act)
             run.filter_time_s.append(time.perf_counter() - tf)
         speed = np.clip(np.asarray(cmd.speed_mps, dtype=np.float64), 0.0, lim.max_speed_mps)
         turn = np.clip(np.asarray(cmd.turn_radps, dtype=np.float64), -lim.max_turn_radps, lim.max_turn_radps)
         ctrl.speed_mps = speed.copy()
+        if reprobe:
+            # a robot the filter brought below the controller's speed floor starts again from rest:
+            # the flat map is singular there, so re-arm its probe (straight ahead, then track)
+            slow = (speed < lim.min_speed_mps) & (speed != np.asarray(out.command.speed_mps)) & ~done
+            if slow.any():
+                ctrl.stop(np.flatnonzero(slow))
+                ctrl.speed_mps = speed.copy()
         flat_accel = controls_to_flat_input(
             model, est.position_px, est.velocity_px_s, np.maximum(prev, lim.min_speed_mps), (speed - prev) / DT_S, turn
         )
         obs.push_input(t, flat_accel)
         pose = step_unicycle(pose, speed, turn, DT_S)
         history.append(pose.copy())
+        if record:
+            run.poses.append(pose.copy())
         if len(history) > LATENCY_FRAMES + 2:
             history.pop(0)
         if n > 1:

@@ -1,4 +1,4 @@
-"""A multi-robot safety filter in the image: braking control barrier functions, batched, closed form.
+"""A multi-robot safety filter in the image: braking-segment barriers, batched, exact per robot.
 
 Between the controllers and the supervisor, each period, the filter changes the nominal commands as
 little as possible so that no two robots come closer than ``radius_m`` on the floor, no robot comes
@@ -6,24 +6,28 @@ within ``obstacle_margin_m`` of an obstacle (an image polygon: its floor footpri
 image point stays ``border_margin_px`` inside the image. docs/safety.md has the derivation; in short:
 
 * Positions are compared on the model's virtual ground, ``w = to_ground(c)``, which differs from the
-  floor by a rigid motion, so distances there are physical. Velocities are ``xi = Q(c) c_dot``.
-* The inputs are those of the dynamically extended unicycle, ``u = (nu_dot, omega)`` with
-  ``nu_dot = (nu_k - nu_prev) / dt`` (``c_ddot = T u + alpha``, :mod:`pixelpath.flatness.maps`).
-* Each barrier is a distance minus the robots' *stopping distances*
-  ``s(nu) = nu tau + nu^2 / (2 a_max)`` (``tau = reaction_s``): for two robots
-  ``h = |w_i - w_j| - radius - s_i - s_j``. Braking at the deceleration limit never decreases ``h``
-  (``d/dt |w_i - w_j| >= -(nu_i + nu_j)`` while ``s_i + s_j`` falls at least that fast), so the CBF
-  condition ``h_dot + gamma h >= 0`` is feasible by braking wherever ``h >= 0`` -- the safe set is
-  control invariant under the robots' real input bounds, forward-only motion included.
-* ``h_dot`` is affine in ``nu_dot`` alone: ``sigma_i nu_dot_i + sigma_j nu_dot_j <= d_dot + gamma h``
-  with ``sigma = tau + nu / a_max > 0``; the turn rate is free. A pair's row is split between its two
-  robots so that each carries half of the pair's deficit at the nominal inputs (a pair whose nominal
-  satisfies it is untouched); a robot that is not a decision variable (inactive, or fallen back to
-  braking) has its part fixed and the other carries the rest. Each robot's problem is then
-  ``min |u - u_nom|^2`` subject to upper bounds on ``nu_dot``, solved exactly in closed form.
-* Deadlock: while a robot is in an active pair conflict and heads at the other robot (within
-  ``deadlock_angle_deg``), its nominal turn rate is made at least ``deadlock_turn_radps`` clockwise
-  (a right-hand rule). It changes only the objective, never a constraint, so the guarantee stands.
+  floor by a rigid motion, so distances there are physical; ground velocities are ``xi = Q(c) c_dot``.
+* A robot's *braking segment* runs from its position to where it stops if it brakes at its limit
+  from now on: ``[w, w + e nu^2 / (2 a_max)]`` (``e`` the heading). Braking shrinks the segment
+  (its far end stays put), so the distance between two robots' segments never decreases while both
+  brake. The barrier of a pair is ``h = segdist - radius_m``; of the border and of an obstacle, the
+  distance of the segment to it minus the margin. ``h >= 0`` is therefore invariant under braking,
+  with the real input bounds (forward only, bounded deceleration and speed): braking is always a
+  feasible input.
+* The discrete-time condition ``h_next >= h - gamma dt max(h, 0)`` is imposed on a lower bound of
+  ``h_next`` that is exact in the unicycle's one-period motion (the chord of its arc): the segment
+  distance is convex in the segments' end points, so its linearisation at the current segments bounds
+  it from below. For each robot the bound is a quadratic in its own next speed ``nu`` (the turn rate is
+  chosen first), so the pair rows separate.
+* A pair's row is split into two halves that sum to it, one per robot, so that braking satisfies both
+  halves and, where possible, the nominal does too (docs/safety.md, "Splitting a pair"); a robot that is
+  not a decision variable (inactive, or fallen back to braking) has its part fixed and the other
+  carries the rest. Each robot then solves ``min |nu - nu_nom|`` over the speeds that satisfy its
+  rows: a union of intervals whose end points are the rows' roots, enumerated exactly.
+* Deadlock: while a robot is in a pair conflict at the nominal with the other robot ahead (bearing
+  within ``[-10 deg, deadlock_angle_deg]``, left positive), its turn rate is made at least
+  ``deadlock_turn_radps`` clockwise (a right-hand rule: pass on the right). This changes only the
+  objective, never a constraint, so the guarantee stands.
 """
 
 from __future__ import annotations
@@ -47,7 +51,8 @@ BoolArray = NDArray[np.bool_]
 
 _HEADING_MIN_MPS = 0.03  # below this ground speed the observer's velocity gives no heading
 _MAX_PASSES = 4
-_TOL = 1e-9  # feasibility slack on nu_dot [m/s^2]
+_TOL = 1e-12  # feasibility slack of a row [m]
+_BEARING_RIGHT_RAD = math.radians(10.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,59 +65,55 @@ class SafetyConfig:
         Minimum centre-to-centre separation of two robots on the floor [m] (two body radii plus a
         margin; the default fits the simulator's 0.1 m robots with 5 cm to spare).
     range_m : float
-        Pairs of robots farther apart than this are ignored, and obstacles farther than this [m].
-        Must exceed ``radius_m`` plus both robots' stopping distances at full speed (checked).
+        Pairs of robots farther apart than this, and obstacles farther than this, are ignored [m].
+        Must be at least ``radius_m`` plus both robots' braking distances at full speed plus what
+        they cover in one period (checked by :class:`SafetyFilter`).
     barrier_gain_per_s : float
-        ``gamma`` of the CBF condition ``h_dot >= -gamma h`` [1/s]: how fast a robot may use up its
-        margin; lower approaches more cautiously.
-    reaction_s : float
-        ``tau``, the reaction time counted in each stopping distance ``nu tau + nu^2 / (2 a_max)`` [s]:
-        at least one control period (checked), more to absorb latency and estimation error.
+        ``gamma`` of ``h_next >= h - gamma dt max(h, 0)`` [1/s]: the rate at which a robot may use up
+        its margin (lower approaches more gently, from farther away); ``gamma dt <= 1``.
     border_margin_px : float
         Keep each robot's image point this far inside the image border [px].
     obstacle_margin_m : float
         Keep each robot's centre this far from every obstacle polygon on the floor [m].
     deadlock_turn_radps : float
-        Right-hand rule: a robot in an active pair conflict that heads at the other robot turns at
-        least this fast clockwise (seen from above) [rad/s]; 0 disables it.
+        Right-hand rule: a robot in a pair conflict with the other robot ahead turns at least this
+        fast clockwise (seen from above) [rad/s]; 0 disables it.
     deadlock_angle_deg : float
-        Half-angle of the cone, about the line to the other robot, that counts as "heading at it".
+        How far to the left (deg) the other robot may be for the rule to apply (from 10 deg right).
+    deadlock_hold_s : float
+        After the rule last applied, the robot keeps right (no left turns) this long while it
+        passes [s].
     enabled : bool
         False passes the nominal commands through unchanged.
     """
 
     radius_m: float = 0.25
     range_m: float = 1.0
-    barrier_gain_per_s: float = 2.0
-    reaction_s: float = 0.1
+    barrier_gain_per_s: float = 0.5
     border_margin_px: float = 20.0
     obstacle_margin_m: float = 0.15
-    deadlock_turn_radps: float = 0.8
-    deadlock_angle_deg: float = 30.0
+    deadlock_turn_radps: float = 2.0
+    deadlock_angle_deg: float = 75.0
+    deadlock_hold_s: float = 1.0
     enabled: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("radius_m", "range_m", "barrier_gain_per_s", "reaction_s"):
+        for name in ("radius_m", "range_m", "barrier_gain_per_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"safety.{name}: must be a finite number > 0, got {value}")
-        for name in ("border_margin_px", "obstacle_margin_m", "deadlock_turn_radps"):
+        for name in ("border_margin_px", "obstacle_margin_m", "deadlock_turn_radps", "deadlock_hold_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"safety.{name}: must be a finite number >= 0, got {value}")
-        if not 0 <= self.deadlock_angle_deg < 90:
+        if not 0 <= self.deadlock_angle_deg < 180:
             raise ConfigError(
-                f"safety.deadlock_angle_deg: must be in [0, 90), got {self.deadlock_angle_deg}"
+                f"safety.deadlock_angle_deg: must be in [0, 180), got {self.deadlock_angle_deg}"
             )
         if not self.range_m > self.radius_m:
             raise ConfigError(
                 f"safety.range_m: must be > safety.radius_m ({self.radius_m}), got {self.range_m}"
             )
-
-    def stopping_distance_m(self, speed_mps: ArrayLike, max_accel_mps2: ArrayLike) -> FloatArray:
-        """``s = nu tau + nu^2 / (2 a_max)`` [m]: reaction plus braking at the limit."""
-        v = np.asarray(speed_mps, dtype=np.float64)
-        return np.asarray(v * self.reaction_s + v * v / (2.0 * np.asarray(max_accel_mps2)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,17 +123,17 @@ class SafetyResult:
     Attributes
     ----------
     command : Command
-        The safe command, ``(R,)`` arrays, within each active robot's limits (speed in
-        ``[0, max_speed]`` and within ``max_accel dt`` of the previous speed, ``|turn| <= max_turn``);
-        inactive robots get their nominal command back.
+        The safe command, ``(R,)`` arrays. For every active robot it is within its limits: speed in
+        ``[0, max_speed]`` and within ``max_accel dt`` of the previous speed, ``|turn| <= max_turn``.
+        Inactive robots get their nominal command back.
     intervened : ndarray of bool, shape (R,)
         The filter changed this robot's command.
     infeasible : ndarray of bool, shape (R,)
-        No input satisfied this robot's constraints (or its state was not finite): it got the fallback,
-        braking at the deceleration limit with zero turn rate.
+        No speed satisfied this robot's constraints, or its state was not finite: it got the
+        fallback, braking at the deceleration limit (turning only once at rest, in place).
     correction : ndarray, shape (R,)
-        ``hypot(d_nu_dot / max_accel, d_omega / max_turn)``, the change of the inputs in the problem's
-        scaled units; 0 where not intervened.
+        ``hypot(d_nu_dot / max_accel, d_omega / max_turn)``, the change of the extended unicycle's
+        inputs in units of their limits; 0 where not intervened.
     """
 
     command: Command
@@ -160,61 +161,108 @@ def _limits_arrays(
     )
 
 
-def _speed_interval(
-    beta: FloatArray, rho: FloatArray, amax: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """The speeds ``nu >= 0`` with ``beta nu - nu^2 / (2 a) >= rho`` for every row, per robot.
+def _dot(a: FloatArray, b: FloatArray) -> FloatArray:
+    return np.asarray(a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1])
 
-    Each row holds on the interval between the roots of ``nu^2 / (2 a) - beta nu + rho``
-    (empty when they are complex); rows with ``rho = -inf`` are absent. Returns ``(lo, hi)`` of the
-    intersection, shape (R,) (``lo > hi`` when empty).
+
+def _rotate(v: FloatArray, angle: FloatArray) -> FloatArray:
+    cs, sn = np.cos(angle), np.sin(angle)
+    return np.stack([cs * v[..., 0] - sn * v[..., 1], sn * v[..., 0] + cs * v[..., 1]], axis=-1)
+
+
+def segment_closest(
+    p1: FloatArray, q1: FloatArray, p2: FloatArray, q2: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Closest points of segments ``[p1, q1]`` and ``[p2, q2]`` (batched, ``(..., 2)``).
+
+    Returns ``s, t`` (parameters along each segment, in [0, 1]), the distance and the unit vector
+    from the second closest point to the first (0 where they coincide). Exact (the clamped
+    stationarity conditions of the convex quadratic), degenerate segments included.
     """
-    a = amax[:, None]
-    present = np.isfinite(rho)
-    r = np.where(present, rho, 0.0)
-    disc = beta * beta - 2.0 * r / a
-    real = disc >= 0
-    root = np.sqrt(np.where(real, disc, 0.0))
-    q = a * (beta + np.where(beta >= 0, root, -root))  # the root of larger magnitude, no cancellation
-    other = np.where(q != 0, 2.0 * a * r / np.where(q == 0, 1.0, q), 0.0)
-    lo_k = np.minimum(q, other)
-    hi_k = np.maximum(q, other)
-    lo_k = np.where(present, np.where(real, lo_k, np.inf), -np.inf)
-    hi_k = np.where(present, np.where(real, hi_k, -np.inf), np.inf)
-    return np.max(lo_k, axis=1, initial=-np.inf), np.min(hi_k, axis=1, initial=np.inf)
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a, e, f = _dot(d1, d1), _dot(d2, d2), _dot(d2, r)
+    c, b = _dot(d1, r), _dot(d1, d2)
+    eps = 1e-18
+    a_ok, e_ok = a > eps, e > eps
+    a_s, e_s = np.where(a_ok, a, 1.0), np.where(e_ok, e, 1.0)
+    denom = a * e - b * b
+    s = np.where(denom > eps * np.maximum(a * e, eps), np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0, 1), 0.0)
+    t = (b * s + f) / e_s
+    s = np.where(t < 0, np.clip(-c / a_s, 0, 1), np.where(t > 1, np.clip((b - c) / a_s, 0, 1), s))
+    t = np.clip(t, 0, 1)
+    # degenerate segments
+    s = np.where(a_ok, np.where(e_ok, s, np.clip(-c / a_s, 0, 1)), 0.0)
+    t = np.where(e_ok, np.where(a_ok, t, np.clip(f / e_s, 0, 1)), 0.0)
+    diff = (p1 + s[..., None] * d1) - (p2 + t[..., None] * d2)
+    dist = np.hypot(diff[..., 0], diff[..., 1])
+    u = diff / np.where(dist > 0, dist, 1.0)[..., None]
+    return s, t, dist, u
 
 
-def _polygon_distance(poly_m: FloatArray, points_m: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Signed distance of points to a polygon (positive outside) and its unit gradient.
+def _quadratic_feasible(
+    qa: FloatArray, qb: FloatArray, qc: FloatArray, lo: FloatArray, hi: FloatArray, v_nom: FloatArray
+) -> tuple[FloatArray, BoolArray]:
+    """Per robot: the speed in ``[lo, hi]`` closest to ``v_nom`` with ``qa v^2 + qb v + qc >= 0`` for
+    every row (rows with ``qc = +inf`` are absent).
 
     Parameters
     ----------
-    poly_m : ndarray, shape (K, 2)
-    points_m : ndarray, shape (R, 2)
+    qa, qb, qc : ndarray, shape (R, M)
+    lo, hi, v_nom : ndarray, shape (R,)
 
     Returns
     -------
-    distance : ndarray, shape (R,)
-    gradient : ndarray, shape (R, 2)
-        Unit vector along which the distance grows fastest (away from the closest boundary point).
+    speed : ndarray, shape (R,)
+        The closest feasible speed (``lo`` where none).
+    feasible : ndarray of bool, shape (R,)
+    """
+    present = np.isfinite(qc)
+    a = np.where(present, qa, 0.0)
+    b = np.where(present, qb, 0.0)
+    c = np.where(present, qc, 1.0)
+    # the roots of each row (the end points of its feasible intervals)
+    lin = np.abs(a) <= 1e-300
+    disc = b * b - 4.0 * a * c
+    real = (disc >= 0) & ~lin
+    root = np.sqrt(np.where(real, disc, 0.0))
+    qq = -0.5 * (b + np.where(b >= 0, root, -root))
+    r1 = np.where(real, qq / np.where(a == 0, 1.0, a), np.nan)
+    r2 = np.where(real & (qq != 0), c / np.where(qq == 0, 1.0, qq), np.nan)
+    r_lin = np.where(lin & (b != 0), -c / np.where(b == 0, 1.0, b), np.nan)
+    cand = np.concatenate(
+        [np.clip(v_nom, lo, hi)[:, None], lo[:, None], hi[:, None], r1, r2, r_lin], axis=1
+    )
+    inside = np.isfinite(cand) & (cand >= lo[:, None]) & (cand <= hi[:, None])
+    cand = np.where(inside, cand, lo[:, None])
+    val = a[:, None, :] * cand[:, :, None] ** 2 + b[:, None, :] * cand[:, :, None] + c[:, None, :]
+    scale = 1.0 + np.abs(c)
+    ok = inside & np.all(val >= -_TOL * scale[:, None, :], axis=-1)
+    cost = np.where(ok, np.abs(cand - v_nom[:, None]), np.inf)
+    best = np.argmin(cost, axis=1)
+    rows = np.arange(cand.shape[0])
+    feasible = np.isfinite(cost[rows, best])
+    return np.where(feasible, cand[rows, best], lo), feasible
+
+
+def _polygon_segment(
+    poly_m: FloatArray, p: FloatArray, q: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Distance of segments ``[p, q]`` (R, 2) to a polygon's boundary, negative when ``p`` is inside.
+
+    Returns the signed distance (R,), the parameter of the closest point on the segment (R,) and
+    the unit vector from the polygon towards the segment (R, 2).
     """
     a, b = poly_m, np.roll(poly_m, -1, axis=0)
-    ab = b - a
-    ap = points_m[:, None, :] - a
-    t = np.clip(np.sum(ap * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
-    diff = ap - t[..., None] * ab
-    dist = np.hypot(diff[..., 0], diff[..., 1])
+    s, _, dist, u = segment_closest(p[:, None, :], q[:, None, :], a[None], b[None])
     k = np.argmin(dist, axis=1)
-    rows = np.arange(points_m.shape[0])
-    d, dv = dist[rows, k], diff[rows, k]
-    x, y = points_m[:, 0, None], points_m[:, 1, None]
+    rows = np.arange(p.shape[0])
+    d, s_k, u_k = dist[rows, k], s[rows, k], u[rows, k]
+    x, y = p[:, 0, None], p[:, 1, None]
     crosses = (a[:, 1] > y) != (b[:, 1] > y)
     with np.errstate(divide="ignore", invalid="ignore"):
         x_at = a[:, 0] + (y - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
     inside = np.count_nonzero(crosses & (x < x_at), axis=1) % 2 == 1
-    sign = np.where(inside, -1.0, 1.0)
-    grad = sign[:, None] * dv / np.maximum(d, 1e-12)[:, None]
-    return sign * d, grad
+    return np.where(inside, -d, d), s_k, np.where(inside[:, None], -u_k, u_k)
 
 
 class SafetyFilter:
@@ -232,12 +280,13 @@ class SafetyFilter:
     image_size_px : (int, int)
         ``(width, height)`` of the image [px].
     obstacles_px : sequence of array_like, shape (K, 2)
-        Obstacle polygons in the image [px] (floor footprints), mapped to the floor once.
+        Obstacle polygons in the image [px] (floor footprints), mapped to the floor once. The
+        guarantee is exact for convex polygons (split a concave one into convex parts).
 
     Notes
     -----
     The filter remembers each robot's last reliable heading (from its image velocity, turned by the
-    commands the filter returned) for the right-hand rule; nothing else carries over between calls.
+    commands it returned since) for the braking segments and the right-hand rule.
     """
 
     def __init__(
@@ -252,9 +301,10 @@ class SafetyFilter:
     ) -> None:
         if not (math.isfinite(dt_s) and dt_s > 0):
             raise ConfigError(f"safety: dt_s must be > 0, got {dt_s}")
-        if config.reaction_s < dt_s:
+        if config.barrier_gain_per_s * dt_s > 1.0:
             raise ConfigError(
-                f"safety.reaction_s: must be >= the control period ({dt_s:g} s), got {config.reaction_s}"
+                f"safety.barrier_gain_per_s: must be <= 1 / dt_s ({1.0 / dt_s:g}), "
+                f"got {config.barrier_gain_per_s}"
             )
         size = tuple(image_size_px)
         if len(size) != 2 or not all(int(s) > 0 for s in size):
@@ -269,31 +319,33 @@ class SafetyFilter:
         if not isinstance(limits, RobotLimits):
             self._n_fixed = len(lim_list)
             _limits_arrays(lim_list, self._n_fixed)
-        worst = max(
-            float(config.stopping_distance_m(lim.max_speed_mps, lim.max_accel_mps2)) for lim in lim_list
-        ) if lim_list else 0.0
-        if config.range_m < config.radius_m + 2.0 * worst:
+        reach = max(
+            (lim.max_speed_mps**2 / (2.0 * lim.max_accel_mps2) + lim.max_speed_mps * dt_s for lim in lim_list),
+            default=0.0,
+        )
+        if config.range_m < config.radius_m + 2.0 * reach:
             raise ConfigError(
-                f"safety.range_m: must be >= radius_m + 2 x the stopping distance at full speed "
-                f"({config.radius_m + 2.0 * worst:.3f} m), got {config.range_m}"
+                "safety.range_m: must be >= radius_m + 2 x (braking distance + one period) at full "
+                f"speed ({config.radius_m + 2.0 * reach:.3f} m), got {config.range_m}"
             )
         # the image border, inset by the margin, is a convex quadrilateral on the floor
         w, h = self.image_size_px
         m = config.border_margin_px
-        inset = np.array([[-0.5 + m, -0.5 + m], [w - 0.5 - m, -0.5 + m], [w - 0.5 - m, h - 0.5 - m], [-0.5 + m, h - 0.5 - m]])
+        inset = np.array(
+            [[-0.5 + m, -0.5 + m], [w - 0.5 - m, -0.5 + m], [w - 0.5 - m, h - 0.5 - m], [-0.5 + m, h - 0.5 - m]]
+        )
         if not (inset[1, 0] > inset[0, 0] and inset[2, 1] > inset[1, 1]):
             raise ConfigError(f"safety.border_margin_px: leaves no image inside, got {m}")
         if not np.all(model.sees_ground(inset)):
             raise ConfigError(
-                "safety: the image border (inset by border_margin_px) must see the floor everywhere; "
-                "the camera sees the horizon"
+                "safety: the image (inset by border_margin_px) must see the floor everywhere; "
+                "this camera sees the horizon"
             )
         quad = model.to_ground(inset)
         edges = np.roll(quad, -1, axis=0) - quad
         normals = np.stack([-edges[:, 1], edges[:, 0]], axis=-1)
         normals /= np.hypot(normals[:, 0], normals[:, 1])[:, None]
-        centre = quad.mean(axis=0)
-        flip = np.sum(normals * (centre - quad), axis=-1) < 0
+        flip = _dot(normals, quad.mean(axis=0) - quad) < 0
         normals[flip] *= -1.0  # inward
         self._border_point_m = quad
         self._border_normal = normals
@@ -309,10 +361,12 @@ class SafetyFilter:
             polys.append(model.to_ground(p))
         self._obstacles_m = polys
         self._heading: FloatArray | None = None  # (R, 2) unit, virtual ground frame
+        self._hold_s: FloatArray | None = None  # (R,) time left keeping right after a conflict
 
     def reset(self) -> None:
-        """Forget the remembered headings."""
+        """Forget the remembered headings and right-hand-rule timers."""
         self._heading = None
+        self._hold_s = None
 
     # ------------------------------------------------------------------ the step
     def filter(
@@ -340,8 +394,9 @@ class SafetyFilter:
             obstacles at their estimated state, assumed to be braking (the supervisor commands them
             zero); their nominal command is returned unchanged.
         heading_img_rad : array_like, shape (R,), optional
-            The markers' image headings [rad], used by the right-hand rule instead of the heading
-            inferred from the image velocity.
+            The markers' image headings [rad] (``atan2(dv, du)``); without them the heading comes
+            from the image velocity when it is fast enough, else from memory, else it is unknown (the
+            robot is then treated as able to move in any direction).
 
         Returns
         -------
@@ -358,13 +413,16 @@ class SafetyFilter:
             raise ConfigError(f"safety.filter: velocity_px_s must have shape ({n}, 2), got {cd.shape}")
         if self._n_fixed is not None and n != self._n_fixed:
             raise ConfigError(f"safety.filter: expected {self._n_fixed} robots, got {n}")
-        prev = np.broadcast_to(np.asarray(prev_speed_mps, dtype=np.float64), (n,))
-        nom_speed = np.broadcast_to(np.asarray(nominal.speed_mps, dtype=np.float64), (n,))
-        nom_turn = np.broadcast_to(np.asarray(nominal.turn_radps, dtype=np.float64), (n,))
-        act = np.broadcast_to(np.asarray(active, dtype=bool), (n,))
-        heading = None
-        if heading_img_rad is not None:
-            heading = np.broadcast_to(np.asarray(heading_img_rad, dtype=np.float64), (n,))
+        try:
+            prev = np.broadcast_to(np.asarray(prev_speed_mps, dtype=np.float64), (n,))
+            nom_speed = np.broadcast_to(np.asarray(nominal.speed_mps, dtype=np.float64), (n,))
+            nom_turn = np.broadcast_to(np.asarray(nominal.turn_radps, dtype=np.float64), (n,))
+            act = np.broadcast_to(np.asarray(active, dtype=bool), (n,))
+            heading = None
+            if heading_img_rad is not None:
+                heading = np.broadcast_to(np.asarray(heading_img_rad, dtype=np.float64), (n,))
+        except ValueError as exc:
+            raise ConfigError(f"safety.filter: per-robot inputs must have shape ({n},): {exc}") from None
         if not self.config.enabled or n == 0:
             none = np.zeros(n, dtype=bool)
             return SafetyResult(Command(nom_speed, nom_turn), none, none.copy(), np.zeros(n))
@@ -379,7 +437,7 @@ class SafetyFilter:
         n = c.shape[0]
         if heading_img is not None:
             d_img = np.stack([np.cos(heading_img), np.sin(heading_img)], axis=-1)
-            raw = self.model.ground_velocity(np.where(usable[:, None], c, 0.0), d_img)
+            raw = self.model.ground_velocity(c, np.where(np.isfinite(d_img), d_img, 0.0))
             fresh = usable & np.isfinite(heading_img)
         else:
             raw = xi
@@ -391,13 +449,13 @@ class SafetyFilter:
         if mem is None or mem.shape[0] != n:
             mem = np.full((n, 2), np.nan)
         e = np.where(fresh[:, None], e_new, mem)
-        known = np.all(np.isfinite(e), axis=1)
-        return e, known
+        known = usable & np.all(np.isfinite(e), axis=1)
+        return np.where(known[:, None], e, 0.0), known
 
     def _filter(
         self,
-        c: FloatArray,
-        cd: FloatArray,
+        c_in: FloatArray,
+        cd_in: FloatArray,
         prev_in: FloatArray,
         nom_speed: FloatArray,
         nom_turn: FloatArray,
@@ -409,14 +467,14 @@ class SafetyFilter:
     ) -> SafetyResult:
         cfg = self.config
         model = self.model
-        n = c.shape[0]
+        n = c_in.shape[0]
         dt = self.dt_s
-        gain_dt = cfg.barrier_gain_per_s * dt
-        usable = np.all(np.isfinite(c), axis=1) & np.all(np.isfinite(cd), axis=1)
-        usable &= model.sees_ground(np.where(usable[:, None], c, 0.0))
+        gdt = cfg.barrier_gain_per_s * dt
+        usable = np.all(np.isfinite(c_in), axis=1) & np.all(np.isfinite(cd_in), axis=1)
+        usable &= model.sees_ground(np.where(usable[:, None], c_in, 0.0))
         usable &= np.isfinite(prev_in) | ~act
-        c = np.where(usable[:, None], c, 0.0)
-        cd = np.where(usable[:, None], cd, 0.0)
+        c = np.where(usable[:, None], c_in, 0.0)
+        cd = np.where(usable[:, None], cd_in, 0.0)
         w = model.to_ground(c)
         xi = model.ground_velocity(c, cd)
         decision = act & usable
@@ -431,152 +489,204 @@ class SafetyFilter:
         v_nom = np.where(nominal_ok, nom_speed, s_lo)
         w_nom = np.where(nominal_ok, nom_turn, 0.0)
         e, known = self._headings(c, xi, heading_img, usable)
-        e0 = np.where(known[:, None], e, 0.0)
+        brake_len = 1.0 / (2.0 * amax)
+        # current braking segments (a point where the heading is unknown)
+        q_now = w + e * (prev * prev * brake_len)[:, None]
+        unknown_len = np.where(known, 0.0, prev * prev * brake_len)  # grows the robot's disc instead
 
         # ---- pairs within range (dense R x R), at least one of the two a decision variable
-        dw = w[:, None, :] - w[None, :, :]  # w_i - w_j
-        dist = np.hypot(dw[..., 0], dw[..., 1])
-        pair = (dist < cfg.range_m) & usable[:, None] & usable[None, :]
+        dw = w[:, None, :] - w[None, :, :]
+        pair = (np.hypot(dw[..., 0], dw[..., 1]) < cfg.range_m) & usable[:, None] & usable[None, :]
         np.fill_diagonal(pair, False)
         pair &= decision[:, None] | decision[None, :]
-        nrm = dw / np.where(pair, dist, 1.0)[..., None]  # from j to i
+        ii, jj = np.nonzero(np.triu(pair))
+        s_ij, t_ij, seg_d, u_ij = segment_closest(w[ii], q_now[ii], w[jj], q_now[jj])
+        # where the segments touch, any unit vector is a subgradient: take the line of centres
+        flat = seg_d <= 1e-12
+        cen = dw[ii, jj] / np.maximum(np.hypot(dw[ii, jj, 0], dw[ii, jj, 1]), 1e-300)[:, None]
+        u_ij = np.where(flat[:, None], cen, u_ij)
+        h_pair = seg_d - cfg.radius_m - unknown_len[ii] - unknown_len[jj]
+        r_pair = -gdt * np.maximum(h_pair, 0.0)  # L_i + L_j >= r: h_next >= h - gamma dt max(h, 0)
+        # both owners' gradients: (g_p, g_q) = ((1 - s) u, s u) for i and ((1 - t)(-u), t (-u)) for j
+        own = np.concatenate([ii, jj])
+        oth = np.concatenate([jj, ii])
+        frac = np.concatenate([s_ij, t_ij])
+        uu = np.concatenate([u_ij, -u_ij])
+        r_rows = np.concatenate([r_pair, r_pair])
+        npair = len(ii)
 
-        # ---- right-hand rule (objective only): in a pair conflict at the nominal, with the other
-        # robot ahead (bearing in [-10 deg, deadlock_angle] to the left), turn at least this much right
-        stop_prev = prev * prev / (2.0 * amax)
-        # h_next >= h - gamma dt max(h, 0): decay towards the boundary inside the safe set, and
-        # "no worse" outside it (where noise puts a robot that stopped on the boundary)
-        h_pair = dist - cfg.radius_m - stop_prev[:, None] - stop_prev[None, :]
-        r_pair = h_pair - gain_dt * np.maximum(h_pair, 0.0) - (dist - cfg.radius_m)
-        w_obj = w_nom
-        if cfg.deadlock_turn_radps > 0 and pair.any():
-            to_other = -nrm
-            cos_b = np.sum(e0[:, None, :] * to_other, axis=-1)
-            sin_b = e0[:, None, 0] * to_other[..., 1] - e0[:, None, 1] * to_other[..., 0]
-            bearing = np.arctan2(sin_b, cos_b)
-            ahead = known[:, None] & (bearing >= -math.radians(10.0))
-            ahead &= bearing <= math.radians(cfg.deadlock_angle_deg)
-            beta_nom = self._beta(nrm, e0, known, np.where(decision, w_nom, 0.0), dt)
+        def pair_terms(turn: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+            """Per pair row: L_owner(v) = A v^2 + B v + C (the owner's part of the lower bound)."""
+            return self._terms(e[own], known[own], turn[own], prev[own], amax[own], frac, uu)
+
+        # ---- per-robot rows: border half-planes (two rows each: the segment's two ends), obstacles
+        m_pts, m_nrm = self._border_point_m, self._border_normal
+        dist_p = np.sum((w[:, None, :] - m_pts[None]) * m_nrm[None], axis=-1)  # (R, 4)
+        dist_q = np.sum((q_now[:, None, :] - m_pts[None]) * m_nrm[None], axis=-1)
+        s_own = [np.repeat(np.arange(n), 4), np.repeat(np.arange(n), 4)]
+        s_frac = [np.zeros(4 * n), np.ones(4 * n)]
+        s_u = [np.tile(m_nrm, (n, 1)), np.tile(m_nrm, (n, 1))]
+        s_h = [(dist_p - unknown_len[:, None]).ravel(), (dist_q - unknown_len[:, None]).ravel()]
+        for poly in self._obstacles_m:
+            sd, s_o, u_o = _polygon_segment(poly, w, q_now)
+            near = decision & (sd < cfg.range_m)
+            idx = np.flatnonzero(near)
+            s_own.append(idx)
+            s_frac.append(s_o[idx])
+            s_u.append(u_o[idx])
+            s_h.append(sd[idx] - cfg.obstacle_margin_m - unknown_len[idx])
+        so = np.concatenate(s_own)
+        sf = np.concatenate(s_frac)
+        su = np.concatenate(s_u)
+        sh = np.concatenate(s_h)
+        keep = decision[so]
+        so, sf, su, sh = so[keep], sf[keep], su[keep], sh[keep]
+        sr = -gdt * np.maximum(sh, 0.0)
+
+        # ---- right-hand rule (objective only)
+        w_obj = np.clip(w_nom, -wmax, wmax)
+        if cfg.deadlock_turn_radps > 0 and npair:
             v_guess = np.where(decision, v_nom, s_lo)  # the others brake
-            l_nom = beta_nom * v_guess[:, None] - (v_guess * v_guess / (2.0 * amax))[:, None]
-            deficit = r_pair - l_nom - l_nom.T
-            conflict = np.any(pair & ahead & (deficit > 0), axis=1) & decision
+            t_guess = np.where(decision, w_obj, 0.0)
+            qa, qb, qc = pair_terms(t_guess)
+            l_guess = qa * v_guess[own] ** 2 + qb * v_guess[own] + qc
+            deficit = r_pair - l_guess[:npair] - l_guess[npair:]
+            to_other = -dw[own, oth] / np.maximum(np.hypot(dw[own, oth, 0], dw[own, oth, 1]), 1e-300)[:, None]
+            eo = e[own]
+            bearing = np.arctan2(eo[:, 0] * to_other[:, 1] - eo[:, 1] * to_other[:, 0], _dot(eo, to_other))
+            ahead = known[own] & (bearing >= -_BEARING_RIGHT_RAD) & (bearing <= math.radians(cfg.deadlock_angle_deg))
+            hit = ahead & (np.concatenate([deficit, deficit]) > 0) & decision[own]
+            conflict = np.zeros(n, dtype=bool)
+            conflict[own[hit]] = True
             bias = np.minimum(cfg.deadlock_turn_radps, wmax)
-            w_obj = np.where(conflict, np.minimum(w_nom, -bias), w_nom)
-        w_obj = np.clip(w_obj, -wmax, wmax)
-        # the turn rate during the period: chosen (objective), or zero for a braking robot that moves
+            w_obj = np.where(conflict, -bias, w_obj)
+            # after turning away, keep right (no left turns) for deadlock_hold_s while passing
+            hold = self._hold_s if self._hold_s is not None and len(self._hold_s) == n else np.zeros(n)
+            hold = np.where(conflict, cfg.deadlock_hold_s, np.maximum(hold - dt, 0.0))
+            passing = decision & ~conflict & (hold > 0)
+            w_obj = np.where(passing, np.minimum(w_obj, 0.0), w_obj)
+            self._hold_s = np.where(decision, hold, 0.0)
+        # the turn rate over the period: the objective's, or none for a braking robot that moves
         w_free = np.where(decision, w_obj, 0.0)
         w_brake = np.where(s_lo > 0, 0.0, w_free)
-        beta_free = self._beta(nrm, e0, known, w_free, dt)  # (R, R): owner i, about partner j
-        beta_brake = self._beta(nrm, e0, known, w_brake, dt)
+        fa, fb, fc = pair_terms(w_free)  # owners free
+        ba, bb, bc = pair_terms(w_brake)  # owners braking
+        sfa, sfb, sfc = self._terms(e[so], known[so], w_free[so], prev[so], amax[so], sf, su)
 
-        # ---- per-robot rows: border half-planes and obstacles, as (beta, rho) columns
-        single_n: list[FloatArray] = [self._border_normal[None, :, :].repeat(n, axis=0)]
-        single_d: list[FloatArray] = [
-            np.sum((w[:, None, :] - self._border_point_m[None]) * self._border_normal[None], axis=-1)
-        ]
-        for poly in self._obstacles_m:
-            sd, grad = _polygon_distance(poly, w)
-            sd = np.where(sd < cfg.range_m, sd - cfg.obstacle_margin_m, np.inf)
-            single_n.append(grad[:, None, :])
-            single_d.append(sd[:, None])
-        sn = np.concatenate(single_n, axis=1)  # (R, S, 2) directions in which the distance grows
-        sdist = np.concatenate(single_d, axis=1)  # (R, S) distances to the limits
-        h_single = sdist - stop_prev[:, None]
-        rho_single = h_single - gain_dt * np.maximum(h_single, 0.0) - sdist
-        rho_single = np.where(np.isfinite(sdist), rho_single, -np.inf)
+        def ev(qa: FloatArray, qb: FloatArray, qc: FloatArray, v: FloatArray) -> FloatArray:
+            return np.asarray(qa * v * v + qb * v + qc)
 
-        def l_of(beta: FloatArray, v: FloatArray) -> FloatArray:
-            return np.asarray(beta * v[:, None] - (v * v / (2.0 * amax))[:, None])
+        l_free_nom = ev(fa, fb, fc, v_nom[own])
+        l_free_brake = ev(fa, fb, fc, s_lo[own])
+        l_fixed = ev(ba, bb, bc, s_lo[own])
+        swap = np.concatenate([np.arange(npair, 2 * npair), np.arange(npair)])  # row of the same pair, other owner
 
-        # ---- solve: each robot's speed interval from its rows; passes until no new fallback
+        # ---- solve: passes until no new fallback
         fallback = act & ~usable
         v_out = v_nom.copy()
-        beta_s_free = self._beta_single(sn, e0, known, w_free, dt)
         for _ in range(_MAX_PASSES):
             free = decision & ~fallback
-            # what a robot that is not free does: brakes (fallen back, or not a decision variable)
-            l_fixed = l_of(beta_brake, s_lo)
-            l_free_nom = l_of(beta_free, v_nom)
-            l_free_brake = l_of(beta_free, s_lo)
-            # a pair of free robots splits its row in two halves, one per robot, that sum to it
-            # (docs/safety.md, "Splitting a pair"): if possible so that the nominal and braking (and,
-            # L being concave, every speed between) satisfy each half; else, if the nominal satisfies
-            # the pair, half of its slack each; else half of the slack at braking each -- and always
-            # so that braking satisfies both halves (it satisfies every pair row)
+            # a pair of free robots splits its row into two halves that sum to it: if possible so
+            # that the nominal and braking (and, L being concave, every speed between) satisfy each;
+            # else, if the nominal satisfies the pair, half of its slack each; else half of the slack
+            # at braking each -- and always so that braking satisfies both halves
             low = np.minimum(l_free_nom, l_free_brake)
-            spare = low + low.T - r_pair
-            deficit = r_pair - l_free_nom - l_free_nom.T
-            candidate = np.where(
+            spare = low + low[swap] - r_rows
+            deficit = r_rows - l_free_nom - l_free_nom[swap]
+            cand = np.where(
                 spare >= 0,
                 low - 0.5 * spare,
-                np.where(
-                    deficit <= 0,
-                    l_free_nom + 0.5 * deficit,
-                    0.5 * (r_pair + l_free_brake - l_free_brake.T),
-                ),
+                np.where(deficit <= 0, l_free_nom + 0.5 * deficit, 0.5 * (r_rows + l_free_brake - l_free_brake[swap])),
             )
-            rho_both = np.clip(candidate, r_pair - l_free_brake.T, l_free_brake)
-            both = free[:, None] & free[None, :]
-            rho = np.where(both, rho_both, r_pair - l_fixed.T)
-            rho = np.where(pair & free[:, None], rho, -np.inf)
-            beta_all = np.concatenate([beta_free, beta_s_free], axis=1)
-            rho_all = np.concatenate([rho, np.where(free[:, None], rho_single, -np.inf)], axis=1)
-            lo, hi = _speed_interval(beta_all, rho_all, amax)
-            lo = np.maximum(lo, s_lo)
-            hi = np.minimum(hi, s_hi)
-            ok = lo <= hi + _TOL
-            v_out = np.where(free, np.clip(v_nom, lo, np.maximum(lo, hi)), v_out)
+            half = np.clip(cand, r_rows - l_free_brake[swap], l_free_brake)
+            both = free[own] & free[oth]
+            need = np.where(both, half, r_rows - l_fixed[swap])
+            rows_p = free[own]
+            rows_s = free[so]
+            # rows as A v^2 + B v + (C - need) >= 0, gathered per owner
+            owner = np.concatenate([own[rows_p], so[rows_s]])
+            qa = np.concatenate([fa[rows_p], sfa[rows_s]])
+            qb = np.concatenate([fb[rows_p], sfb[rows_s]])
+            qc = np.concatenate([fc[rows_p] - need[rows_p], sfc[rows_s] - sr[rows_s]])
+            ga, gb, gc = _gather(owner, qa, qb, qc, n)
+            v_new, ok = _quadratic_feasible(ga, gb, gc, s_lo, s_hi, v_nom)
+            v_out = np.where(free, v_new, v_out)
             newly = free & ~ok
             if not newly.any():
                 break
             fallback |= newly
         else:
             # out of passes: whoever violates a row with the inputs as they stand brakes too
-            v_try = np.where(fallback | ~decision, s_lo, v_out)
-            use_free = decision & ~fallback
-            beta_use = np.where(use_free[:, None], beta_free, beta_brake)
-            l_use = l_of(beta_use, v_try)
-            pair_bad = pair & (l_use + l_use.T < r_pair - _TOL)
-            beta_s_use = np.where(use_free[:, None], beta_s_free, self._beta_single(sn, e0, known, w_brake, dt))
-            single_bad = l_of(beta_s_use, v_try) < rho_single - _TOL
-            fallback |= decision & (np.any(pair_bad, axis=1) | np.any(single_bad, axis=1))
+            free = decision & ~fallback
+            v_try = np.where(free, v_out, s_lo)
+            l_use = np.where(free[own], ev(fa, fb, fc, v_try[own]), ev(ba, bb, bc, v_try[own]))
+            bad = (l_use + l_use[swap] < r_rows - _TOL) & free[own]
+            bad_s = (ev(sfa, sfb, sfc, v_try[so]) < sr - _TOL) & free[so]
+            fallback[own[bad]] = True
+            fallback[so[bad_s]] = True
+        fallback &= act
         v_fin = np.where(fallback, s_lo, v_out)
         w_fin = np.where(fallback, w_brake, w_obj)
         changed = (decision & ((v_fin != v_nom) | (w_fin != w_nom))) | fallback | (act & ~nominal_ok)
         speed = np.where(changed, np.clip(v_fin, s_lo, s_hi), nom_speed)
-        turn = np.where(changed, w_fin, nom_turn)
+        turn = np.where(changed, np.clip(w_fin, -wmax, wmax), nom_turn)
         corr = np.hypot((v_fin - v_nom) / (amax * dt), (w_fin - w_nom) / wmax)
         corr = np.where(changed & np.isfinite(corr), corr, 0.0)
         # remember the headings, turned by the returned command
-        ang = np.where(act, turn, 0.0) * dt
-        cs, sn_ = np.cos(ang), np.sin(ang)
-        turned = np.stack([cs * e[:, 0] - sn_ * e[:, 1], sn_ * e[:, 0] + cs * e[:, 1]], axis=-1)
+        turned = _rotate(e, np.where(act, turn, 0.0) * dt)
         self._heading = np.where(known[:, None], turned, np.nan)
         return SafetyResult(Command(speed, turn), changed, fallback.copy(), corr)
 
-    @staticmethod
-    def _beta(nrm: FloatArray, e0: FloatArray, known: BoolArray, turn: FloatArray, dt: float) -> FloatArray:
-        """``beta_ij``: growth of ``|w_i - w_j|`` per unit of robot i's speed over one period [s].
+    def _terms(
+        self,
+        e: FloatArray,
+        known: BoolArray,
+        turn: FloatArray,
+        prev: FloatArray,
+        amax: FloatArray,
+        frac: FloatArray,
+        u: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """A robot's part of the linearised barrier change, ``L(v) = A v^2 + B v + C``, per row.
 
-        The robot moves along the chord of its arc, ``nu dt sinc(omega dt / 2)`` long, at the
-        mid-period heading; with the heading unknown, straight at the other robot (``-dt``).
+        With the gradient ``((1 - frac) u, frac u)`` of the distance with respect to the robot's
+        segment ends ``(p, q)``: over one period the robot moves along the chord of its arc,
+        ``p' = p + v dt sinc(omega dt / 2) e_mid``, and its new segment ends at
+        ``q' = p' + e' v^2 / (2 a)``; so ``L = u . (p' - p) + frac u . (e' v^2 / (2 a) - e nu^2 / (2 a))``.
+        With the heading unknown the robot may move anywhere: ``L = -(dt v + v^2 / (2 a))``.
         """
+        dt = self.dt_s
         half = 0.5 * turn * dt
-        cs, sn = np.cos(half), np.sin(half)
-        mid = np.stack([cs * e0[:, 0] - sn * e0[:, 1], sn * e0[:, 0] + cs * e0[:, 1]], axis=-1)
+        mid = _rotate(e, half)
+        end = _rotate(e, 2.0 * half)
         chord = dt * np.sinc(half / np.pi)
-        b = chord[:, None] * np.sum(nrm * mid[:, None, :], axis=-1)
-        return np.asarray(np.where(known[:, None], b, -dt))
+        k = 1.0 / (2.0 * amax)
+        qa = frac * _dot(u, end) * k
+        qb = chord * _dot(u, mid)
+        qc = -frac * _dot(u, e) * prev * prev * k
+        qa = np.where(known, qa, -k)
+        qb = np.where(known, qb, -dt)
+        qc = np.where(known, qc, prev * prev * k)  # the disc's radius was prev^2 / (2 a)
+        return np.asarray(qa), np.asarray(qb), np.asarray(qc)
 
-    @staticmethod
-    def _beta_single(
-        normals: FloatArray, e0: FloatArray, known: BoolArray, turn: FloatArray, dt: float
-    ) -> FloatArray:
-        """As :meth:`_beta` for per-robot limits with directions ``normals`` (R, S, 2)."""
-        half = 0.5 * turn * dt
-        cs, sn = np.cos(half), np.sin(half)
-        mid = np.stack([cs * e0[:, 0] - sn * e0[:, 1], sn * e0[:, 0] + cs * e0[:, 1]], axis=-1)
-        chord = dt * np.sinc(half / np.pi)
-        b = chord[:, None] * np.sum(normals * mid[:, None, :], axis=-1)
-        return np.asarray(np.where(known[:, None], b, -dt))
+
+def _gather(
+    owner: NDArray[np.intp], qa: FloatArray, qb: FloatArray, qc: FloatArray, n: int
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Rows (K,) grouped by owner into padded (n, M) arrays (padding: ``qc = +inf``, always met)."""
+    if len(owner) == 0:
+        z = np.zeros((n, 1))
+        return z, z.copy(), np.full((n, 1), np.inf)
+    order = np.argsort(owner, kind="stable")
+    o = owner[order]
+    counts = np.bincount(o, minlength=n)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    slot = np.arange(len(o)) - starts[o]
+    m = int(counts.max())
+    ga = np.zeros((n, m))
+    gb = np.zeros((n, m))
+    gc = np.full((n, m), np.inf)
+    ga[o, slot] = qa[order]
+    gb[o, slot] = qb[order]
+    gc[o, slot] = qc[order]
+    return ga, gb, gc
