@@ -31,6 +31,7 @@ IMAGE_SIZE = (1280, 720)
 DT_S = 1.0 / 30.0
 LATENCY_FRAMES = 2
 NOISE_PX = 0.5
+BODY_FRACTION = 0.4  # body radius / radius_m: robots touch at 0.8 radius_m (the rest is margin)
 CIRCLE_CENTER_M = np.array([0.0, 0.15])  # inside the footprint of the tilted camera
 
 

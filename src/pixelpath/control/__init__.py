@@ -4,6 +4,7 @@ from pixelpath.control.base import ControllerBase, ControlOutput, ProbeConfig
 from pixelpath.control.baselines import PurePursuitController, StanleyController
 from pixelpath.control.flatness import FlatnessController, flat_pd
 from pixelpath.control.gains import Gains, RobotLimits
+from pixelpath.control.safety import SafetyConfig, SafetyFilter, SafetyResult
 from pixelpath.control.saturation import saturate
 
 __all__ = [
@@ -14,6 +15,9 @@ __all__ = [
     "ProbeConfig",
     "PurePursuitController",
     "RobotLimits",
+    "SafetyConfig",
+    "SafetyFilter",
+    "SafetyResult",
     "StanleyController",
     "flat_pd",
     "saturate",

@@ -50,7 +50,7 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 _HEADING_MIN_MPS = 0.03  # below this ground speed the observer's velocity gives no heading
-_MAX_PASSES = 4
+_MAX_PASSES = 6
 _TOL = 1e-12  # feasibility slack of a row [m]
 _BEARING_RIGHT_RAD = math.radians(10.0)
 
@@ -80,9 +80,6 @@ class SafetyConfig:
         fast clockwise (seen from above) [rad/s]; 0 disables it.
     deadlock_angle_deg : float
         How far to the left (deg) the other robot may be for the rule to apply (from 10 deg right).
-    deadlock_hold_s : float
-        After the rule last applied, the robot keeps right (no left turns) this long while it
-        passes [s].
     enabled : bool
         False passes the nominal commands through unchanged.
     """
@@ -94,7 +91,7 @@ class SafetyConfig:
     obstacle_margin_m: float = 0.15
     deadlock_turn_radps: float = 2.0
     deadlock_angle_deg: float = 75.0
-    deadlock_hold_s: float = 1.0
+    priority: float = 0.0
     enabled: bool = True
 
     def __post_init__(self) -> None:
@@ -102,7 +99,7 @@ class SafetyConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"safety.{name}: must be a finite number > 0, got {value}")
-        for name in ("border_margin_px", "obstacle_margin_m", "deadlock_turn_radps", "deadlock_hold_s"):
+        for name in ("border_margin_px", "obstacle_margin_m", "deadlock_turn_radps"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"safety.{name}: must be a finite number >= 0, got {value}")
@@ -140,6 +137,28 @@ class SafetyResult:
     intervened: BoolArray
     infeasible: BoolArray
     correction: FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class _Terms:
+    """Per row: ``L(v) = min(ap v^2 + b v + c, aq v^2 + b v + c)`` (the segment's two ends)."""
+
+    ap: FloatArray
+    aq: FloatArray
+    b: FloatArray
+    c: FloatArray
+
+    def at(self, v: FloatArray) -> FloatArray:
+        lin = self.b * v + self.c
+        return np.asarray(np.minimum(self.ap * v * v + lin, self.aq * v * v + lin))
+
+    def where(self, mask: BoolArray, other: _Terms) -> _Terms:
+        return _Terms(
+            np.where(mask, self.ap, other.ap),
+            np.where(mask, self.aq, other.aq),
+            np.where(mask, self.b, other.b),
+            np.where(mask, self.c, other.c),
+        )
 
 
 def _limits_arrays(
@@ -199,49 +218,99 @@ def segment_closest(
     return s, t, dist, u
 
 
-def _quadratic_feasible(
-    qa: FloatArray, qb: FloatArray, qc: FloatArray, lo: FloatArray, hi: FloatArray, v_nom: FloatArray
+def _solve_speeds(
+    owner: NDArray[np.intp],
+    qa: FloatArray,
+    qb: FloatArray,
+    qc: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    v_nom: FloatArray,
 ) -> tuple[FloatArray, BoolArray]:
-    """Per robot: the speed in ``[lo, hi]`` closest to ``v_nom`` with ``qa v^2 + qb v + qc >= 0`` for
-    every row (rows with ``qc = +inf`` are absent).
+    """Per robot: the speed in ``[lo, hi]`` closest to ``v_nom`` with ``qa v^2 + qb v + qc >= 0`` on
+    every one of its rows.
+
+    Rows that hold on the whole box are dropped first (most of them); robots whose clipped nominal
+    meets all their rows keep it; for the others the feasible set is a union of intervals whose end
+    points are the box ends and the rows' real roots, so the answer is the nominal clipped to the box
+    or one of those end points: all are tried at once.
 
     Parameters
     ----------
-    qa, qb, qc : ndarray, shape (R, M)
+    owner : ndarray of int, shape (K,)
+        The robot each row belongs to.
+    qa, qb, qc : ndarray, shape (K,)
     lo, hi, v_nom : ndarray, shape (R,)
 
     Returns
     -------
     speed : ndarray, shape (R,)
-        The closest feasible speed (``lo`` where none).
+        The closest feasible speed (``lo`` where there is none).
     feasible : ndarray of bool, shape (R,)
     """
-    present = np.isfinite(qc)
-    a = np.where(present, qa, 0.0)
-    b = np.where(present, qb, 0.0)
-    c = np.where(present, qc, 1.0)
-    # the roots of each row (the end points of its feasible intervals)
-    lin = np.abs(a) <= 1e-300
-    disc = b * b - 4.0 * a * c
+    n = lo.shape[0]
+    vc = np.clip(v_nom, lo, hi)
+    speed = vc.copy()
+    feasible = np.ones(n, dtype=bool)
+    if len(owner) == 0:
+        return speed, feasible
+    tol = _TOL * (1.0 + np.abs(qc))
+    rlo, rhi = lo[owner], hi[owner]
+
+    def val(v: FloatArray) -> FloatArray:
+        return np.asarray((qa * v + qb) * v + qc)
+
+    # the row's minimum over the box: at an end, or at the vertex of a convex row
+    vert = np.clip(-qb / np.where(qa > 0, 2.0 * qa, 1.0), rlo, rhi)
+    row_min = np.minimum(val(rlo), val(rhi))
+    row_min = np.where(qa > 0, np.minimum(row_min, val(vert)), row_min)
+    live = row_min < -tol
+    if not live.any():
+        return speed, feasible
+    owner, qa, qb, qc, tol = owner[live], qa[live], qb[live], qc[live], tol[live]
+    need = np.zeros(n, dtype=bool)
+    need[owner[val(vc[owner]) < -tol]] = True
+    keep = need[owner]
+    if not keep.any():
+        return speed, feasible
+    owner, qa, qb, qc = owner[keep], qa[keep], qb[keep], qc[keep]
+    idx = np.flatnonzero(need)
+    pos = np.full(n, -1)
+    pos[idx] = np.arange(len(idx))
+    row_of = pos[owner]
+    order = np.argsort(row_of, kind="stable")
+    b_of = row_of[order]
+    counts = np.bincount(b_of, minlength=len(idx))
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    slot = np.arange(len(b_of)) - starts[b_of]
+    m = int(counts.max())
+    ga = np.zeros((len(idx), m))
+    gb = np.zeros((len(idx), m))
+    gc = np.full((len(idx), m), 1.0)  # padding rows: 1 >= 0
+    ga[b_of, slot], gb[b_of, slot], gc[b_of, slot] = qa[order], qb[order], qc[order]
+    blo, bhi, bvn = lo[idx], hi[idx], v_nom[idx]
+    # the rows' roots, computed without cancellation
+    lin = ga == 0
+    disc = gb * gb - 4.0 * ga * gc
     real = (disc >= 0) & ~lin
     root = np.sqrt(np.where(real, disc, 0.0))
-    qq = -0.5 * (b + np.where(b >= 0, root, -root))
-    r1 = np.where(real, qq / np.where(a == 0, 1.0, a), np.nan)
-    r2 = np.where(real & (qq != 0), c / np.where(qq == 0, 1.0, qq), np.nan)
-    r_lin = np.where(lin & (b != 0), -c / np.where(b == 0, 1.0, b), np.nan)
-    cand = np.concatenate(
-        [np.clip(v_nom, lo, hi)[:, None], lo[:, None], hi[:, None], r1, r2, r_lin], axis=1
-    )
-    inside = np.isfinite(cand) & (cand >= lo[:, None]) & (cand <= hi[:, None])
-    cand = np.where(inside, cand, lo[:, None])
-    val = a[:, None, :] * cand[:, :, None] ** 2 + b[:, None, :] * cand[:, :, None] + c[:, None, :]
-    scale = 1.0 + np.abs(c)
-    ok = inside & np.all(val >= -_TOL * scale[:, None, :], axis=-1)
-    cost = np.where(ok, np.abs(cand - v_nom[:, None]), np.inf)
+    qq = -0.5 * (gb + np.where(gb >= 0, root, -root))
+    r1 = np.where(real, qq / np.where(lin, 1.0, ga), np.nan)
+    r2 = np.where(real & (qq != 0), gc / np.where(qq == 0, 1.0, qq), np.nan)
+    r3 = np.where(lin & (gb != 0), -gc / np.where(gb == 0, 1.0, gb), np.nan)
+    cand = np.concatenate([vc[idx, None], blo[:, None], bhi[:, None], r1, r2, r3], axis=1)
+    inside = np.isfinite(cand) & (cand >= blo[:, None]) & (cand <= bhi[:, None])
+    cand = np.where(inside, cand, blo[:, None])
+    v3 = cand[:, :, None]
+    vals = (ga[:, None, :] * v3 + gb[:, None, :]) * v3 + gc[:, None, :]
+    ok = inside & np.all(vals >= -_TOL * (1.0 + np.abs(gc[:, None, :])), axis=-1)
+    cost = np.where(ok, np.abs(cand - bvn[:, None]), np.inf)
     best = np.argmin(cost, axis=1)
-    rows = np.arange(cand.shape[0])
-    feasible = np.isfinite(cost[rows, best])
-    return np.where(feasible, cand[rows, best], lo), feasible
+    rows = np.arange(len(idx))
+    found = np.isfinite(cost[rows, best])
+    speed[idx] = np.where(found, cand[rows, best], blo)
+    feasible[idx] = found
+    return speed, feasible
 
 
 def _polygon_segment(
@@ -361,12 +430,10 @@ class SafetyFilter:
             polys.append(model.to_ground(p))
         self._obstacles_m = polys
         self._heading: FloatArray | None = None  # (R, 2) unit, virtual ground frame
-        self._hold_s: FloatArray | None = None  # (R,) time left keeping right after a conflict
 
     def reset(self) -> None:
-        """Forget the remembered headings and right-hand-rule timers."""
+        """Forget the remembered headings."""
         self._heading = None
-        self._hold_s = None
 
     # ------------------------------------------------------------------ the step
     def filter(
@@ -515,41 +582,39 @@ class SafetyFilter:
         r_rows = np.concatenate([r_pair, r_pair])
         npair = len(ii)
 
-        def pair_terms(turn: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-            """Per pair row: L_owner(v) = A v^2 + B v + C (the owner's part of the lower bound)."""
+        def pair_terms(turn: FloatArray) -> _Terms:
+            """Per pair row: the owner's part of the lower bound on the next barrier value."""
             return self._terms(e[own], known[own], turn[own], prev[own], amax[own], frac, uu)
 
-        # ---- per-robot rows: border half-planes (two rows each: the segment's two ends), obstacles
+        # ---- per-robot rows: the border's four half-planes and the obstacles near each robot
         m_pts, m_nrm = self._border_point_m, self._border_normal
         dist_p = np.sum((w[:, None, :] - m_pts[None]) * m_nrm[None], axis=-1)  # (R, 4)
         dist_q = np.sum((q_now[:, None, :] - m_pts[None]) * m_nrm[None], axis=-1)
-        s_own = [np.repeat(np.arange(n), 4), np.repeat(np.arange(n), 4)]
-        s_frac = [np.zeros(4 * n), np.ones(4 * n)]
-        s_u = [np.tile(m_nrm, (n, 1)), np.tile(m_nrm, (n, 1))]
-        s_h = [(dist_p - unknown_len[:, None]).ravel(), (dist_q - unknown_len[:, None]).ravel()]
+        s_own = [np.repeat(np.arange(n), 4)]
+        s_frac = [(dist_q < dist_p).astype(np.float64).ravel()]  # the nearer end
+        s_u = [np.tile(m_nrm, (n, 1))]
+        h_half = (np.minimum(dist_p, dist_q) - unknown_len[:, None]).ravel()
+        s_req = [-gdt * np.maximum(h_half, 0.0)]
         for poly in self._obstacles_m:
             sd, s_o, u_o = _polygon_segment(poly, w, q_now)
-            near = decision & (sd < cfg.range_m)
-            idx = np.flatnonzero(near)
+            idx = np.flatnonzero(decision & (sd < cfg.range_m))
             s_own.append(idx)
             s_frac.append(s_o[idx])
             s_u.append(u_o[idx])
-            s_h.append(sd[idx] - cfg.obstacle_margin_m - unknown_len[idx])
+            h_obs = sd[idx] - cfg.obstacle_margin_m - unknown_len[idx]
+            s_req.append(-gdt * np.maximum(h_obs, 0.0))
         so = np.concatenate(s_own)
         sf = np.concatenate(s_frac)
         su = np.concatenate(s_u)
-        sh = np.concatenate(s_h)
+        sr = np.concatenate(s_req)  # per-robot rows: L_owner(v) >= sr
         keep = decision[so]
-        so, sf, su, sh = so[keep], sf[keep], su[keep], sh[keep]
-        sr = -gdt * np.maximum(sh, 0.0)
+        so, sf, su, sr = so[keep], sf[keep], su[keep], sr[keep]
 
         # ---- right-hand rule (objective only)
         w_obj = np.clip(w_nom, -wmax, wmax)
         if cfg.deadlock_turn_radps > 0 and npair:
             v_guess = np.where(decision, v_nom, s_lo)  # the others brake
-            t_guess = np.where(decision, w_obj, 0.0)
-            qa, qb, qc = pair_terms(t_guess)
-            l_guess = qa * v_guess[own] ** 2 + qb * v_guess[own] + qc
+            l_guess = pair_terms(np.where(decision, w_obj, 0.0)).at(v_guess[own])
             deficit = r_pair - l_guess[:npair] - l_guess[npair:]
             to_other = -dw[own, oth] / np.maximum(np.hypot(dw[own, oth, 0], dw[own, oth, 1]), 1e-300)[:, None]
             eo = e[own]
@@ -560,73 +625,81 @@ class SafetyFilter:
             conflict[own[hit]] = True
             bias = np.minimum(cfg.deadlock_turn_radps, wmax)
             w_obj = np.where(conflict, -bias, w_obj)
-            # after turning away, keep right (no left turns) for deadlock_hold_s while passing
-            hold = self._hold_s if self._hold_s is not None and len(self._hold_s) == n else np.zeros(n)
-            hold = np.where(conflict, cfg.deadlock_hold_s, np.maximum(hold - dt, 0.0))
-            passing = decision & ~conflict & (hold > 0)
-            w_obj = np.where(passing, np.minimum(w_obj, 0.0), w_obj)
-            self._hold_s = np.where(decision, hold, 0.0)
         # the turn rate over the period: the objective's, or none for a braking robot that moves
         w_free = np.where(decision, w_obj, 0.0)
         w_brake = np.where(s_lo > 0, 0.0, w_free)
-        fa, fb, fc = pair_terms(w_free)  # owners free
-        ba, bb, bc = pair_terms(w_brake)  # owners braking
-        sfa, sfb, sfc = self._terms(e[so], known[so], w_free[so], prev[so], amax[so], sf, su)
+        t_free = pair_terms(w_free)  # owners turning as they wish
+        t_brake = pair_terms(w_brake)  # owners not turning while they move
+        ts_free = self._terms(e[so], known[so], w_free[so], prev[so], amax[so], sf, su)
+        ts_brake = self._terms(e[so], known[so], w_brake[so], prev[so], amax[so], sf, su)
+        l_fixed = t_brake.at(s_lo[own])  # what a braking robot contributes
+        swap = np.concatenate([np.arange(npair, 2 * npair), np.arange(npair)])  # same pair, other owner
+        # in a conflict the robot with the higher index yields more (a fixed priority breaks ties)
+        yield_share = np.where(own > oth, 0.5 + cfg.priority, 0.5 - cfg.priority)
 
-        def ev(qa: FloatArray, qb: FloatArray, qc: FloatArray, v: FloatArray) -> FloatArray:
-            return np.asarray(qa * v * v + qb * v + qc)
-
-        l_free_nom = ev(fa, fb, fc, v_nom[own])
-        l_free_brake = ev(fa, fb, fc, s_lo[own])
-        l_fixed = ev(ba, bb, bc, s_lo[own])
-        swap = np.concatenate([np.arange(npair, 2 * npair), np.arange(npair)])  # row of the same pair, other owner
-
-        # ---- solve: passes until no new fallback
+        # ---- solve: passes until no robot is newly infeasible
         fallback = act & ~usable
+        strict = np.zeros(n, dtype=bool)
         v_out = v_nom.copy()
         for _ in range(_MAX_PASSES):
             free = decision & ~fallback
+            # a strict robot does not turn while it moves (braking straight is then always feasible)
+            tp = t_brake.where(strict[own], t_free)
+            l_nom = tp.at(v_nom[own])
+            l_brk = tp.at(s_lo[own])
             # a pair of free robots splits its row into two halves that sum to it: if possible so
-            # that the nominal and braking (and, L being concave, every speed between) satisfy each;
-            # else, if the nominal satisfies the pair, half of its slack each; else half of the slack
-            # at braking each -- and always so that braking satisfies both halves
-            low = np.minimum(l_free_nom, l_free_brake)
+            # that both the nominal and braking satisfy each; else, if the nominal satisfies the pair,
+            # half of its slack each (exact: no intervention where the pair's nominal is safe); else
+            # the robots share the slack at braking
+            low = np.minimum(l_nom, l_brk)
             spare = low + low[swap] - r_rows
-            deficit = r_rows - l_free_nom - l_free_nom[swap]
+            deficit = r_rows - l_nom - l_nom[swap]
             cand = np.where(
                 spare >= 0,
                 low - 0.5 * spare,
-                np.where(deficit <= 0, l_free_nom + 0.5 * deficit, 0.5 * (r_rows + l_free_brake - l_free_brake[swap])),
+                np.where(
+                    deficit <= 0,
+                    l_nom + 0.5 * deficit,
+                    r_rows - l_brk[swap] + yield_share * (l_brk + l_brk[swap] - r_rows),
+                ),
             )
-            half = np.clip(cand, r_rows - l_free_brake[swap], l_free_brake)
-            both = free[own] & free[oth]
-            need = np.where(both, half, r_rows - l_fixed[swap])
-            rows_p = free[own]
-            rows_s = free[so]
-            # rows as A v^2 + B v + (C - need) >= 0, gathered per owner
-            owner = np.concatenate([own[rows_p], so[rows_s]])
-            qa = np.concatenate([fa[rows_p], sfa[rows_s]])
-            qb = np.concatenate([fb[rows_p], sfb[rows_s]])
-            qc = np.concatenate([fc[rows_p] - need[rows_p], sfc[rows_s] - sr[rows_s]])
-            ga, gb, gc = _gather(owner, qa, qb, qc, n)
-            v_new, ok = _quadratic_feasible(ga, gb, gc, s_lo, s_hi, v_nom)
+            # halves that braking satisfies exist iff braking satisfies the pair; use them where they
+            # exist unless the nominal split is exact -- and always for a strict robot's pairs
+            lo_h, hi_h = r_rows - l_brk[swap], l_brk
+            clip = ((deficit > 0) | (spare >= 0) | strict[own] | strict[oth]) & (lo_h <= hi_h)
+            half = np.where(clip, np.clip(cand, lo_h, hi_h), cand)
+            need = np.where(free[own] & free[oth], half, r_rows - l_fixed[swap])
+            ts = ts_brake.where(strict[so], ts_free)
+            rp, rs = free[own], free[so]
+            # each row is two quadratics (the segment's two ends): A v^2 + B v + (C - need) >= 0
+            owner = np.concatenate([own[rp], own[rp], so[rs], so[rs]])
+            qa = np.concatenate([tp.ap[rp], tp.aq[rp], ts.ap[rs], ts.aq[rs]])
+            qb = np.concatenate([tp.b[rp], tp.b[rp], ts.b[rs], ts.b[rs]])
+            qc_p = tp.c[rp] - need[rp]
+            qc_s = ts.c[rs] - sr[rs]
+            qc = np.concatenate([qc_p, qc_p, qc_s, qc_s])
+            v_new, ok = _solve_speeds(owner, qa, qb, qc, s_lo, s_hi, v_nom)
             v_out = np.where(free, v_new, v_out)
             newly = free & ~ok
             if not newly.any():
                 break
-            fallback |= newly
+            # first strict, then (already strict and still infeasible) fallen back
+            fallback |= newly & strict
+            strict |= newly
         else:
             # out of passes: whoever violates a row with the inputs as they stand brakes too
             free = decision & ~fallback
             v_try = np.where(free, v_out, s_lo)
-            l_use = np.where(free[own], ev(fa, fb, fc, v_try[own]), ev(ba, bb, bc, v_try[own]))
+            turning = free & ~strict
+            l_use = t_free.where(turning[own], t_brake).at(v_try[own])
             bad = (l_use + l_use[swap] < r_rows - _TOL) & free[own]
-            bad_s = (ev(sfa, sfb, sfc, v_try[so]) < sr - _TOL) & free[so]
+            l_s = ts_free.where(turning[so], ts_brake).at(v_try[so])
+            bad_s = (l_s < sr - _TOL) & free[so]
             fallback[own[bad]] = True
             fallback[so[bad_s]] = True
         fallback &= act
         v_fin = np.where(fallback, s_lo, v_out)
-        w_fin = np.where(fallback, w_brake, w_obj)
+        w_fin = np.where(fallback | strict, w_brake, w_obj)
         changed = (decision & ((v_fin != v_nom) | (w_fin != w_nom))) | fallback | (act & ~nominal_ok)
         speed = np.where(changed, np.clip(v_fin, s_lo, s_hi), nom_speed)
         turn = np.where(changed, np.clip(w_fin, -wmax, wmax), nom_turn)
@@ -646,14 +719,18 @@ class SafetyFilter:
         amax: FloatArray,
         frac: FloatArray,
         u: FloatArray,
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """A robot's part of the linearised barrier change, ``L(v) = A v^2 + B v + C``, per row.
+    ) -> _Terms:
+        """A robot's part of the barrier's lower bound after one period, per row.
 
-        With the gradient ``((1 - frac) u, frac u)`` of the distance with respect to the robot's
-        segment ends ``(p, q)``: over one period the robot moves along the chord of its arc,
+        ``u`` is the unit separating direction (from the other set towards the robot's segment) and
+        ``frac`` the parameter of the robot's closest point ``c = p + frac (q - p)``. The other set
+        stays behind the line through ``c`` normal to ``u`` (support function), so the distance
+        after the period is at least the current one plus ``min(u . (p' - c), u . (q' - c))``:
+        over one period the robot moves along the chord of its arc,
         ``p' = p + v dt sinc(omega dt / 2) e_mid``, and its new segment ends at
-        ``q' = p' + e' v^2 / (2 a)``; so ``L = u . (p' - p) + frac u . (e' v^2 / (2 a) - e nu^2 / (2 a))``.
-        With the heading unknown the robot may move anywhere: ``L = -(dt v + v^2 / (2 a))``.
+        ``q' = p' + e' v^2 / (2 a)``. So ``L(v) = min(L_p, L_q)`` with
+        ``L_p = B v + C``, ``L_q = A v^2 + B v + C``, ``C = u . (p - c)``. With the heading unknown the
+        robot is a disc that may move anywhere: ``L = -(dt v + v^2 / (2 a)) + nu^2 / (2 a)``.
         """
         dt = self.dt_s
         half = 0.5 * turn * dt
@@ -661,32 +738,11 @@ class SafetyFilter:
         end = _rotate(e, 2.0 * half)
         chord = dt * np.sinc(half / np.pi)
         k = 1.0 / (2.0 * amax)
-        qa = frac * _dot(u, end) * k
-        qb = chord * _dot(u, mid)
-        qc = -frac * _dot(u, e) * prev * prev * k
-        qa = np.where(known, qa, -k)
-        qb = np.where(known, qb, -dt)
-        qc = np.where(known, qc, prev * prev * k)  # the disc's radius was prev^2 / (2 a)
-        return np.asarray(qa), np.asarray(qb), np.asarray(qc)
-
-
-def _gather(
-    owner: NDArray[np.intp], qa: FloatArray, qb: FloatArray, qc: FloatArray, n: int
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Rows (K,) grouped by owner into padded (n, M) arrays (padding: ``qc = +inf``, always met)."""
-    if len(owner) == 0:
-        z = np.zeros((n, 1))
-        return z, z.copy(), np.full((n, 1), np.inf)
-    order = np.argsort(owner, kind="stable")
-    o = owner[order]
-    counts = np.bincount(o, minlength=n)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    slot = np.arange(len(o)) - starts[o]
-    m = int(counts.max())
-    ga = np.zeros((n, m))
-    gb = np.zeros((n, m))
-    gc = np.full((n, m), np.inf)
-    ga[o, slot] = qa[order]
-    gb[o, slot] = qb[order]
-    gc[o, slot] = qc[order]
-    return ga, gb, gc
+        aq = _dot(u, end) * k
+        b = chord * _dot(u, mid)
+        c = -frac * _dot(u, e) * prev * prev * k
+        ap = np.where(known, 0.0, -k)
+        aq = np.where(known, aq, -k)
+        b = np.where(known, b, -dt)
+        c = np.where(known, c, prev * prev * k)
+        return _Terms(np.asarray(ap), np.asarray(aq), np.asarray(b), np.asarray(c))
