@@ -98,24 +98,37 @@ def _image_state(pose: np.ndarray, speed: np.ndarray) -> tuple[np.ndarray, np.nd
     return c, d_img * speed[:, None], np.arctan2(d_img[:, 1], d_img[:, 0])
 
 
-def _barrier_margins(pose: np.ndarray, prev: np.ndarray, command: Command) -> list[float]:
+def _barrier_margins(
+    pose: np.ndarray, prev: np.ndarray, command: Command | None, *, skip: np.ndarray | None = None
+) -> list[float]:
     """For every pair within range and every border half-plane: the exact next-period barrier
-    minus what the filter promises (``h - gamma dt max(h, 0)``); all must be >= 0."""
+    minus what the filter promises (``h - gamma dt max(h, 0)``); all must be >= 0. Without a
+    command: the current barrier values (>= 0 inside the safe set). ``skip``: robots left out."""
     gdt = CONFIG.barrier_gain_per_s * DT
-    nxt = step_unicycle(pose, command.speed_mps, command.turn_radps, DT)
     p0, q0 = _segments(pose, prev)
-    p1, q1 = _segments(nxt, np.asarray(command.speed_mps))
+    if command is not None:
+        nxt = step_unicycle(pose, command.speed_mps, command.turn_radps, DT)
+        p1, q1 = _segments(nxt, np.asarray(command.speed_mps))
     out = []
     n = pose.shape[0]
+    skip = np.zeros(n, dtype=bool) if skip is None else skip
     for i in range(n):
+        if skip[i]:
+            continue
         for j in range(i + 1, n):
-            if np.linalg.norm(pose[i, :2] - pose[j, :2]) >= CONFIG.range_m:
+            if skip[j] or np.linalg.norm(pose[i, :2] - pose[j, :2]) >= CONFIG.range_m:
                 continue
             h0 = _segdist(p0[i], q0[i], p0[j], q0[j]) - CONFIG.radius_m
+            if command is None:
+                out.append(h0)
+                continue
             h1 = _segdist(p1[i], q1[i], p1[j], q1[j]) - CONFIG.radius_m
             out.append(h1 - (h0 - gdt * max(h0, 0.0)))
         for k in range(4):
             d0 = min((p0[i] - QUAD[k]) @ NORMALS[k], (q0[i] - QUAD[k]) @ NORMALS[k])
+            if command is None:
+                out.append(float(d0))
+                continue
             d1 = min((p1[i] - QUAD[k]) @ NORMALS[k], (q1[i] - QUAD[k]) @ NORMALS[k])
             out.append(float(d1 - (d0 - gdt * max(d0, 0.0))))
     return out
@@ -193,10 +206,13 @@ def test_filtered_commands_keep_every_barrier_and_the_limits(
     assert np.all(v >= np.maximum(prev - LIMITS.max_accel_mps2 * DT, 0.0))
     assert np.all(v <= np.minimum(prev + LIMITS.max_accel_mps2 * DT, LIMITS.max_speed_mps))
     assert np.all(np.abs(w) <= LIMITS.max_turn_radps)
-    # braking is always feasible: no fallback for a finite state
-    assert not res.infeasible.any()
-    # every barrier, judged on the exact next-period geometry (not the filter's own bound)
-    assert min(_barrier_margins(pose, prev, res.command)) >= -1e-9
+    # every barrier of the robots that found a feasible input, judged on the exact next-period
+    # geometry (not on the filter's own bound)
+    margins = _barrier_margins(pose, prev, res.command, skip=res.infeasible)
+    assert min(margins, default=0.0) >= -1e-9
+    # inside the safe set braking is always feasible: no fallback there
+    if min(_barrier_margins(pose, prev, None), default=0.0) >= 0:
+        assert not res.infeasible.any()
     # untouched robots get their nominal command bit for bit
     keep = ~res.intervened
     assert np.array_equal(v[keep], np.asarray(nominal.speed_mps)[keep])

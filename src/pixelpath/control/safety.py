@@ -50,7 +50,7 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 _HEADING_MIN_MPS = 0.03  # below this ground speed the observer's velocity gives no heading
-_MAX_PASSES = 6
+_MAX_PASSES = 10
 _TOL = 1e-12  # feasibility slack of a row [m]
 _BEARING_RIGHT_RAD = math.radians(10.0)
 
@@ -86,11 +86,11 @@ class SafetyConfig:
 
     radius_m: float = 0.25
     range_m: float = 1.0
-    barrier_gain_per_s: float = 0.5
+    barrier_gain_per_s: float = 1.0
     border_margin_px: float = 20.0
     obstacle_margin_m: float = 0.15
     deadlock_turn_radps: float = 2.0
-    deadlock_angle_deg: float = 75.0
+    deadlock_angle_deg: float = 110.0
     priority: float = 0.0
     enabled: bool = True
 
@@ -640,6 +640,7 @@ class SafetyFilter:
         # ---- solve: passes until no robot is newly infeasible
         fallback = act & ~usable
         strict = np.zeros(n, dtype=bool)
+        brake_safe = False
         v_out = v_nom.copy()
         for _ in range(_MAX_PASSES):
             free = decision & ~fallback
@@ -664,10 +665,13 @@ class SafetyFilter:
                 ),
             )
             # halves that braking satisfies exist iff braking satisfies the pair; use them where they
-            # exist unless the nominal split is exact -- and always for a strict robot's pairs
+            # exist unless the nominal split is exact -- and everywhere once a robot was infeasible
             lo_h, hi_h = r_rows - l_brk[swap], l_brk
-            clip = ((deficit > 0) | (spare >= 0) | strict[own] | strict[oth]) & (lo_h <= hi_h)
+            clip = ((deficit > 0) | (spare >= 0) | brake_safe) & (lo_h <= hi_h)
             half = np.where(clip, np.clip(cand, lo_h, hi_h), cand)
+            # where braking does not satisfy the pair (a partner that turns), a strict robot asks
+            # only what its braking gives, and the partner carries the rest
+            half = np.where(clip | ~(strict[own] ^ strict[oth]), half, np.where(strict[own], hi_h, r_rows - hi_h[swap]))
             need = np.where(free[own] & free[oth], half, r_rows - l_fixed[swap])
             ts = ts_brake.where(strict[so], ts_free)
             rp, rs = free[own], free[so]
@@ -683,7 +687,10 @@ class SafetyFilter:
             newly = free & ~ok
             if not newly.any():
                 break
-            # first strict, then (already strict and still infeasible) fallen back
+            # escalate: first every split brake-safe, then no turning while moving, then the fallback
+            if not brake_safe:
+                brake_safe = True
+                continue
             fallback |= newly & strict
             strict |= newly
         else:
