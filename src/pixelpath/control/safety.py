@@ -141,7 +141,17 @@ class SafetyResult:
 
 @dataclass(frozen=True, slots=True)
 class _Terms:
-    """Per row: ``L(v) = min(ap v^2 + b v + c, aq v^2 + b v + c)`` (the segment's two ends)."""
+    """A robot's part of a barrier's lower bound after one period, per row, as a function of its speed.
+
+    ``u`` is the unit separating direction (from the other set towards the robot's segment) and
+    ``frac`` the parameter of the robot's closest point ``c = p + frac (q - p)``. The other set
+    stays behind the line through ``c`` normal to ``u`` (support function), so the distance after
+    the period is at least the current one plus ``min(u . (p' - c), u . (q' - c))``: over one period
+    the robot moves along the chord of its arc, ``p' = p + v dt sinc(omega dt / 2) e_mid``, and its
+    new segment ends at ``q' = p' + e' v^2 / (2 a)``. So ``L(v) = min(L_p, L_q)`` with
+    ``L_p = b v + c``, ``L_q = aq v^2 + b v + c``, ``c = u . (p - c)``. With the heading unknown the
+    robot is a disc that may move anywhere: ``L = -(dt v + v^2 / (2 a)) + nu^2 / (2 a)``.
+    """
 
     ap: FloatArray
     aq: FloatArray
@@ -430,6 +440,7 @@ class SafetyFilter:
             polys.append(model.to_ground(p))
         self._obstacles_m = polys
         self._heading: FloatArray | None = None  # (R, 2) unit, virtual ground frame
+        self._image_to_ground = model.image_to_ground  # built once (the property inverts a matrix)
 
     def reset(self) -> None:
         """Forget the remembered headings."""
@@ -542,7 +553,7 @@ class SafetyFilter:
         usable &= np.isfinite(prev_in) | ~act
         c = np.where(usable[:, None], c_in, 0.0)
         cd = np.where(usable[:, None], cd_in, 0.0)
-        w = model.to_ground(c)
+        w = self._image_to_ground.apply(c)
         xi = model.ground_velocity(c, cd)
         decision = act & usable
         # speed state: the applied speed for active robots; the measured one for the others
@@ -582,9 +593,34 @@ class SafetyFilter:
         r_rows = np.concatenate([r_pair, r_pair])
         npair = len(ii)
 
+        k_brake = 1.0 / (2.0 * amax)
+        e_u_own = _dot(uu, e[own])  # u . e per pair row
+        e_u_s: FloatArray = np.zeros(0)
+
+        def motion(turn: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+            """Per robot over the period: mid-period and final headings and the chord per unit speed."""
+            half = 0.5 * turn * dt
+            cs, sn = np.cos(half), np.sin(half)
+            mid = np.stack([cs * e[:, 0] - sn * e[:, 1], sn * e[:, 0] + cs * e[:, 1]], axis=-1)
+            c2, s2 = cs * cs - sn * sn, 2.0 * sn * cs
+            end = np.stack([c2 * e[:, 0] - s2 * e[:, 1], s2 * e[:, 0] + c2 * e[:, 1]], axis=-1)
+            small = np.abs(half) < 1e-4
+            chord = dt * np.where(small, 1.0 - half * half / 6.0, np.sin(half) / np.where(small, 1.0, half))
+            return mid, end, chord
+
+        def terms(mot: tuple[FloatArray, FloatArray, FloatArray], idx: NDArray[np.intp], fr: FloatArray, u: FloatArray, eu: FloatArray) -> _Terms:
+            """Per row: the owner's part of the lower bound on the next barrier value (_Terms doc)."""
+            mid, end, chord = mot
+            k = k_brake[idx]
+            kn = known[idx]
+            aq = np.where(kn, _dot(u, end[idx]) * k, -k)
+            b = np.where(kn, chord[idx] * _dot(u, mid[idx]), -dt)
+            pv = prev[idx] * prev[idx] * k
+            c = np.where(kn, -fr * eu * pv, pv)
+            return _Terms(np.where(kn, 0.0, -k), aq, b, c)
+
         def pair_terms(turn: FloatArray) -> _Terms:
-            """Per pair row: the owner's part of the lower bound on the next barrier value."""
-            return self._terms(e[own], known[own], turn[own], prev[own], amax[own], frac, uu)
+            return terms(motion(turn), own, frac, uu, e_u_own)
 
         # ---- per-robot rows: the border's four half-planes and the obstacles near each robot
         m_pts, m_nrm = self._border_point_m, self._border_normal
@@ -628,10 +664,12 @@ class SafetyFilter:
         # the turn rate over the period: the objective's, or none for a braking robot that moves
         w_free = np.where(decision, w_obj, 0.0)
         w_brake = np.where(s_lo > 0, 0.0, w_free)
-        t_free = pair_terms(w_free)  # owners turning as they wish
-        t_brake = pair_terms(w_brake)  # owners not turning while they move
-        ts_free = self._terms(e[so], known[so], w_free[so], prev[so], amax[so], sf, su)
-        ts_brake = self._terms(e[so], known[so], w_brake[so], prev[so], amax[so], sf, su)
+        m_free, m_brake = motion(w_free), motion(w_brake)
+        e_u_s = _dot(su, e[so])
+        t_free = terms(m_free, own, frac, uu, e_u_own)  # owners turning as they wish
+        t_brake = terms(m_brake, own, frac, uu, e_u_own)  # owners not turning while they move
+        ts_free = terms(m_free, so, sf, su, e_u_s)
+        ts_brake = terms(m_brake, so, sf, su, e_u_s)
         l_fixed = t_brake.at(s_lo[own])  # what a braking robot contributes
         swap = np.concatenate([np.arange(npair, 2 * npair), np.arange(npair)])  # same pair, other owner
         # in a conflict the robot with the higher index yields more (a fixed priority breaks ties)
@@ -640,7 +678,11 @@ class SafetyFilter:
         # ---- solve: passes until no robot is newly infeasible
         fallback = act & ~usable
         strict = np.zeros(n, dtype=bool)
-        brake_safe = False
+        # the exact nominal split only pays when the nominal satisfies every row (then nothing
+        # changes); otherwise start with the brake-safe splits, which never need a second pass
+        l0 = t_free.at(v_nom[own])
+        brake_safe = bool(np.any((r_rows - l0 - l0[swap] > 0) & decision[own] & decision[oth]))
+        brake_safe |= bool(np.any(ts_free.at(v_nom[so]) < sr))
         v_out = v_nom.copy()
         for _ in range(_MAX_PASSES):
             free = decision & ~fallback
@@ -717,39 +759,3 @@ class SafetyFilter:
         self._heading = np.where(known[:, None], turned, np.nan)
         return SafetyResult(Command(speed, turn), changed, fallback.copy(), corr)
 
-    def _terms(
-        self,
-        e: FloatArray,
-        known: BoolArray,
-        turn: FloatArray,
-        prev: FloatArray,
-        amax: FloatArray,
-        frac: FloatArray,
-        u: FloatArray,
-    ) -> _Terms:
-        """A robot's part of the barrier's lower bound after one period, per row.
-
-        ``u`` is the unit separating direction (from the other set towards the robot's segment) and
-        ``frac`` the parameter of the robot's closest point ``c = p + frac (q - p)``. The other set
-        stays behind the line through ``c`` normal to ``u`` (support function), so the distance
-        after the period is at least the current one plus ``min(u . (p' - c), u . (q' - c))``:
-        over one period the robot moves along the chord of its arc,
-        ``p' = p + v dt sinc(omega dt / 2) e_mid``, and its new segment ends at
-        ``q' = p' + e' v^2 / (2 a)``. So ``L(v) = min(L_p, L_q)`` with
-        ``L_p = B v + C``, ``L_q = A v^2 + B v + C``, ``C = u . (p - c)``. With the heading unknown the
-        robot is a disc that may move anywhere: ``L = -(dt v + v^2 / (2 a)) + nu^2 / (2 a)``.
-        """
-        dt = self.dt_s
-        half = 0.5 * turn * dt
-        mid = _rotate(e, half)
-        end = _rotate(e, 2.0 * half)
-        chord = dt * np.sinc(half / np.pi)
-        k = 1.0 / (2.0 * amax)
-        aq = _dot(u, end) * k
-        b = chord * _dot(u, mid)
-        c = -frac * _dot(u, e) * prev * prev * k
-        ap = np.where(known, 0.0, -k)
-        aq = np.where(known, aq, -k)
-        b = np.where(known, b, -dt)
-        c = np.where(known, c, prev * prev * k)
-        return _Terms(np.asarray(ap), np.asarray(aq), np.asarray(b), np.asarray(c))

@@ -1,0 +1,261 @@
+"""The safety filter against the Robotarium's barrier certificates, in the same harness, on the same states.
+
+    python benchmarks/bench_safety.py [--sizes 10 40 100] [--closed-loop 10 40] [--json out.json]
+
+Baseline: the QP of ``rps.utilities.barrier_certificates.create_unicycle_barrier_certificate_with_boundary``
+from the Robotarium's Python simulator (robotarium/robotarium_python_simulator), reimplemented here
+from its published equations (not vendored): each unicycle is replaced by a single integrator at a
+point ``l`` ahead of it; one QP over all robots, ``min |u - u_nom|^2`` subject to
+``-2 (x_i - x_j) . (u_i - u_j) <= gamma h_ij^3`` with ``h_ij = |x_i - x_j|^2 - (r + l)^2`` for every pair
+and ``+-u <= 0.4 gamma (bound -+ x - (r + l) / 2)^3`` for the four sides of a rectangular arena, solved
+with cvxopt's ``qp`` at the simulator's settings (reltol = feastol = 1e-2, at most 50 iterations);
+the safe single-integrator velocity is mapped back to ``(v, omega)``. Defaults as published:
+gamma = 100, l = 0.03 m, |u_nom| <= 0.2 m/s. It needs ``pip install -e ".[bench]"`` (cvxopt).
+
+1. Time per step on the same states: a swap run of N robots with pixelpath's filter is recorded
+   (observer estimates, applied speeds, nominal commands) and both filters are timed on those inputs.
+2. Closed loop: the swap in the harness of ``tests/control/test_safety.py`` (0.5 px noise, 2 frames of
+   latency, exact unicycles) with each filter: minimum true separation / radius, arrivals, run time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import sys
+import time
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from pixelpath.control import RobotLimits, SafetyConfig, SafetyFilter
+from pixelpath.records import Command
+
+try:
+    from cvxopt import matrix, solvers
+except ImportError as exc:  # pragma: no cover - the benchmark's own extra
+    raise SystemExit('bench_safety.py needs cvxopt: pip install -e ".[bench]"') from exc
+
+solvers.options["show_progress"] = False
+solvers.options["reltol"] = 1e-2  # the Robotarium simulator's settings
+solvers.options["feastol"] = 1e-2
+solvers.options["maxiters"] = 50
+
+TARGET_MS = {40: 3.0, 100: 15.0}
+
+
+def _harness() -> ModuleType:
+    path = Path(__file__).resolve().parents[1] / "tests" / "control" / "safety_harness.py"
+    spec = importlib.util.spec_from_file_location("safety_harness", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["safety_harness"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+H = _harness()
+LIMITS = RobotLimits(max_speed_mps=0.4, max_turn_radps=2.5)
+
+
+class RobotariumBarrier:
+    """The Robotarium's unicycle barrier certificate with a rectangular boundary (reimplemented).
+
+    Parameters mirror ``create_unicycle_barrier_certificate_with_boundary``: ``barrier_gain``,
+    ``safety_radius`` [m], ``projection_distance`` [m], ``magnitude_limit`` [m/s] and
+    ``boundary = (x_min, x_max, y_min, y_max)`` [m].
+    """
+
+    def __init__(
+        self,
+        *,
+        safety_radius: float,
+        boundary: tuple[float, float, float, float],
+        barrier_gain: float = 100.0,
+        projection_distance: float = 0.03,
+        magnitude_limit: float = 0.2,
+    ) -> None:
+        self.gain = barrier_gain
+        self.radius = safety_radius + projection_distance  # between the projected points
+        self.l = projection_distance
+        self.limit = magnitude_limit
+        self.boundary = boundary
+
+    def __call__(self, speed: np.ndarray, turn: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = pose.shape[0]
+        cs, sn = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+        x = pose[:, :2] + self.l * np.stack([cs, sn], axis=-1)
+        # unicycle -> single integrator at the projected point
+        u_nom = np.stack([cs * speed - self.l * sn * turn, sn * speed + self.l * cs * turn], axis=-1)
+        norms = np.linalg.norm(u_nom, axis=1)
+        big = norms > self.limit
+        u_nom[big] *= (self.limit / norms[big])[:, None]
+        i, j = np.triu_indices(n, 1)
+        err = x[i] - x[j]
+        h = np.sum(err * err, axis=1) - self.radius**2
+        rows = len(i) + 4 * n
+        a = np.zeros((rows, 2 * n))
+        b = np.zeros(rows)
+        k = np.arange(len(i))
+        a[k, 2 * i], a[k, 2 * i + 1] = -2 * err[:, 0], -2 * err[:, 1]
+        a[k, 2 * j], a[k, 2 * j + 1] = 2 * err[:, 0], 2 * err[:, 1]
+        b[: len(i)] = self.gain * h**3
+        x_min, x_max, y_min, y_max = self.boundary
+        r2 = self.radius / 2
+        base = len(i)
+        for side, (col, sign, dist) in enumerate(
+            [
+                (1, 1.0, y_max - r2 - x[:, 1]),
+                (1, -1.0, -y_min - r2 + x[:, 1]),
+                (0, 1.0, x_max - r2 - x[:, 0]),
+                (0, -1.0, -x_min - r2 + x[:, 0]),
+            ]
+        ):
+            r = base + 4 * np.arange(n) + side
+            a[r, 2 * np.arange(n) + col] = sign
+            b[r] = 0.4 * self.gain * dist**3
+        p = matrix(2.0 * np.eye(2 * n))
+        q = matrix(-2.0 * u_nom.reshape(-1))
+        sol = solvers.qp(p, q, matrix(a), matrix(b))
+        u = np.array(sol["x"]).reshape(n, 2)
+        # single integrator -> unicycle
+        v = cs * u[:, 0] + sn * u[:, 1]
+        w = (-sn * u[:, 0] + cs * u[:, 1]) / self.l
+        return v, w
+
+
+def _boundary_m() -> tuple[float, float, float, float]:
+    """The largest axis-aligned rectangle of the (true) floor inside the image inset by 20 px."""
+    w, h = H.IMAGE_SIZE
+    m = 20.0
+    inset = np.array([[-0.5 + m, -0.5 + m], [w - 0.5 - m, -0.5 + m], [w - 0.5 - m, h - 0.5 - m], [-0.5 + m, h - 0.5 - m]])
+    g = H.CAMERA.ground_to_image.inverse.apply(inset)  # TL, TR, BR, BL
+    return (max(g[0, 0], g[3, 0]), min(g[1, 0], g[2, 0]), max(g[2, 1], g[3, 1]), min(g[0, 1], g[1, 1]))
+
+
+class RobotariumInHarness:
+    """The harness's filter signature around :class:`RobotariumBarrier`: poses on the camera's floor
+    from the same estimates (heading from the estimated velocity, remembered at low speed)."""
+
+    def __init__(self, radius_m: float) -> None:
+        self.barrier = RobotariumBarrier(safety_radius=radius_m, boundary=_boundary_m())
+        self.heading: np.ndarray | None = None
+        self.times: list[float] = []
+
+    def poses(self, c: np.ndarray, cd: np.ndarray) -> np.ndarray:
+        i2g = H.CAMERA.ground_to_image.inverse
+        w = i2g.apply(c)
+        vel = (i2g.apply(c + 1e-3 * cd) - w) / 1e-3
+        ang = np.arctan2(vel[:, 1], vel[:, 0])
+        fresh = np.hypot(vel[:, 0], vel[:, 1]) > 0.03
+        if self.heading is None:
+            self.heading = ang
+        self.heading = np.where(fresh, ang, self.heading)
+        return np.concatenate([w, self.heading[:, None]], axis=1)
+
+    def __call__(self, c: np.ndarray, cd: np.ndarray, prev: np.ndarray, nom: Command, act: np.ndarray) -> Command:
+        pose = self.poses(c, cd)
+        t0 = time.perf_counter()
+        v, w = self.barrier(np.asarray(nom.speed_mps), np.asarray(nom.turn_radps), pose)
+        self.times.append(time.perf_counter() - t0)
+        v = np.where(act, v, nom.speed_mps)
+        w = np.where(act, w, nom.turn_radps)
+        self.heading = self.heading + np.clip(w, -LIMITS.max_turn_radps, LIMITS.max_turn_radps) * H.DT_S
+        return Command(v, w)
+
+
+def record_states(n: int, steps: int, every: int) -> list[tuple[Any, ...]]:
+    """Inputs the filter saw in a swap run with pixelpath's filter (every ``every``-th step)."""
+    states: list[tuple[Any, ...]] = []
+    _, _, radius = H.swap_setup(n)
+    sf = SafetyFilter(H.camera_model(), SafetyConfig(radius_m=radius, range_m=radius + 0.6), LIMITS, H.DT_S, image_size_px=H.IMAGE_SIZE)
+    count = [0]
+
+    def rec(c: np.ndarray, cd: np.ndarray, prev: np.ndarray, nom: Command, act: np.ndarray) -> Command:
+        if count[0] % every == 0:
+            states.append((c.copy(), cd.copy(), prev.copy(), nom, act.copy()))
+        count[0] += 1
+        return sf.filter(c, cd, prev, nom, active=act).command
+
+    H.run_swap(n, safety=rec, horizon_s=steps * H.DT_S)
+    return states
+
+
+def time_on_states(n: int, states: list[tuple[Any, ...]], robotarium_states: int) -> dict[str, Any]:
+    _, _, radius = H.swap_setup(n)
+    ours = SafetyFilter(H.camera_model(), SafetyConfig(radius_m=radius, range_m=radius + 0.6), LIMITS, H.DT_S, image_size_px=H.IMAGE_SIZE)
+    t_ours = []
+    for c, cd, prev, nom, act in states:
+        t0 = time.perf_counter()
+        ours.filter(c, cd, prev, nom, active=act)
+        t_ours.append(time.perf_counter() - t0)
+    rob = RobotariumInHarness(radius)
+    pick = np.linspace(0, len(states) - 1, min(robotarium_states, len(states))).round().astype(int)
+    for k in pick:
+        c, cd, prev, nom, act = states[k]
+        rob(c, cd, prev, nom, act)
+    return {
+        "n": n,
+        "ours_median_ms": 1e3 * float(np.median(t_ours)),
+        "ours_p90_ms": 1e3 * float(np.percentile(t_ours, 90)),
+        "ours_states": len(t_ours),
+        "robotarium_median_ms": 1e3 * float(np.median(rob.times)),
+        "robotarium_p90_ms": 1e3 * float(np.percentile(rob.times, 90)),
+        "robotarium_states": len(rob.times),
+    }
+
+
+def closed_loop(n: int, horizon_s: float) -> dict[str, Any]:
+    out: dict[str, Any] = {"n": n, "horizon_s": horizon_s}
+    _, _, radius = H.swap_setup(n)
+    for name, safety in (("none", False), ("ours", True), ("robotarium", RobotariumInHarness(radius))):
+        run = H.run_swap(n, safety=safety, horizon_s=horizon_s)
+        out[name] = {
+            "min_separation_over_radius": run.min_separation_m / run.radius_m,
+            "collided": bool(run.min_separation_m < H.BODY_FRACTION * 2.0 * run.radius_m),
+            "arrived": int(run.arrived.sum()),
+            "run_time_s": run.total_time_s,
+        }
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="*", default=[10, 40, 100])
+    parser.add_argument("--closed-loop", type=int, nargs="*", default=[10, 40])
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args()
+    report: dict[str, Any] = {"timing": [], "closed_loop": []}
+    print("time per step on the same states (machine shared: medians)")
+    print(f"{'N':>4} {'ours median':>12} {'ours p90':>9} {'Robotarium median':>18} {'p90':>9} {'speed-up':>9} {'goal':>6}")
+    for n in args.sizes:
+        states = record_states(n, steps=450, every=3)
+        row = time_on_states(n, states, robotarium_states=40 if n <= 40 else 12)
+        report["timing"].append(row)
+        goal = TARGET_MS.get(n)
+        print(
+            f"{n:>4} {row['ours_median_ms']:>10.2f}ms {row['ours_p90_ms']:>7.2f}ms {row['robotarium_median_ms']:>16.1f}ms "
+            f"{row['robotarium_p90_ms']:>7.1f}ms {row['robotarium_median_ms'] / row['ours_median_ms']:>8.1f}x "
+            f"{'' if goal is None else f'<={goal:g}ms':>6}",
+            flush=True,
+        )
+    if args.closed_loop:
+        print("\nclosed loop, the swap (0.5 px noise, 2 frames latency): min true separation / radius, arrived")
+        print(f"{'N':>4} {'no filter':>16} {'ours':>22} {'Robotarium':>22}")
+    for n in args.closed_loop:
+        row = closed_loop(n, horizon_s=45.0 if n <= 10 else 30.0)
+        report["closed_loop"].append(row)
+
+        def cell(d: dict[str, Any]) -> str:
+            return f"{d['min_separation_over_radius']:.3f} {d['arrived']}/{n} {d['run_time_s']:.1f}s"
+
+        print(f"{n:>4} {cell(row['none']):>16} {cell(row['ours']):>22} {cell(row['robotarium']):>22}", flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()
