@@ -84,12 +84,16 @@ class RobotariumBarrier:
         self.limit = magnitude_limit
         self.boundary = boundary
 
-    def __call__(self, speed: np.ndarray, turn: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(
+        self, speed: np.ndarray, turn: np.ndarray, pose: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         n = pose.shape[0]
         cs, sn = np.cos(pose[:, 2]), np.sin(pose[:, 2])
         x = pose[:, :2] + self.l * np.stack([cs, sn], axis=-1)
         # unicycle -> single integrator at the projected point
-        u_nom = np.stack([cs * speed - self.l * sn * turn, sn * speed + self.l * cs * turn], axis=-1)
+        u_nom = np.stack(
+            [cs * speed - self.l * sn * turn, sn * speed + self.l * cs * turn], axis=-1
+        )
         norms = np.linalg.norm(u_nom, axis=1)
         big = norms > self.limit
         u_nom[big] *= (self.limit / norms[big])[:, None]
@@ -131,9 +135,21 @@ def _boundary_m() -> tuple[float, float, float, float]:
     """The largest axis-aligned rectangle of the (true) floor inside the image inset by 20 px."""
     w, h = H.IMAGE_SIZE
     m = 20.0
-    inset = np.array([[-0.5 + m, -0.5 + m], [w - 0.5 - m, -0.5 + m], [w - 0.5 - m, h - 0.5 - m], [-0.5 + m, h - 0.5 - m]])
+    inset = np.array(
+        [
+            [-0.5 + m, -0.5 + m],
+            [w - 0.5 - m, -0.5 + m],
+            [w - 0.5 - m, h - 0.5 - m],
+            [-0.5 + m, h - 0.5 - m],
+        ]
+    )
     g = H.CAMERA.ground_to_image.inverse.apply(inset)  # TL, TR, BR, BL
-    return (max(g[0, 0], g[3, 0]), min(g[1, 0], g[2, 0]), max(g[2, 1], g[3, 1]), min(g[0, 1], g[1, 1]))
+    return (
+        max(g[0, 0], g[3, 0]),
+        min(g[1, 0], g[2, 0]),
+        max(g[2, 1], g[3, 1]),
+        min(g[0, 1], g[1, 1]),
+    )
 
 
 class RobotariumInHarness:
@@ -156,14 +172,18 @@ class RobotariumInHarness:
         self.heading = np.where(fresh, ang, self.heading)
         return np.concatenate([w, self.heading[:, None]], axis=1)
 
-    def __call__(self, c: np.ndarray, cd: np.ndarray, prev: np.ndarray, nom: Command, act: np.ndarray) -> Command:
+    def __call__(
+        self, c: np.ndarray, cd: np.ndarray, prev: np.ndarray, nom: Command, act: np.ndarray
+    ) -> Command:
         pose = self.poses(c, cd)
         t0 = time.perf_counter()
         v, w = self.barrier(np.asarray(nom.speed_mps), np.asarray(nom.turn_radps), pose)
         self.times.append(time.perf_counter() - t0)
         v = np.where(act, v, nom.speed_mps)
         w = np.where(act, w, nom.turn_radps)
-        self.heading = self.heading + np.clip(w, -LIMITS.max_turn_radps, LIMITS.max_turn_radps) * H.DT_S
+        self.heading = (
+            self.heading + np.clip(w, -LIMITS.max_turn_radps, LIMITS.max_turn_radps) * H.DT_S
+        )
         return Command(v, w)
 
 
@@ -171,10 +191,18 @@ def record_states(n: int, steps: int, every: int) -> list[tuple[Any, ...]]:
     """Inputs the filter saw in a swap run with pixelpath's filter (every ``every``-th step)."""
     states: list[tuple[Any, ...]] = []
     _, _, radius = H.swap_setup(n)
-    sf = SafetyFilter(H.camera_model(), SafetyConfig(radius_m=radius, range_m=radius + 0.6), LIMITS, H.DT_S, image_size_px=H.IMAGE_SIZE)
+    sf = SafetyFilter(
+        H.camera_model(),
+        SafetyConfig(radius_m=radius, range_m=radius + 0.6),
+        LIMITS,
+        H.DT_S,
+        image_size_px=H.IMAGE_SIZE,
+    )
     count = [0]
 
-    def rec(c: np.ndarray, cd: np.ndarray, prev: np.ndarray, nom: Command, act: np.ndarray) -> Command:
+    def rec(
+        c: np.ndarray, cd: np.ndarray, prev: np.ndarray, nom: Command, act: np.ndarray
+    ) -> Command:
         if count[0] % every == 0:
             states.append((c.copy(), cd.copy(), prev.copy(), nom, act.copy()))
         count[0] += 1
@@ -186,7 +214,13 @@ def record_states(n: int, steps: int, every: int) -> list[tuple[Any, ...]]:
 
 def time_on_states(n: int, states: list[tuple[Any, ...]], robotarium_states: int) -> dict[str, Any]:
     _, _, radius = H.swap_setup(n)
-    ours = SafetyFilter(H.camera_model(), SafetyConfig(radius_m=radius, range_m=radius + 0.6), LIMITS, H.DT_S, image_size_px=H.IMAGE_SIZE)
+    ours = SafetyFilter(
+        H.camera_model(),
+        SafetyConfig(radius_m=radius, range_m=radius + 0.6),
+        LIMITS,
+        H.DT_S,
+        image_size_px=H.IMAGE_SIZE,
+    )
     t_ours = []
     for c, cd, prev, nom, act in states:
         t0 = time.perf_counter()
@@ -211,7 +245,11 @@ def time_on_states(n: int, states: list[tuple[Any, ...]], robotarium_states: int
 def closed_loop(n: int, horizon_s: float) -> dict[str, Any]:
     out: dict[str, Any] = {"n": n, "horizon_s": horizon_s}
     _, _, radius = H.swap_setup(n)
-    for name, safety in (("none", False), ("ours", True), ("robotarium", RobotariumInHarness(radius))):
+    for name, safety in (
+        ("none", False),
+        ("ours", True),
+        ("robotarium", RobotariumInHarness(radius)),
+    ):
         run = H.run_swap(n, safety=safety, horizon_s=horizon_s)
         out[name] = {
             "min_separation_over_radius": run.min_separation_m / run.radius_m,
@@ -226,11 +264,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="*", default=[10, 40, 100])
     parser.add_argument("--closed-loop", type=int, nargs="*", default=[10, 40])
+    parser.add_argument("--horizon", type=float, default=90.0, help="closed-loop run length [s]")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     report: dict[str, Any] = {"timing": [], "closed_loop": []}
     print("time per step on the same states (machine shared: medians)")
-    print(f"{'N':>4} {'ours median':>12} {'ours p90':>9} {'Robotarium median':>18} {'p90':>9} {'speed-up':>9} {'goal':>6}")
+    print(
+        f"{'N':>4} {'ours median':>12} {'ours p90':>9} {'Robotarium median':>18} {'p90':>9} {'speed-up':>9} {'goal':>6}"
+    )
     for n in args.sizes:
         states = record_states(n, steps=450, every=3)
         row = time_on_states(n, states, robotarium_states=40 if n <= 40 else 12)
@@ -243,16 +284,18 @@ def main() -> None:
             flush=True,
         )
     if args.closed_loop:
-        print("\nclosed loop, the swap (0.5 px noise, 2 frames latency): min true separation / radius, arrived")
+        print(
+            "\nclosed loop, the swap (0.5 px noise, 2 frames latency): min true separation / radius, arrived"
+        )
         print(f"{'N':>4} {'no filter':>16} {'ours':>22} {'Robotarium':>22}")
     for n in args.closed_loop:
-        row = closed_loop(n, horizon_s=45.0 if n <= 10 else 30.0)
+        row = closed_loop(n, horizon_s=args.horizon)
         report["closed_loop"].append(row)
-
-        def cell(d: dict[str, Any]) -> str:
-            return f"{d['min_separation_over_radius']:.3f} {d['arrived']}/{n} {d['run_time_s']:.1f}s"
-
-        print(f"{n:>4} {cell(row['none']):>16} {cell(row['ours']):>22} {cell(row['robotarium']):>22}", flush=True)
+        cells = [
+            f"{d['min_separation_over_radius']:.3f} {d['arrived']}/{n} {d['run_time_s']:.1f}s"
+            for d in (row["none"], row["ours"], row["robotarium"])
+        ]
+        print(f"{n:>4} {cells[0]:>16} {cells[1]:>22} {cells[2]:>22}", flush=True)
     if args.json:
         args.json.write_text(json.dumps(report, indent=2))
 

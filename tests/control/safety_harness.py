@@ -98,7 +98,7 @@ def run_swap(
     direction = (goals - starts) / length[:, None]
     travel_s = float(np.max(length) / speed_mps)
     horizon = horizon_s if horizon_s is not None else travel_s + 25.0
-    steps = int(round(horizon / DT_S))
+    steps = round(horizon / DT_S)
 
     ctrl = FlatnessController(
         model,
@@ -117,7 +117,9 @@ def run_swap(
     if safety is True:
         sf = SafetyFilter(model, cfg, lim, DT_S, image_size_px=IMAGE_SIZE)
 
-        def filt(c: FloatArray, cd: FloatArray, prev: FloatArray, nom: Command, act: NDArray[np.bool_]) -> Command:
+        def filt(
+            c: FloatArray, cd: FloatArray, prev: FloatArray, nom: Command, act: NDArray[np.bool_]
+        ) -> Command:
             res = sf.filter(c, cd, prev, nom, active=act)
             run.interventions += int(res.intervened.sum())
             run.infeasible += int(res.infeasible.sum())
@@ -132,7 +134,9 @@ def run_swap(
     iu, ju = np.triu_indices(n, 1)
     goal_px = g2i.apply(goals)
     # half the arrival tolerance, in pixels where the image is coarsest
-    arrive_px = 0.5 * float(np.min(np.linalg.norm(g2i.apply(goals + [arrive_tol_m, 0.0]) - goal_px, axis=1)))
+    arrive_px = 0.5 * float(
+        np.min(np.linalg.norm(g2i.apply(goals + np.array([arrive_tol_m, 0.0])) - goal_px, axis=1))
+    )
     done = np.zeros(n, dtype=bool)
     t0 = time.perf_counter()
     arrived_at = np.full(n, np.nan)
@@ -160,7 +164,8 @@ def run_swap(
         done |= ~moving[:, 0] & (np.linalg.norm(est.position_px - goal_px, axis=1) < arrive_px)
         brake = np.maximum(prev - lim.max_accel_mps2 * DT_S, 0.0)
         cmd = Command(
-            np.where(done, brake, out.command.speed_mps), np.where(done, 0.0, out.command.turn_radps)
+            np.where(done, brake, out.command.speed_mps),
+            np.where(done, 0.0, out.command.turn_radps),
         )
         if filt is not None:
             act = obs.tracked & ~done
@@ -168,17 +173,26 @@ def run_swap(
             cmd = filt(est.position_px, est.velocity_px_s, prev, cmd, act)
             run.filter_time_s.append(time.perf_counter() - tf)
         speed = np.clip(np.asarray(cmd.speed_mps, dtype=np.float64), 0.0, lim.max_speed_mps)
-        turn = np.clip(np.asarray(cmd.turn_radps, dtype=np.float64), -lim.max_turn_radps, lim.max_turn_radps)
+        turn = np.clip(
+            np.asarray(cmd.turn_radps, dtype=np.float64), -lim.max_turn_radps, lim.max_turn_radps
+        )
         ctrl.speed_mps = speed.copy()
         if reprobe:
             # a robot the filter brought below the controller's speed floor starts again from rest:
             # the flat map is singular there, so re-arm its probe (straight ahead, then track)
-            slow = (speed < lim.min_speed_mps) & (speed != np.asarray(out.command.speed_mps)) & ~done
+            slow = (
+                (speed < lim.min_speed_mps) & (speed != np.asarray(out.command.speed_mps)) & ~done
+            )
             if slow.any():
                 ctrl.stop(np.flatnonzero(slow))
                 ctrl.speed_mps = speed.copy()
         flat_accel = controls_to_flat_input(
-            model, est.position_px, est.velocity_px_s, np.maximum(prev, lim.min_speed_mps), (speed - prev) / DT_S, turn
+            model,
+            est.position_px,
+            est.velocity_px_s,
+            np.maximum(prev, lim.min_speed_mps),
+            (speed - prev) / DT_S,
+            turn,
         )
         obs.push_input(t, flat_accel)
         pose = step_unicycle(pose, speed, turn, DT_S)
@@ -196,5 +210,7 @@ def run_swap(
     run.total_time_s = time.perf_counter() - t0
     run.final_error_m = np.linalg.norm(pose[:, :2] - goals, axis=1)
     run.arrived = run.final_error_m < arrive_tol_m
-    run.arrival_time_s = float(np.nanmax(arrived_at)) if np.all(np.isfinite(arrived_at)) else float("nan")
+    run.arrival_time_s = (
+        float(np.nanmax(arrived_at)) if np.all(np.isfinite(arrived_at)) else float("nan")
+    )
     return run

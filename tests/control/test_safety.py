@@ -4,7 +4,6 @@ and closed-loop swaps (N robots on a circle driving to the antipodes) with noise
 from __future__ import annotations
 
 import importlib.util
-import math
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -70,7 +69,14 @@ def _segdist(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> 
 def _border_halfplanes() -> tuple[np.ndarray, np.ndarray]:
     m = CONFIG.border_margin_px
     w, h = SIZE
-    inset = np.array([[-0.5 + m, -0.5 + m], [w - 0.5 - m, -0.5 + m], [w - 0.5 - m, h - 0.5 - m], [-0.5 + m, h - 0.5 - m]])
+    inset = np.array(
+        [
+            [-0.5 + m, -0.5 + m],
+            [w - 0.5 - m, -0.5 + m],
+            [w - 0.5 - m, h - 0.5 - m],
+            [-0.5 + m, h - 0.5 - m],
+        ]
+    )
     quad = MODEL.to_ground(inset)
     centre = quad.mean(axis=0)
     normals = []
@@ -150,7 +156,9 @@ def _scenes(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, Command]:
     prev = rng.uniform(0.0, LIMITS.max_speed_mps, n) * rng.integers(0, 2, n)
     lo = np.maximum(prev - LIMITS.max_accel_mps2 * DT, 0.0)
     hi = np.minimum(prev + LIMITS.max_accel_mps2 * DT, LIMITS.max_speed_mps)
-    nominal = Command(rng.uniform(lo, hi), rng.uniform(-LIMITS.max_turn_radps, LIMITS.max_turn_radps, n))
+    nominal = Command(
+        rng.uniform(lo, hi), rng.uniform(-LIMITS.max_turn_radps, LIMITS.max_turn_radps, n)
+    )
     return pose, prev, nominal
 
 
@@ -175,7 +183,9 @@ def test_config_rejects_bad_values_naming_the_field(kwargs: dict[str, float], fi
 
 def test_filter_rejects_bad_setups() -> None:
     with pytest.raises(ConfigError, match="range_m"):  # too short to stop from full speed
-        SafetyFilter(MODEL, SafetyConfig(radius_m=0.25, range_m=0.3), LIMITS, DT, image_size_px=SIZE)
+        SafetyFilter(
+            MODEL, SafetyConfig(radius_m=0.25, range_m=0.3), LIMITS, DT, image_size_px=SIZE
+        )
     with pytest.raises(ConfigError, match="barrier_gain_per_s"):
         SafetyFilter(MODEL, SafetyConfig(barrier_gain_per_s=40.0), LIMITS, DT, image_size_px=SIZE)
     with pytest.raises(ConfigError, match="border_margin_px"):
@@ -186,9 +196,21 @@ def test_filter_rejects_bad_setups() -> None:
         SafetyFilter(MODEL, CONFIG, [LIMITS, "fast"], DT, image_size_px=SIZE)  # type: ignore[list-item]
     f = SafetyFilter(MODEL, CONFIG, [LIMITS, LIMITS], DT, image_size_px=SIZE)
     with pytest.raises(ConfigError, match="expected 2 robots"):
-        f.filter(np.zeros((3, 2)), np.zeros((3, 2)), np.zeros(3), Command.zeros((3,)), active=np.ones(3, bool))
+        f.filter(
+            np.zeros((3, 2)),
+            np.zeros((3, 2)),
+            np.zeros(3),
+            Command.zeros((3,)),
+            active=np.ones(3, bool),
+        )
     with pytest.raises(ConfigError, match="velocity_px_s"):
-        f.filter(np.zeros((2, 2)), np.zeros((3, 2)), np.zeros(2), Command.zeros((2,)), active=np.ones(2, bool))
+        f.filter(
+            np.zeros((2, 2)),
+            np.zeros((3, 2)),
+            np.zeros(2),
+            Command.zeros((2,)),
+            active=np.ones(2, bool),
+        )
 
 
 # ------------------------------------------------------------------ the guarantee, the limits, exactness
@@ -244,7 +266,9 @@ def test_far_apart_robots_pass_through_exactly() -> None:
     c, cd, heading = _image_state(pose, prev)
     res = _filter().filter(c, cd, prev, nominal, active=np.ones(3, bool), heading_img_rad=heading)
     assert not res.intervened.any() and not res.infeasible.any()
-    assert res.command.speed_mps is nominal.speed_mps or np.array_equal(res.command.speed_mps, nominal.speed_mps)
+    assert res.command.speed_mps is nominal.speed_mps or np.array_equal(
+        res.command.speed_mps, nominal.speed_mps
+    )
     np.testing.assert_array_equal(res.command.turn_radps, nominal.turn_radps)
     assert isinstance(res, SafetyResult)
 
@@ -258,7 +282,9 @@ def test_head_on_pair_slows_down_and_turns_right() -> None:
     assert res.intervened.all() and not res.infeasible.any()
     assert np.all(np.asarray(res.command.speed_mps) < 0.3)  # gives way
     assert np.all(np.asarray(res.command.turn_radps) < 0)  # right-hand rule: both turn clockwise
-    np.testing.assert_allclose(res.command.speed_mps[0], res.command.speed_mps[1], rtol=1e-9)  # symmetric
+    np.testing.assert_allclose(
+        res.command.speed_mps[0], res.command.speed_mps[1], rtol=1e-9
+    )  # symmetric
     assert np.all(res.correction > 0)
 
 
@@ -267,7 +293,9 @@ def test_inactive_robot_is_an_obstacle_and_keeps_its_command() -> None:
     prev = np.array([0.3, 0.0])
     nominal = Command(np.array([0.3, 0.5]), np.array([0.0, 0.7]))  # the inactive one: untouched
     c, cd, heading = _image_state(pose, prev)
-    res = _filter().filter(c, cd, prev, nominal, active=np.array([True, False]), heading_img_rad=heading)
+    res = _filter().filter(
+        c, cd, prev, nominal, active=np.array([True, False]), heading_img_rad=heading
+    )
     assert res.intervened.tolist() == [True, False]
     assert res.command.speed_mps[0] < 0.3
     assert res.command.speed_mps[1] == 0.5 and res.command.turn_radps[1] == 0.7
@@ -286,7 +314,9 @@ def test_non_finite_state_gets_the_braking_fallback_and_the_flag() -> None:
     # a non-finite nominal: braked too (never passed on), no exception
     bad = Command(np.array([np.nan, 0.2]), np.array([0.0, np.inf]))
     res = _filter().filter(_image_state(pose, prev)[0], cd, prev, bad, active=np.ones(2, bool))
-    assert np.all(np.isfinite(res.command.speed_mps)) and np.all(np.isfinite(res.command.turn_radps))
+    assert np.all(np.isfinite(res.command.speed_mps)) and np.all(
+        np.isfinite(res.command.turn_radps)
+    )
     assert res.intervened.all()
 
 
@@ -294,7 +324,7 @@ def test_disabled_filter_is_the_identity() -> None:
     pose = np.array([[-0.1, 0.3, 0.0], [0.1, 0.3, np.pi]])
     prev = np.array([0.3, 0.3])
     nominal = Command(np.array([0.3, 0.3]), np.array([0.0, 0.0]))
-    c, cd, heading = _image_state(pose, prev)
+    c, cd, _ = _image_state(pose, prev)
     f = SafetyFilter(MODEL, SafetyConfig(enabled=False), LIMITS, DT, image_size_px=SIZE)
     res = f.filter(c, cd, prev, nominal, active=np.ones(2, bool))
     assert not res.intervened.any()
@@ -304,13 +334,22 @@ def test_disabled_filter_is_the_identity() -> None:
 def test_obstacle_polygon_is_kept_at_its_margin() -> None:
     # a robot driving straight at a square obstacle stops short of it (closed loop, exact state)
     square_m = np.array([[0.4, 0.1], [0.7, 0.1], [0.7, 0.5], [0.4, 0.5]])
-    f = SafetyFilter(MODEL, CONFIG, LIMITS, DT, image_size_px=SIZE, obstacles_px=[MODEL.to_image(square_m)])
+    f = SafetyFilter(
+        MODEL, CONFIG, LIMITS, DT, image_size_px=SIZE, obstacles_px=[MODEL.to_image(square_m)]
+    )
     pose = np.array([[-0.4, 0.3, 0.0]])
     speed = np.array([0.0])
     closest = np.inf
     for _ in range(300):
         c, cd, heading = _image_state(pose, speed)
-        res = f.filter(c, cd, speed, Command(np.minimum(speed + 0.03, 0.3), np.zeros(1)), active=np.ones(1, bool), heading_img_rad=heading)
+        res = f.filter(
+            c,
+            cd,
+            speed,
+            Command(np.minimum(speed + 0.03, 0.3), np.zeros(1)),
+            active=np.ones(1, bool),
+            heading_img_rad=heading,
+        )
         speed = np.asarray(res.command.speed_mps, dtype=np.float64)
         pose = step_unicycle(pose, speed, res.command.turn_radps, DT)
         closest = min(closest, 0.4 - pose[0, 0])
@@ -326,7 +365,14 @@ def test_image_border_is_kept() -> None:
     lowest = np.inf
     for _ in range(400):
         c, cd, heading = _image_state(pose, speed)
-        res = f.filter(c, cd, speed, Command(np.minimum(speed + 0.03, 0.4), np.zeros(1)), active=np.ones(1, bool), heading_img_rad=heading)
+        res = f.filter(
+            c,
+            cd,
+            speed,
+            Command(np.minimum(speed + 0.03, 0.4), np.zeros(1)),
+            active=np.ones(1, bool),
+            heading_img_rad=heading,
+        )
         speed = np.asarray(res.command.speed_mps, dtype=np.float64)
         pose = step_unicycle(pose, speed, res.command.turn_radps, DT)
         lowest = min(lowest, 719.5 - float(MODEL.to_image(pose[:, :2])[0, 1]))

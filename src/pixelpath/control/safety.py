@@ -91,7 +91,6 @@ class SafetyConfig:
     obstacle_margin_m: float = 0.15
     deadlock_turn_radps: float = 2.0
     deadlock_angle_deg: float = 110.0
-    priority: float = 0.0
     enabled: bool = True
 
     def __post_init__(self) -> None:
@@ -215,7 +214,11 @@ def segment_closest(
     a_ok, e_ok = a > eps, e > eps
     a_s, e_s = np.where(a_ok, a, 1.0), np.where(e_ok, e, 1.0)
     denom = a * e - b * b
-    s = np.where(denom > eps * np.maximum(a * e, eps), np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0, 1), 0.0)
+    s = np.where(
+        denom > eps * np.maximum(a * e, eps),
+        np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0, 1),
+        0.0,
+    )
     t = (b * s + f) / e_s
     s = np.where(t < 0, np.clip(-c / a_s, 0, 1), np.where(t > 1, np.clip((b - c) / a_s, 0, 1), s))
     t = np.clip(t, 0, 1)
@@ -387,7 +390,9 @@ class SafetyFilter:
             )
         size = tuple(image_size_px)
         if len(size) != 2 or not all(int(s) > 0 for s in size):
-            raise ConfigError(f"safety: image_size_px must be (width, height) > 0, got {image_size_px}")
+            raise ConfigError(
+                f"safety: image_size_px must be (width, height) > 0, got {image_size_px}"
+            )
         self.model = model
         self.config = config
         self.dt_s = float(dt_s)
@@ -399,7 +404,10 @@ class SafetyFilter:
             self._n_fixed = len(lim_list)
             _limits_arrays(lim_list, self._n_fixed)
         reach = max(
-            (lim.max_speed_mps**2 / (2.0 * lim.max_accel_mps2) + lim.max_speed_mps * dt_s for lim in lim_list),
+            (
+                lim.max_speed_mps**2 / (2.0 * lim.max_accel_mps2) + lim.max_speed_mps * dt_s
+                for lim in lim_list
+            ),
             default=0.0,
         )
         if config.range_m < config.radius_m + 2.0 * reach:
@@ -411,7 +419,12 @@ class SafetyFilter:
         w, h = self.image_size_px
         m = config.border_margin_px
         inset = np.array(
-            [[-0.5 + m, -0.5 + m], [w - 0.5 - m, -0.5 + m], [w - 0.5 - m, h - 0.5 - m], [-0.5 + m, h - 0.5 - m]]
+            [
+                [-0.5 + m, -0.5 + m],
+                [w - 0.5 - m, -0.5 + m],
+                [w - 0.5 - m, h - 0.5 - m],
+                [-0.5 + m, h - 0.5 - m],
+            ]
         )
         if not (inset[1, 0] > inset[0, 0] and inset[2, 1] > inset[1, 1]):
             raise ConfigError(f"safety.border_margin_px: leaves no image inside, got {m}")
@@ -488,7 +501,9 @@ class SafetyFilter:
             raise ConfigError(f"safety.filter: position_px must have shape (R, 2), got {c.shape}")
         n = c.shape[0]
         if cd.shape != (n, 2):
-            raise ConfigError(f"safety.filter: velocity_px_s must have shape ({n}, 2), got {cd.shape}")
+            raise ConfigError(
+                f"safety.filter: velocity_px_s must have shape ({n}, 2), got {cd.shape}"
+            )
         if self._n_fixed is not None and n != self._n_fixed:
             raise ConfigError(f"safety.filter: expected {self._n_fixed} robots, got {n}")
         try:
@@ -500,7 +515,9 @@ class SafetyFilter:
             if heading_img_rad is not None:
                 heading = np.broadcast_to(np.asarray(heading_img_rad, dtype=np.float64), (n,))
         except ValueError as exc:
-            raise ConfigError(f"safety.filter: per-robot inputs must have shape ({n},): {exc}") from None
+            raise ConfigError(
+                f"safety.filter: per-robot inputs must have shape ({n},): {exc}"
+            ) from None
         if not self.config.enabled or n == 0:
             none = np.zeros(n, dtype=bool)
             return SafetyResult(Command(nom_speed, nom_turn), none, none.copy(), np.zeros(n))
@@ -558,7 +575,9 @@ class SafetyFilter:
         decision = act & usable
         # speed state: the applied speed for active robots; the measured one for the others
         prev = np.where(
-            act, np.clip(np.where(np.isfinite(prev_in), prev_in, 0.0), 0.0, None), np.hypot(xi[:, 0], xi[:, 1])
+            act,
+            np.clip(np.where(np.isfinite(prev_in), prev_in, 0.0), 0.0, None),
+            np.hypot(xi[:, 0], xi[:, 1]),
         )
         # the speed box: reachable within one period, within [0, max_speed]
         s_hi = np.minimum(prev + amax * dt, vmax)
@@ -570,7 +589,9 @@ class SafetyFilter:
         brake_len = 1.0 / (2.0 * amax)
         # current braking segments (a point where the heading is unknown)
         q_now = w + e * (prev * prev * brake_len)[:, None]
-        unknown_len = np.where(known, 0.0, prev * prev * brake_len)  # grows the robot's disc instead
+        unknown_len = np.where(
+            known, 0.0, prev * prev * brake_len
+        )  # grows the robot's disc instead
 
         # ---- pairs within range (dense R x R), at least one of the two a decision variable
         dw = w[:, None, :] - w[None, :, :]
@@ -595,7 +616,6 @@ class SafetyFilter:
 
         k_brake = 1.0 / (2.0 * amax)
         e_u_own = _dot(uu, e[own])  # u . e per pair row
-        e_u_s: FloatArray = np.zeros(0)
 
         def motion(turn: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
             """Per robot over the period: mid-period and final headings and the chord per unit speed."""
@@ -605,10 +625,18 @@ class SafetyFilter:
             c2, s2 = cs * cs - sn * sn, 2.0 * sn * cs
             end = np.stack([c2 * e[:, 0] - s2 * e[:, 1], s2 * e[:, 0] + c2 * e[:, 1]], axis=-1)
             small = np.abs(half) < 1e-4
-            chord = dt * np.where(small, 1.0 - half * half / 6.0, np.sin(half) / np.where(small, 1.0, half))
+            chord = dt * np.where(
+                small, 1.0 - half * half / 6.0, np.sin(half) / np.where(small, 1.0, half)
+            )
             return mid, end, chord
 
-        def terms(mot: tuple[FloatArray, FloatArray, FloatArray], idx: NDArray[np.intp], fr: FloatArray, u: FloatArray, eu: FloatArray) -> _Terms:
+        def terms(
+            mot: tuple[FloatArray, FloatArray, FloatArray],
+            idx: NDArray[np.intp],
+            fr: FloatArray,
+            u: FloatArray,
+            eu: FloatArray,
+        ) -> _Terms:
             """Per row: the owner's part of the lower bound on the next barrier value (_Terms doc)."""
             mid, end, chord = mot
             k = k_brake[idx]
@@ -652,10 +680,19 @@ class SafetyFilter:
             v_guess = np.where(decision, v_nom, s_lo)  # the others brake
             l_guess = pair_terms(np.where(decision, w_obj, 0.0)).at(v_guess[own])
             deficit = r_pair - l_guess[:npair] - l_guess[npair:]
-            to_other = -dw[own, oth] / np.maximum(np.hypot(dw[own, oth, 0], dw[own, oth, 1]), 1e-300)[:, None]
+            to_other = (
+                -dw[own, oth]
+                / np.maximum(np.hypot(dw[own, oth, 0], dw[own, oth, 1]), 1e-300)[:, None]
+            )
             eo = e[own]
-            bearing = np.arctan2(eo[:, 0] * to_other[:, 1] - eo[:, 1] * to_other[:, 0], _dot(eo, to_other))
-            ahead = known[own] & (bearing >= -_BEARING_RIGHT_RAD) & (bearing <= math.radians(cfg.deadlock_angle_deg))
+            bearing = np.arctan2(
+                eo[:, 0] * to_other[:, 1] - eo[:, 1] * to_other[:, 0], _dot(eo, to_other)
+            )
+            ahead = (
+                known[own]
+                & (bearing >= -_BEARING_RIGHT_RAD)
+                & (bearing <= math.radians(cfg.deadlock_angle_deg))
+            )
             hit = ahead & (np.concatenate([deficit, deficit]) > 0) & decision[own]
             conflict = np.zeros(n, dtype=bool)
             conflict[own[hit]] = True
@@ -671,10 +708,9 @@ class SafetyFilter:
         ts_free = terms(m_free, so, sf, su, e_u_s)
         ts_brake = terms(m_brake, so, sf, su, e_u_s)
         l_fixed = t_brake.at(s_lo[own])  # what a braking robot contributes
-        swap = np.concatenate([np.arange(npair, 2 * npair), np.arange(npair)])  # same pair, other owner
-        # in a conflict the robot with the higher index yields more (a fixed priority breaks ties)
-        yield_share = np.where(own > oth, 0.5 + cfg.priority, 0.5 - cfg.priority)
-
+        swap = np.concatenate(
+            [np.arange(npair, 2 * npair), np.arange(npair)]
+        )  # same pair, other owner
         # ---- solve: passes until no robot is newly infeasible
         fallback = act & ~usable
         strict = np.zeros(n, dtype=bool)
@@ -703,7 +739,7 @@ class SafetyFilter:
                 np.where(
                     deficit <= 0,
                     l_nom + 0.5 * deficit,
-                    r_rows - l_brk[swap] + yield_share * (l_brk + l_brk[swap] - r_rows),
+                    0.5 * (r_rows + l_brk - l_brk[swap]),
                 ),
             )
             # halves that braking satisfies exist iff braking satisfies the pair; use them where they
@@ -713,7 +749,11 @@ class SafetyFilter:
             half = np.where(clip, np.clip(cand, lo_h, hi_h), cand)
             # where braking does not satisfy the pair (a partner that turns), a strict robot asks
             # only what its braking gives, and the partner carries the rest
-            half = np.where(clip | ~(strict[own] ^ strict[oth]), half, np.where(strict[own], hi_h, r_rows - hi_h[swap]))
+            half = np.where(
+                clip | ~(strict[own] ^ strict[oth]),
+                half,
+                np.where(strict[own], hi_h, r_rows - hi_h[swap]),
+            )
             need = np.where(free[own] & free[oth], half, r_rows - l_fixed[swap])
             ts = ts_brake.where(strict[so], ts_free)
             rp, rs = free[own], free[so]
@@ -749,7 +789,9 @@ class SafetyFilter:
         fallback &= act
         v_fin = np.where(fallback, s_lo, v_out)
         w_fin = np.where(fallback | strict, w_brake, w_obj)
-        changed = (decision & ((v_fin != v_nom) | (w_fin != w_nom))) | fallback | (act & ~nominal_ok)
+        changed = (
+            (decision & ((v_fin != v_nom) | (w_fin != w_nom))) | fallback | (act & ~nominal_ok)
+        )
         speed = np.where(changed, np.clip(v_fin, s_lo, s_hi), nom_speed)
         turn = np.where(changed, np.clip(w_fin, -wmax, wmax), nom_turn)
         corr = np.hypot((v_fin - v_nom) / (amax * dt), (w_fin - w_nom) / wmax)
@@ -758,4 +800,3 @@ class SafetyFilter:
         turned = _rotate(e, np.where(act, turn, 0.0) * dt)
         self._heading = np.where(known[:, None], turned, np.nan)
         return SafetyResult(Command(speed, turn), changed, fallback.copy(), corr)
-
