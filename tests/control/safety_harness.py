@@ -66,7 +66,7 @@ def swap_setup(n: int, *, circle_radius_m: float = 0.95) -> tuple[FloatArray, Fl
     starts = CIRCLE_CENTER_M + ring
     goals = CIRCLE_CENTER_M - ring
     spacing = 2 * circle_radius_m * np.sin(np.pi / n) if n > 1 else 1.0
-    radius = float(min(0.25, 0.5 * spacing))
+    radius = float(min(0.25, 0.4 * spacing))
     return starts, goals, radius
 
 

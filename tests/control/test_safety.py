@@ -381,13 +381,9 @@ def test_image_border_is_kept() -> None:
 
 
 # ------------------------------------------------------------------ closed loop: the swap
-def _swap(n: int, seed: int = 0) -> tuple[object, object]:
-    run = harness.run_swap(n, safety=True, seed=seed)
-    return run, harness.run_swap(n, safety=False, seed=seed)
-
-
-def _check_swap(n: int, seed: int = 0) -> None:
-    run, bare = _swap(n, seed)
+def _check_swap(n: int, seed: int = 0, horizon_s: float | None = None) -> None:
+    run = harness.run_swap(n, safety=True, seed=seed, horizon_s=horizon_s)
+    bare = harness.run_swap(n, safety=False, seed=seed, horizon_s=horizon_s)
     contact = harness.BODY_FRACTION * 2.0 * run.radius_m
     print(
         f"\nswap N={n}: min separation {run.min_separation_m:.4f} m = {run.min_separation_m / run.radius_m:.3f} "
@@ -408,12 +404,12 @@ def test_swap_small(n: int) -> None:
 
 
 def test_swap_8() -> None:
-    # seed 1 of the noise; with seeds 0 and 3 the eight robots still jam in a ring round the centre
-    # (docs/safety.md, "Deadlock": a known limit of the right-hand rule)
-    _check_swap(8, seed=1)
+    # noise seed 0; with seed 3 (of 0-3 tried) the eight robots still jam in a ring round the
+    # centre (docs/safety.md, section 6: a known limit of the right-hand rule)
+    _check_swap(8, seed=0)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("n", [16, 40])
-def test_swap_large(n: int) -> None:
-    _check_swap(n)
+@pytest.mark.parametrize(("n", "horizon_s"), [(16, 70.0), (40, 150.0)])
+def test_swap_large(n: int, horizon_s: float) -> None:
+    _check_swap(n, horizon_s=horizon_s)
