@@ -410,6 +410,6 @@ def test_swap_8() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("n", "horizon_s"), [(16, 70.0), (40, 150.0)])
+@pytest.mark.parametrize(("n", "horizon_s"), [(16, 70.0), (40, 80.0)])
 def test_swap_large(n: int, horizon_s: float) -> None:
     _check_swap(n, horizon_s=horizon_s)
