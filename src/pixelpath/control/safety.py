@@ -15,19 +15,20 @@ image point stays ``border_margin_px`` inside the image. docs/safety.md has the 
   with the real input bounds (forward only, bounded deceleration and speed): braking is always a
   feasible input.
 * The discrete-time condition ``h_next >= h - gamma dt max(h, 0)`` is imposed on a lower bound of
-  ``h_next`` that is exact in the unicycle's one-period motion (the chord of its arc): the segment
-  distance is convex in the segments' end points, so its linearisation at the current segments bounds
-  it from below. For each robot the bound is a quadratic in its own next speed ``nu`` (the turn rate is
-  chosen first), so the pair rows separate.
+  ``h_next`` that is exact in the unicycle's one-period motion (the chord of its arc): the other
+  segment stays behind the line through the current closest points (a separating line), so each
+  robot's share of the change is the least advance of its segment's two ends along the line's
+  normal. For each robot that is the minimum of a linear and a quadratic function of its own next
+  speed ``nu`` (the turn rate is chosen first), so the pair rows separate.
 * A pair's row is split into two halves that sum to it, one per robot, so that braking satisfies both
   halves and, where possible, the nominal does too (docs/safety.md, "Splitting a pair"); a robot that is
   not a decision variable (inactive, or fallen back to braking) has its part fixed and the other
   carries the rest. Each robot then solves ``min |nu - nu_nom|`` over the speeds that satisfy its
   rows: a union of intervals whose end points are the rows' roots, enumerated exactly.
 * Deadlock: while a robot is in a pair conflict at the nominal with the other robot ahead (bearing
-  within ``[-10 deg, deadlock_angle_deg]``, left positive), its turn rate is made at least
-  ``deadlock_turn_radps`` clockwise (a right-hand rule: pass on the right). This changes only the
-  objective, never a constraint, so the guarantee stands.
+  within ``[-10 deg, deadlock_angle_deg]``, left positive), it turns clockwise at
+  ``deadlock_turn_radps`` (a right-hand rule: both swerve right and pass left to left). This
+  changes only the objective, never a constraint, so the guarantee stands.
 """
 
 from __future__ import annotations
@@ -76,8 +77,8 @@ class SafetyConfig:
     obstacle_margin_m : float
         Keep each robot's centre this far from every obstacle polygon on the floor [m].
     deadlock_turn_radps : float
-        Right-hand rule: a robot in a pair conflict with the other robot ahead turns at least this
-        fast clockwise (seen from above) [rad/s]; 0 disables it.
+        Right-hand rule: a robot in a pair conflict with the other robot ahead turns this fast
+        clockwise (seen from above) [rad/s]; 0 disables it.
     deadlock_angle_deg : float
         How far to the left (deg) the other robot may be for the rule to apply (from 10 deg right).
     enabled : bool
