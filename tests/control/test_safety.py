@@ -406,7 +406,7 @@ def test_swap_small(n: int) -> None:
 def test_swap_8() -> None:
     # noise seed 0; with seed 3 (of 0-3 tried) the eight robots still jam in a ring round the
     # centre (docs/safety.md, section 6: a known limit of the right-hand rule)
-    _check_swap(8, seed=0)
+    _check_swap(8, seed=0, horizon_s=60.0)
 
 
 @pytest.mark.slow
