@@ -320,6 +320,20 @@ def test_non_finite_state_gets_the_braking_fallback_and_the_flag() -> None:
     assert res.intervened.all()
 
 
+def test_crossing_braking_paths_fall_back_to_braking_and_are_flagged() -> None:
+    # already inside each other's stopping paths: no input satisfies the rows, braking is reported
+    pose = np.array([[0.0, 0.3, 0.0], [0.04, 0.28, np.pi / 2]])
+    prev = np.array([0.4, 0.4])
+    nominal = Command(np.array([0.4, 0.4]), np.array([0.5, -0.5]))
+    c, cd, heading = _image_state(pose, prev)
+    res = _filter().filter(c, cd, prev, nominal, active=np.ones(2, bool), heading_img_rad=heading)
+    assert res.infeasible.any()
+    brake = 0.4 - LIMITS.max_accel_mps2 * DT
+    np.testing.assert_allclose(np.asarray(res.command.speed_mps)[res.infeasible], brake)
+    assert np.all(np.asarray(res.command.turn_radps)[res.infeasible] == 0.0)
+    assert res.intervened[res.infeasible].all()
+
+
 def test_disabled_filter_is_the_identity() -> None:
     pose = np.array([[-0.1, 0.3, 0.0], [0.1, 0.3, np.pi]])
     prev = np.array([0.3, 0.3])
