@@ -199,7 +199,7 @@ def _rotate(v: FloatArray, angle: FloatArray) -> FloatArray:
     return np.stack([cs * v[..., 0] - sn * v[..., 1], sn * v[..., 0] + cs * v[..., 1]], axis=-1)
 
 
-def segment_closest(
+def _segment_closest(
     p1: FloatArray, q1: FloatArray, p2: FloatArray, q2: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Closest points of segments ``[p1, q1]`` and ``[p2, q2]`` (batched, ``(..., 2)``).
@@ -336,7 +336,7 @@ def _polygon_segment(
     the unit vector from the polygon towards the segment (R, 2).
     """
     a, b = poly_m, np.roll(poly_m, -1, axis=0)
-    s, _, dist, u = segment_closest(p[:, None, :], q[:, None, :], a[None], b[None])
+    s, _, dist, u = _segment_closest(p[:, None, :], q[:, None, :], a[None], b[None])
     k = np.argmin(dist, axis=1)
     rows = np.arange(p.shape[0])
     d, s_k, u_k = dist[rows, k], s[rows, k], u[rows, k]
@@ -600,7 +600,7 @@ class SafetyFilter:
         np.fill_diagonal(pair, False)
         pair &= decision[:, None] | decision[None, :]
         ii, jj = np.nonzero(np.triu(pair))
-        s_ij, t_ij, seg_d, u_ij = segment_closest(w[ii], q_now[ii], w[jj], q_now[jj])
+        s_ij, t_ij, seg_d, u_ij = _segment_closest(w[ii], q_now[ii], w[jj], q_now[jj])
         # where the segments touch, any unit vector is a subgradient: take the line of centres
         flat = seg_d <= 1e-12
         cen = dw[ii, jj] / np.maximum(np.hypot(dw[ii, jj, 0], dw[ii, jj, 1]), 1e-300)[:, None]
