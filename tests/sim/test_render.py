@@ -206,3 +206,39 @@ def test_render_argument_errors(renderer: Renderer) -> None:
         ConfigError, match=r"robot marker id must be in \[0, 50\) for DICT_4X4_50, got 50"
     ):
         renderer.render(DOWN.world_to_image, np.zeros((1, 3)), [50], rng)
+
+
+def test_lens_distortion_moves_markers_where_the_lens_model_says() -> None:
+    from pixelpath.vision.lens import LensModel
+
+    # DOWN's intrinsics: focal 1000 px, principal point at the image centre
+    lens = LensModel.from_parameters(
+        fx_px=1000.0,
+        fy_px=1000.0,
+        cx_px=639.5,
+        cy_px=359.5,
+        image_size_px=(W, H),
+        k1=-0.25,
+        k2=0.06,
+    )
+    ideal = Renderer(W, H, noise_sigma=0.0, jpeg_quality=100)
+    bent = Renderer(W, H, noise_sigma=0.0, jpeg_quality=100, lens=lens)
+    poses = np.array([[0.9, 0.5, 0.3], [-0.8, -0.3, 2.0], [0.0, 0.0, -1.0]])
+    p = DOWN.world_to_image
+    f0 = ideal.render(p, poses, [1, 2, 3], np.random.default_rng(0))
+    f1 = bent.render(p, poses, [1, 2, 3], np.random.default_rng(0))
+    np.testing.assert_allclose(f1.marker_corners_px, lens.distort_points(f0.marker_corners_px))
+    np.testing.assert_allclose(f1.marker_center_px, lens.distort_points(f0.marker_center_px))
+    moved = np.linalg.norm(f1.marker_center_px - f0.marker_center_px, axis=1)
+    assert moved.max() > 10.0  # a wide-angle lens moves the off-centre markers by many pixels
+    det = MarkerDetector().detect(f1.image)
+    order = np.argsort(det.ids)
+    assert det.ids[order].tolist() == [1, 2, 3]
+    err = np.linalg.norm(det.corners_px[order] - f1.marker_corners_px, axis=-1)
+    assert err.max() < 0.5, err
+    # the heading through the lens is the direction of the distorted corners' up axis
+    np.testing.assert_allclose(
+        marker_heading_img_rad(f1.marker_corners_px), f1.marker_heading_img_rad, atol=0.02
+    )
+    with pytest.raises(ConfigError, match=r"lens\.image_size_px"):
+        Renderer(640, 480, lens=lens)

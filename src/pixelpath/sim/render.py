@@ -22,6 +22,14 @@ box, super-sampled up to 4x when the canonical texels are smaller than a pixel a
 (``INTER_AREA``), and composited with a premultiplied alpha channel: edges are anti-aliased and land
 where the geometry says, which is what the accuracy tests measure against.
 
+Then the lens (optional, ``lens=LensModel(...)``): the scene is rendered for the ideal pinhole
+camera on a canvas padded to hold everything the real lens sees, and warped through OpenCV's
+radial/tangential distortion ``(k1, k2, p1, p2, k3)`` with ``cv2.remap`` (each output pixel samples
+the ideal image at its undistorted position, :meth:`LensModel.undistort_points`, computed once per
+renderer). The lens's ``camera_matrix`` must be the intrinsics of the projections rendered with
+(``K`` of ``world_to_image = K [R | t]``); ground truth is then distorted too
+(:meth:`LensModel.distort_points`), so it is where the markers appear in the distorted frame.
+
 Then the camera: exposure (a gain on the scene values), optical blur (Gaussian, ``blur_px`` sigma),
 additive Gaussian sensor noise (``noise_sigma`` grey levels), clipping and 8-bit quantisation, and
 JPEG compression at ``jpeg_quality`` (``100`` switches compression off). The output is a grayscale
@@ -53,6 +61,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pixelpath.errors import ConfigError
 from pixelpath.vision._cv import aruco_dictionary, require_cv2
+from pixelpath.vision.lens import BoardSpec, LensModel
 from pixelpath.vision.markers import pushforward_heading_rad
 
 __all__ = [
@@ -206,6 +215,7 @@ class RendererConfig:
     floor_px_per_m: float = 200.0
     floor_period_m: float = 4.0
     tile_m: float = 0.5
+    lens: LensModel | None = None
 
     def __post_init__(self) -> None:
         for name in ("width_px", "height_px"):
@@ -244,6 +254,16 @@ class RendererConfig:
             obstacles.append(a)
         object.__setattr__(self, "obstacles", tuple(obstacles))
         object.__setattr__(self, "landmarks", tuple(Landmark.coerce(lm) for lm in self.landmarks))
+        if self.lens is not None:
+            if not isinstance(self.lens, LensModel):
+                raise ConfigError(
+                    f"renderer.lens must be a LensModel, got {type(self.lens).__name__}"
+                )
+            if self.lens.image_size_px != (self.width_px, self.height_px):
+                raise ConfigError(
+                    f"renderer.lens.image_size_px must be ({self.width_px}, {self.height_px}), "
+                    f"got {self.lens.image_size_px}"
+                )
 
 
 @dataclass(frozen=True, slots=True)
@@ -389,6 +409,8 @@ class Renderer:
         stays coarser than the pixel footprint of tilted views, so it does not alias.
     floor_period_m, tile_m : float
         The floor texture repeats every ``floor_period_m`` metres; tiles are ``tile_m`` wide.
+    lens : LensModel, optional
+        Lens distortion applied to every frame (see the module docstring); None: an ideal camera.
     """
 
     def __init__(
@@ -410,6 +432,7 @@ class Renderer:
         floor_px_per_m: float = 200.0,
         floor_period_m: float = 4.0,
         tile_m: float = 0.5,
+        lens: LensModel | None = None,
     ) -> None:
         cfg = RendererConfig(
             width_px=width_px,
@@ -428,6 +451,7 @@ class Renderer:
             floor_px_per_m=floor_px_per_m,
             floor_period_m=floor_period_m,
             tile_m=tile_m,
+            lens=lens,
         )
         self._init(cfg)
 
@@ -461,6 +485,7 @@ class Renderer:
         self._landmark_patches = [self._landmark_patch(lm) for lm in cfg.landmarks]
         self._background_key: bytes | None = None
         self._background: F32Array | None = None
+        self._lens_map: tuple[F32Array, F32Array, FloatArray, tuple[int, int]] | None = None
 
     @property
     def config(self) -> RendererConfig:
@@ -618,8 +643,8 @@ class Renderer:
         )
 
     # ------------------------------------------------------------------ frame
-    def _background_for(self, world_to_image: FloatArray) -> F32Array:
-        key = world_to_image.tobytes()
+    def _background_for(self, world_to_image: FloatArray, size: tuple[int, int]) -> F32Array:
+        key = world_to_image.tobytes() + np.asarray(size).tobytes()
         if self._background is not None and key == self._background_key:
             return self._background
         cv2 = self._cv2
@@ -634,7 +659,8 @@ class Renderer:
         # several times faster than wrapping every lookup (BORDER_WRAP still covers the rest)
         ppm = self._floor_ppm
         n = self._floor.shape[0] // 2
-        g = image_to_floor @ np.array([(cfg.width_px - 1) / 2.0, (cfg.height_px - 1) / 2.0, 1.0])
+        w, h = size
+        g = image_to_floor @ np.array([(w - 1) / 2.0, (h - 1) / 2.0, 1.0])
         centre = ppm * g[:2] / g[2] if abs(g[2]) > 1e-12 else np.zeros(2)
         shift = n * np.round((centre - n) / n) if np.all(np.abs(centre) < 1e9) else np.zeros(2)
         floor_to_texture = np.array([[ppm, 0.0, -shift[0]], [0.0, ppm, -shift[1]], [0.0, 0.0, 1.0]])
@@ -642,7 +668,7 @@ class Renderer:
         floor = cv2.warpPerspective(
             self._floor,
             image_to_texture,
-            (cfg.width_px, cfg.height_px),
+            (w, h),
             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
             borderMode=cv2.BORDER_WRAP,
         )
@@ -650,7 +676,6 @@ class Renderer:
         # above the horizon: the ray meets the floor behind the camera
         sign = np.sign(np.linalg.det(world_to_image[:, :3])) or 1.0
         line = sign * image_to_floor[2]  # > 0 where the floor point is in front
-        w, h = cfg.width_px, cfg.height_px
         rect = np.array([[-1.0, -1.0], [w, -1.0], [w, h], [-1.0, h]])
         behind = _clip_halfplane(rect, -line[0], -line[1], -line[2])
         if len(behind) >= 3:
@@ -694,12 +719,28 @@ class Renderer:
         centers3 = np.column_stack([centers_m, height_m])
         corners_px = project_points(world_to_image, corners3)
         center_px = project_points(world_to_image, centers3)
+        lens = cfg.lens
+        if lens is not None:
+            corners_px = lens.distort_points(corners_px)
+            # the heading through the lens: direction of the image of a short step forward
+            step = 1e-4 * (size_m[:, None] if len(size_m) else np.zeros((0, 1)))
+            ahead3 = np.column_stack([centers_m + step * fwd, height_m])
+            ahead_px = lens.distort_points(project_points(world_to_image, ahead3))
+            center_px = lens.distort_points(center_px)
+            d = ahead_px - center_px
+            heading_lens: FloatArray | None = np.arctan2(d[..., 1], d[..., 0])
+        else:
+            heading_lens = None
         planes = (
             np.stack([plane_to_image(world_to_image, float(h)) for h in height_m])
             if len(height_m)
             else np.zeros((0, 3, 3))
         )
-        heading = pushforward_heading_rad(planes, centers_m, fwd)
+        heading = (
+            pushforward_heading_rad(planes, centers_m, fwd)
+            if heading_lens is None
+            else heading_lens
+        )
         in_front = np.all(_depth_m(world_to_image, corners3) > _NEAR_M, axis=-1)
         in_front &= _depth_m(world_to_image, centers3) > _NEAR_M
         inside = np.all(
@@ -754,16 +795,17 @@ class Renderer:
             )
         for i in ids:
             self._check_id(int(i), "robot")
-        canvas = self._background_for(p).copy()
-        plane = plane_to_image(p, cfg.marker_height_m)
+        p_ideal, size = self._ideal_canvas(p)
+        canvas = self._background_for(p_ideal, size).copy()
+        plane = plane_to_image(p_ideal, cfg.marker_height_m)
         order = np.argsort(-_depth_m(p, np.column_stack([pose[:, :2], np.zeros(len(pose))])))
         for r in order:  # far robots first
             x, y, yaw = pose[r]
-            self._draw_body(canvas, p, x, y)
+            self._draw_body(canvas, p_ideal, x, y)
             plate, texel_m = self._plate(int(ids[r]))
             to_image = plane @ _patch_to_plane(plate.shape[1], texel_m, x, y, yaw)
             self._composite(canvas, plate, to_image)
-        image = self._camera_effects(canvas, rng)
+        image = self._camera_effects(self._distort(canvas), rng)
         heights = np.full(len(pose), cfg.marker_height_m)
         center, corners, heading, visible = self._marker_truth(
             p, pose[:, :2], pose[:, 2], np.full(len(pose), cfg.marker_size_m), heights
@@ -794,8 +836,110 @@ class Renderer:
             landmark_center_px=_readonly(l_center),
             landmark_corners_px=_readonly(l_corners),
             landmark_visible=_readonly(l_visible, np.bool_),
-            marker_plane_to_image=_readonly(plane),
+            marker_plane_to_image=_readonly(plane_to_image(p, cfg.marker_height_m)),
         )
+
+    # ------------------------------------------------------------------ lens
+    def _ideal_canvas(self, world_to_image: FloatArray) -> tuple[FloatArray, tuple[int, int]]:
+        """The projection and size of the ideal (undistorted) canvas the scene is drawn on."""
+        cfg = self._config
+        if cfg.lens is None:
+            return world_to_image, (cfg.width_px, cfg.height_px)
+        _, _, offset, size = self._lens_maps()
+        shift = np.array([[1.0, 0.0, offset[0]], [0.0, 1.0, offset[1]], [0.0, 0.0, 1.0]])
+        return shift @ world_to_image, size
+
+    def _lens_maps(self) -> tuple[F32Array, F32Array, FloatArray, tuple[int, int]]:
+        """``cv2.remap`` maps (distorted pixel -> padded ideal canvas), the padding, canvas size."""
+        if self._lens_map is not None:
+            return self._lens_map
+        cfg = self._config
+        assert cfg.lens is not None
+        w, h = cfg.width_px, cfg.height_px
+        uu, vv = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        ideal = cfg.lens.undistort_points(np.stack([uu, vv], axis=-1))
+        ideal = np.where(np.isfinite(ideal), ideal, 0.0)
+        # pad by what the lens sees outside the ideal frame (at most one image size a side)
+        lo = np.floor(ideal.reshape(-1, 2).min(axis=0)) - 2.0
+        hi = np.ceil(ideal.reshape(-1, 2).max(axis=0)) + 2.0
+        pad_lo = np.clip(-lo, 0.0, [w, h])
+        pad_hi = np.clip(hi - [w - 1, h - 1], 0.0, [w, h])
+        size = (int(w + pad_lo[0] + pad_hi[0]), int(h + pad_lo[1] + pad_hi[1]))
+        shifted = ideal + pad_lo
+        map_u = np.ascontiguousarray(shifted[..., 0], dtype=np.float32)
+        map_v = np.ascontiguousarray(shifted[..., 1], dtype=np.float32)
+        self._lens_map = (map_u, map_v, pad_lo, size)
+        return self._lens_map
+
+    def _distort(self, canvas: F32Array) -> F32Array:
+        if self._config.lens is None:
+            return canvas
+        map_u, map_v, _, _ = self._lens_maps()
+        out: F32Array = self._cv2.remap(
+            canvas, map_u, map_v, self._cv2.INTER_LINEAR, borderMode=self._cv2.BORDER_REPLICATE
+        )
+        return out
+
+    # ------------------------------------------------------------------ ChArUco board
+    def render_board(
+        self,
+        world_to_image: ArrayLike,
+        board: BoardSpec,
+        rng: np.random.Generator,
+        *,
+        texels_per_square: int = 40,
+    ) -> tuple[NDArray[np.uint8], FloatArray, NDArray[np.bool_]]:
+        """A frame of a ChArUco board lying on the floor, for lens-calibration tests.
+
+        The board lies face up on the floor ``z = 0`` with its top-left outer corner at the ground
+        origin, its columns along ground x and its rows along ground -y (the board's own frame of
+        :meth:`BoardSpec.corners_m`, x along the columns and y along the rows, is left-handed seen
+        from above), with a white margin of half a square around it. Drawn over the floor and through the renderer's lens and
+        camera effects like every other frame.
+
+        Parameters
+        ----------
+        world_to_image : array_like, shape (3, 4)
+            Camera projection, metres to (ideal) pixels.
+        board : BoardSpec
+        rng : numpy.random.Generator
+            Sensor noise.
+        texels_per_square : int
+            Resolution of the board's canonical image.
+
+        Returns
+        -------
+        image : ndarray, shape (H, W), uint8
+        corners_px : ndarray, shape (n_corners, 2)
+            True image positions of the inner corners by ChArUco id (distorted by the lens) [px].
+        visible : ndarray, shape (n_corners,), bool
+            The corner is in front of the camera and inside the image.
+        """
+        cfg = self._config
+        p = _projection(world_to_image)
+        s = int(texels_per_square)
+        margin = s // 2
+        size = (board.cols * s + 2 * margin, board.rows * s + 2 * margin)
+        bits = board.opencv_board().generateImage(size, marginSize=margin, borderBits=1)
+        value = (_PRINT_BLACK + (_PRINT_WHITE - _PRINT_BLACK) / 255.0 * bits).astype(np.float32)
+        patch = np.ascontiguousarray(np.stack([value, np.ones_like(value)]), dtype=np.float32)
+        t = board.square_m / s
+        texel_to_board = np.array(
+            [[t, 0.0, (0.5 - margin) * t], [0.0, -t, -(0.5 - margin) * t], [0.0, 0.0, 1.0]]
+        )
+        p_ideal, csize = self._ideal_canvas(p)
+        canvas = self._background_for(p_ideal, csize).copy()
+        self._composite(canvas, patch, plane_to_image(p_ideal, 0.0) @ texel_to_board)
+        image = self._camera_effects(self._distort(canvas), rng)
+        xy = board.corners_m()
+        pts3 = np.column_stack([xy[:, 0], -xy[:, 1], np.zeros(len(xy))])
+        corners = project_points(p, pts3)
+        if cfg.lens is not None:
+            corners = cfg.lens.distort_points(corners)
+        visible = (_depth_m(p, pts3) > _NEAR_M) & np.all(
+            (corners >= -0.5) & (corners <= [cfg.width_px - 0.5, cfg.height_px - 0.5]), axis=-1
+        )
+        return image, corners, visible
 
     def _draw_body(self, canvas: F32Array, world_to_image: FloatArray, x: float, y: float) -> None:
         """The robot's cylinder silhouette (floor to top plate), convex hull of both rims."""
