@@ -103,7 +103,7 @@ def bench_pipeline(frames: int, repeats: int) -> dict[str, float]:
         n = 1 + k % 4
         images.append(renderer.render(p, _poses(k, n), ROBOT_IDS[:n], rng).image)
         robots.append(n)
-    detector = MarkerDetector("DICT_4X4_50")
+    detector = MarkerDetector()
     cv_detector = detector.opencv_detector  # the very same ArucoDetector and parameters
     tracker = MarkerTracker(
         {i: f"r{i}" for i in ROBOT_IDS},

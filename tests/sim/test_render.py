@@ -203,7 +203,7 @@ def test_render_argument_errors(renderer: Renderer) -> None:
     with pytest.raises(ConfigError, match="marker_ids must have one id per pose: got 1 ids for 2"):
         renderer.render(DOWN.world_to_image, np.zeros((2, 3)), [1], rng)
     with pytest.raises(
-        ConfigError, match=r"robot marker id must be in \[0, 50\) for DICT_4X4_50, got 50"
+        ConfigError, match=r"robot marker id must be in \[0, 50\) for DICT_5X5_50, got 50"
     ):
         renderer.render(DOWN.world_to_image, np.zeros((1, 3)), [50], rng)
 

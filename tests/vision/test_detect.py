@@ -26,7 +26,7 @@ def renderer() -> Renderer:
 
 @pytest.fixture(scope="module")
 def detector() -> MarkerDetector:
-    return MarkerDetector("DICT_4X4_50")
+    return MarkerDetector()
 
 
 def measure(renderer, detector, camera, rng, synth, *, n=POSES_PER_CAMERA, marker_id=7):

@@ -142,7 +142,7 @@ def test_run_track_on_video_matches_ground_truth(video_path, footage, tmp_path, 
     summary = run_track(
         str(video_path),
         out_dir=out,
-        dictionary="DICT_4X4_50",
+        dictionary="DICT_5X5_50",
         fps=None,
         video_out=video_out,
         max_frames=None,
@@ -186,7 +186,7 @@ def test_run_track_on_video_matches_ground_truth(video_path, footage, tmp_path, 
 
 def test_run_track_max_frames_and_folder(image_folder, tmp_path):
     summary = run_track(
-        str(image_folder), out_dir=tmp_path, dictionary="DICT_4X4_50", fps=15.0, max_frames=5
+        str(image_folder), out_dir=tmp_path, dictionary="DICT_5X5_50", fps=15.0, max_frames=5
     )
     assert summary.frames == 5
     _, rows = read_csv(tmp_path / "detections.csv")

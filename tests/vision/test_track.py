@@ -181,3 +181,21 @@ def test_update_errors(tracker: MarkerTracker) -> None:
         tracker.update(d, float("nan"))
     with pytest.raises(ConfigError, match="frame_to_reference must be a finite 3x3 matrix"):
         tracker.update(d, 0.0, frame_to_reference=np.eye(2))
+
+
+def test_duplicates_are_reported_and_not_allowed_counted(tracker: MarkerTracker) -> None:
+    near = square((100.0, 100.0))
+    far = square((130.0, 100.0))
+    up = tracker.update(dets((1, far), (1, near)), 0.0, predicted_px={"a": [102.0, 100.0]})
+    (kept,) = up.measurements
+    (dup,) = up.duplicates
+    np.testing.assert_allclose(kept.position_px, [100.0, 100.0])
+    np.testing.assert_allclose(dup.position_px, [130.0, 100.0])
+    assert dup.robot == "a" and dup.t_s == 0.0
+    up = tracker.update(dets((1, far), (1, near)), 0.1)  # no prediction: both reported
+    assert len(up.duplicates) == 2 and up.measurements == ()
+    with_dropped = Detections(np.array([1]), near[None], not_allowed=3)
+    up = tracker.update(with_dropped, 0.2)
+    assert up.rejected == RejectionCounts(not_allowed=3)
+    assert tracker.totals.not_allowed == 3
+    assert tracker.totals.total == tracker.totals.duplicate + 3

@@ -61,16 +61,19 @@ from numpy.typing import ArrayLike, NDArray
 
 from pixelpath.errors import ConfigError
 from pixelpath.vision._cv import aruco_dictionary, require_cv2
+from pixelpath.vision.detect import DEFAULT_DICTIONARY
 from pixelpath.vision.lens import BoardSpec, LensModel
 from pixelpath.vision.markers import pushforward_heading_rad
 
 __all__ = [
+    "CLUTTER_KINDS",
     "Landmark",
     "RenderedFrame",
     "Renderer",
     "RendererConfig",
     "plane_to_image",
     "project_points",
+    "render_clutter",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -201,7 +204,7 @@ class RendererConfig:
 
     width_px: int
     height_px: int
-    marker_dictionary: str = "DICT_4X4_50"
+    marker_dictionary: str = DEFAULT_DICTIONARY
     marker_size_m: float = 0.08
     marker_height_m: float = 0.05
     body_radius_m: float = 0.1
@@ -377,7 +380,8 @@ class Renderer:
     width_px, height_px : int
         Image size [px].
     marker_dictionary : str
-        OpenCV predefined ArUco dictionary of all markers drawn (robots and landmarks).
+        OpenCV predefined ArUco dictionary of all markers drawn (robots and landmarks); default the
+        tracker's :data:`~pixelpath.vision.detect.DEFAULT_DICTIONARY`.
     marker_size_m : float
         Side of each robot's black marker square [m]. Default 0.08 m: 32 px in a 1280x720 image of a
         3.2 m wide field, above the ~30 px at which SUBPIX corners stay well under a pixel.
@@ -418,7 +422,7 @@ class Renderer:
         width_px: int,
         height_px: int,
         *,
-        marker_dictionary: str = "DICT_4X4_50",
+        marker_dictionary: str = DEFAULT_DICTIONARY,
         marker_size_m: float = 0.08,
         marker_height_m: float = 0.05,
         body_radius_m: float = 0.1,
@@ -997,4 +1001,116 @@ def _patch_to_plane(n: int, texel_m: float, x: float, y: float, yaw: float) -> F
     sy, cy = np.sin(yaw), np.cos(yaw)
     place = np.array([[sy, cy, x], [-cy, sy, y], [0.0, 0.0, 1.0]])
     out: FloatArray = place @ canon
+    return out
+
+
+CLUTTER_KINDS = ("noise", "blocks", "glyphs", "checkers", "text")
+
+
+def render_clutter(
+    width_px: int, height_px: int, kind: str, rng: np.random.Generator
+) -> NDArray[np.uint8]:
+    """A grayscale frame with no markers but much that looks like them, for false-id tests.
+
+    Parameters
+    ----------
+    width_px, height_px : int
+        Frame size [px].
+    kind : {"noise", "blocks", "glyphs", "checkers", "text"}
+        ``noise``: smooth random texture at a random scale; ``blocks``: random black/white squares
+        of a random size, warped; ``glyphs``: printed-symbol-like squares (a black border around a
+        random black/white grid of 3-7 cells a side, 20-90 px, rotated and tilted, on a light
+        background: the most marker-like clutter there is); ``checkers``: checkerboard patches;
+        ``text``: lines of random characters in several fonts and sizes, and filled blobs.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    ndarray, shape (H, W), uint8
+        Blurred (0.7 px) with sensor noise (2 grey levels).
+    """
+    cv2 = require_cv2()
+    w, h = int(width_px), int(height_px)
+    if kind == "noise":
+        noise = rng.normal(128, 60, (h, w)).astype(np.float32)
+        noise = cv2.GaussianBlur(noise, (0, 0), rng.uniform(1, 30))
+        img = cv2.normalize(noise, None, 0, 255, cv2.NORM_MINMAX).astype(np.float32)
+    elif kind == "blocks":
+        cell = int(rng.integers(8, 80))
+        blocks = (rng.random((h // cell + 2, w // cell + 2)) > 0.5) * 200.0 + 25.0
+        img = np.kron(blocks, np.ones((cell, cell)))[:h, :w].astype(np.float32)
+        m = np.eye(3)
+        m[:2] += rng.normal(0, 0.05, (2, 3))
+        m[2, :2] = rng.normal(0, 1e-4, 2)
+        img = cv2.warpPerspective(img, m, (w, h), borderMode=cv2.BORDER_REFLECT)
+    else:
+        paper_grey = float(rng.uniform(150, 230))
+        img = np.full((h, w), paper_grey, dtype=np.uint8 if kind == "text" else np.float32)
+        n_items = {"glyphs": 40, "checkers": 12, "text": 30}.get(kind)
+        if n_items is None:
+            raise ConfigError(f"kind must be one of {', '.join(CLUTTER_KINDS)}, got {kind!r}")
+        for _ in range(n_items):
+            cx, cy = rng.uniform(0, w), rng.uniform(0, h)
+            if kind == "text":
+                if rng.random() < 0.3:
+                    axes = (int(rng.integers(3, 30)), int(rng.integers(3, 30)))
+                    cv2.ellipse(
+                        img,
+                        (int(cx), int(cy)),
+                        axes,
+                        float(rng.uniform(0, 180)),
+                        0,
+                        360,
+                        float(rng.uniform(0, 60)),
+                        -1,
+                        cv2.LINE_AA,
+                    )
+                    continue
+                chars = "ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789#%&@$"
+                text = "".join(rng.choice(list(chars), int(rng.integers(3, 12))))
+                font = int(rng.choice([0, 1, 2, 3, 4, 6, 7]))
+                cv2.putText(
+                    img,
+                    text,
+                    (int(cx), int(cy)),
+                    font,
+                    float(rng.uniform(0.6, 3.0)),
+                    float(rng.uniform(0, 60)),
+                    int(rng.integers(1, 6)),
+                    cv2.LINE_AA,
+                )
+                continue
+            if kind == "glyphs":
+                cells = int(rng.integers(3, 8))
+                grid = (rng.random((cells + 2, cells + 2)) > 0.5).astype(np.float32)
+                grid[0, :] = grid[-1, :] = grid[:, 0] = grid[:, -1] = 0.0
+                side = float(rng.uniform(20, 90))
+                quiet = 1
+            else:
+                cells = int(rng.integers(3, 9))
+                ii, jj = np.meshgrid(np.arange(cells), np.arange(int(rng.integers(3, 9))))
+                grid = ((ii + jj) % 2).astype(np.float32)
+                side = float(rng.uniform(60, 260))
+                quiet = 0
+            texels = 10
+            patch = np.kron(grid, np.ones((texels, texels), np.float32))
+            if quiet:
+                patch = cv2.copyMakeBorder(patch, texels, texels, texels, texels, 0, value=1.0)
+            ph, pw = patch.shape
+            scale = side / max(ph, pw)
+            a = rng.uniform(0, 2 * np.pi)
+            rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) * scale
+            rot = rot @ (np.eye(2) + rng.normal(0, 0.12, (2, 2)))
+            m = np.zeros((3, 3))
+            m[:2, :2] = rot
+            m[:2, 2] = [cx, cy] - rot @ [pw / 2.0, ph / 2.0]
+            m[2] = [*rng.normal(0, 2e-4 / max(scale, 1e-3), 2), 1.0]
+            ink, paper = float(rng.uniform(10, 50)), float(rng.uniform(200, 245))
+            value = cv2.warpPerspective(patch * (paper - ink) + ink, m, (w, h))
+            mask = cv2.warpPerspective(np.ones_like(patch), m, (w, h))
+            img = img * (1.0 - mask) + value
+    img = cv2.GaussianBlur(img.astype(np.float32), (0, 0), 0.7)
+    noise = np.empty_like(img)
+    cv2.randn(noise, 0.0, 2.0)
+    out: NDArray[np.uint8] = cv2.convertScaleAbs(img + noise)
     return out

@@ -16,7 +16,9 @@ biased by about half a pixel; ``"apriltag"`` costs tens of milliseconds a frame.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -25,7 +27,17 @@ from numpy.typing import ArrayLike, NDArray
 from pixelpath.errors import ConfigError
 from pixelpath.vision._cv import aruco_dictionary, require_cv2
 
-__all__ = ["Detections", "MarkerDetector", "RefineMethod"]
+__all__ = [
+    "DEFAULT_DICTIONARY",
+    "Detections",
+    "DetectorConfig",
+    "MarkerDetector",
+    "RefineMethod",
+    "load_dictionary_file",
+]
+
+DEFAULT_DICTIONARY = "DICT_5X5_50"
+"""The tracker's default dictionary (the evidence is in docs/vision.md, "Choosing a dictionary")."""
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -49,10 +61,13 @@ class Detections:
         Marker ids, in OpenCV's detection order (not sorted; an id may repeat).
     corners_px : ndarray, shape (N, 4, 2)
         Corners TL, TR, BR, BL of each marker's outer black square [px].
+    not_allowed : int
+        Markers found whose id is not in the detector's ``allowed_ids`` (dropped, only counted).
     """
 
     ids: IntArray
     corners_px: FloatArray
+    not_allowed: int = 0
 
     def __post_init__(self) -> None:
         ids = np.array(self.ids, dtype=np.int64, copy=True).reshape(-1)
@@ -78,13 +93,217 @@ class Detections:
         return int(self.ids.shape[0])
 
 
+def _dictionary_name(name: str) -> str:
+    """Canonical (OpenCV) spelling of a predefined dictionary name, matched case-insensitively."""
+    cv2 = require_cv2()
+    names = {n.upper(): n for n in dir(cv2.aruco) if n.startswith("DICT_")}
+    if not isinstance(name, str):
+        raise ConfigError(f"dictionary must be a string, got {type(name).__name__}")
+    key = name.strip().upper()
+    if not key.startswith("DICT_"):
+        key = "DICT_" + key
+    if key not in names:
+        raise ConfigError(
+            f"dictionary must be one of {', '.join(sorted(names.values()))}; got {name!r}"
+        )
+    return names[key]
+
+
+def load_dictionary_file(path: str | Path) -> Any:
+    """A custom ArUco dictionary from a file in OpenCV's dictionary format (``.yml/.yaml/.json``).
+
+    The format is what ``cv2.aruco.Dictionary.writeDictionary`` writes and ``readDictionary``
+    reads: ``nmarkers`` (int), ``markersize`` (bits a side, without the border), ``maxCorrectionBits``
+    (int), and ``marker_0 .. marker_{nmarkers-1}``, each a string of ``markersize**2`` characters
+    ``0``/``1`` read row by row (1 = white), e.g. in JSON::
+
+        {"nmarkers": 2, "markersize": 4, "maxCorrectionBits": 1,
+         "marker_0": "1011010100110010", "marker_1": "0000111110011010"}
+
+    Marker ids are the indices ``0 .. nmarkers - 1``.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file and the field.
+    """
+    cv2 = require_cv2()
+    path = Path(path)
+    if path.suffix.lower() not in (".yml", ".yaml", ".json"):
+        raise ConfigError(
+            f"--dictionary-file {path}: must be .yml, .yaml or .json, got {path.suffix!r}"
+        )
+    if not path.is_file():
+        raise ConfigError(f"--dictionary-file {path}: no such file")
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except cv2.error as exc:
+        raise ConfigError(f"{path}: not a readable OpenCV YAML/JSON file ({exc.err})") from exc
+    try:
+        if not fs.isOpened():
+            raise ConfigError(f"{path}: not a readable OpenCV YAML/JSON file")
+        root = fs.root()
+
+        def integer(key: str, low: int, high: int) -> int:
+            node = fs.getNode(key)
+            if node.empty() or not node.isInt():
+                raise ConfigError(f"{path}: {key}: must be an integer in [{low}, {high}]")
+            v = int(node.real())
+            if not low <= v <= high:
+                raise ConfigError(f"{path}: {key}: must be an integer in [{low}, {high}], got {v}")
+            return v
+
+        n = integer("nmarkers", 1, 100000)
+        size = integer("markersize", 2, 16)
+        integer("maxCorrectionBits", 0, size * size)
+        allowed = {"nmarkers", "markersize", "maxCorrectionBits"} | {
+            f"marker_{i}" for i in range(n)
+        }
+        unknown = sorted(set(root.keys()) - allowed)
+        if unknown:
+            raise ConfigError(f"{path}: unknown key(s) {', '.join(unknown[:5])}")
+        for i in range(n):
+            node = fs.getNode(f"marker_{i}")
+            text = node.string() if not node.empty() and node.isString() else None
+            if text is None or len(text) != size * size or set(text) - {"0", "1"}:
+                raise ConfigError(
+                    f"{path}: marker_{i}: must be a string of {size * size} characters 0/1"
+                )
+        dictionary = cv2.aruco.Dictionary()
+        if not dictionary.readDictionary(root):
+            raise ConfigError(f"{path}: OpenCV could not read this dictionary")
+    finally:
+        fs.release()
+    return dictionary
+
+
+_POSITIVE = ("refine_window_cells", "min_marker_perimeter_rate", "max_marker_perimeter_rate")
+
+
+@dataclass(frozen=True, slots=True)
+class DetectorConfig:
+    """Everything that configures :class:`MarkerDetector` (validated; names as on the CLI).
+
+    Attributes
+    ----------
+    dictionary : str
+        OpenCV predefined dictionary name, case-insensitive (``"dict_4x4_50"``, ``"4x4_50"`` and
+        ``"DICT_4X4_50"`` are the same); stored in OpenCV's spelling. Ignored when
+        ``dictionary_file`` is given.
+    dictionary_file : Path or None
+        A custom dictionary in OpenCV's format (:func:`load_dictionary_file`).
+    allowed_ids : frozenset of int or None
+        Only these ids are reported; others are dropped and counted (``Detections.not_allowed``).
+        None: every id of the dictionary.
+    marker_size_m : float or None
+        Side of the markers' black square [m] (for consumers that need the metric size; detection
+        itself does not use it).
+    refine : {"subpix", "none", "contour", "apriltag"}
+        Corner refinement method.
+    refine_window_px : int
+        Largest half-size of the refinement window [px] (``cornerRefinementWinSize``).
+    refine_window_cells : float
+        Half-size of the window in marker cells (``relativeCornerRefinmentWinSize``), in (0, 2].
+    adaptive_window_min_px, adaptive_window_max_px, adaptive_window_step_px : int
+        Range and step of the adaptive-threshold window sizes (``adaptiveThreshWinSize*``), odd
+        sizes >= 3 (OpenCV's defaults 3, 23, 10).
+    min_marker_perimeter_rate, max_marker_perimeter_rate : float
+        Marker perimeter bounds as a fraction of the image's larger side (OpenCV's 0.03 and 4.0).
+    error_correction_rate : float
+        Fraction of the dictionary's correctable bits that may be corrected, in [0, 1] (OpenCV's
+        0.6). Lower is fewer false ids and fewer recovered damaged markers.
+    detect_inverted : bool
+        Also accept white-on-black markers.
+    """
+
+    dictionary: str = DEFAULT_DICTIONARY
+    dictionary_file: Path | None = None
+    allowed_ids: frozenset[int] | None = None
+    marker_size_m: float | None = None
+    refine: RefineMethod = "subpix"
+    refine_window_px: int = 5
+    refine_window_cells: float = 0.5
+    adaptive_window_min_px: int = 3
+    adaptive_window_max_px: int = 23
+    adaptive_window_step_px: int = 10
+    min_marker_perimeter_rate: float = 0.03
+    max_marker_perimeter_rate: float = 4.0
+    error_correction_rate: float = 0.6
+    detect_inverted: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "dictionary", _dictionary_name(self.dictionary))
+        if self.dictionary_file is not None:
+            object.__setattr__(self, "dictionary_file", Path(self.dictionary_file))
+        if self.allowed_ids is not None:
+            ids = []
+            for i in self.allowed_ids:
+                if isinstance(i, bool) or int(i) != i or i < 0:
+                    raise ConfigError(f"allowed_ids: must be integers >= 0, got {i!r}")
+                ids.append(int(i))
+            if not ids:
+                raise ConfigError("allowed_ids: must list at least one id (or be None for all)")
+            object.__setattr__(self, "allowed_ids", frozenset(ids))
+        if self.marker_size_m is not None and not (
+            math.isfinite(self.marker_size_m) and self.marker_size_m > 0
+        ):
+            raise ConfigError(f"marker_size_m must be > 0, got {self.marker_size_m}")
+        if self.refine not in _REFINE:
+            raise ConfigError(f"refine must be one of {', '.join(_REFINE)}; got {self.refine!r}")
+        w = self.refine_window_px
+        if isinstance(w, bool) or int(w) != w or w < 1:
+            raise ConfigError(f"refine_window_px must be an integer >= 1, got {w}")
+        if not 0 < self.refine_window_cells <= 2:
+            raise ConfigError(
+                f"refine_window_cells must be in (0, 2], got {self.refine_window_cells}"
+            )
+        lo, hi, step = (
+            self.adaptive_window_min_px,
+            self.adaptive_window_max_px,
+            self.adaptive_window_step_px,
+        )
+        for name, v in (("adaptive_window_min_px", lo), ("adaptive_window_max_px", hi)):
+            if isinstance(v, bool) or int(v) != v or v < 3 or v % 2 == 0:
+                raise ConfigError(f"{name} must be an odd integer >= 3, got {v}")
+        if hi < lo:
+            raise ConfigError(
+                f"adaptive_window_max_px must be >= adaptive_window_min_px ({lo}), got {hi}"
+            )
+        if isinstance(step, bool) or int(step) != step or step < 1:
+            raise ConfigError(f"adaptive_window_step_px must be an integer >= 1, got {step}")
+        for name in _POSITIVE:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"{name} must be > 0, got {v}")
+        if self.max_marker_perimeter_rate <= self.min_marker_perimeter_rate:
+            raise ConfigError(
+                "max_marker_perimeter_rate must be > min_marker_perimeter_rate "
+                f"({self.min_marker_perimeter_rate}), got {self.max_marker_perimeter_rate}"
+            )
+        if not (math.isfinite(self.error_correction_rate) and 0 <= self.error_correction_rate <= 1):
+            raise ConfigError(
+                f"error_correction_rate must be in [0, 1], got {self.error_correction_rate}"
+            )
+
+    @property
+    def largest_adaptive_window_px(self) -> int:
+        """The largest adaptive-threshold window OpenCV uses (for the windowed detector's margin)."""
+        lo, hi, step = (
+            self.adaptive_window_min_px,
+            self.adaptive_window_max_px,
+            self.adaptive_window_step_px,
+        )
+        n = (hi - lo) // step
+        return int(lo + n * step) | 1
+
+
 class MarkerDetector:
-    """Detects ArUco markers of one predefined dictionary, with sub-pixel corner refinement.
+    """Detects ArUco markers, with sub-pixel corner refinement.
 
     Parameters
     ----------
     dictionary : str
-        OpenCV predefined dictionary name, e.g. ``"DICT_4X4_50"``.
+        OpenCV predefined dictionary name (case-insensitive), e.g. ``"DICT_4X4_50"``.
     refine : {"subpix", "none", "contour", "apriltag"}
         Corner refinement method (``cornerRefinementMethod``).
     subpix_window_px : int
@@ -96,6 +315,9 @@ class MarkerDetector:
         Also accept white-on-black markers (``detectInvertedMarker``); off by default since it
         doubles the chances of a false identity on textured floors.
 
+    :meth:`from_config` takes a full :class:`DetectorConfig` (allowed ids, a dictionary file,
+    thresholds).
+
     Raises
     ------
     ConfigError
@@ -104,30 +326,68 @@ class MarkerDetector:
 
     def __init__(
         self,
-        dictionary: str = "DICT_4X4_50",
+        dictionary: str = DEFAULT_DICTIONARY,
         *,
         refine: RefineMethod = "subpix",
         subpix_window_px: int = 5,
         subpix_window_cells: float = 0.5,
         detect_inverted: bool = False,
     ) -> None:
-        cv2 = require_cv2()
         if refine not in _REFINE:
             raise ConfigError(f"refine must be one of {', '.join(_REFINE)}; got {refine!r}")
         if int(subpix_window_px) != subpix_window_px or subpix_window_px < 1:
             raise ConfigError(f"subpix_window_px must be an integer >= 1, got {subpix_window_px}")
         if not 0 < subpix_window_cells <= 2:
             raise ConfigError(f"subpix_window_cells must be in (0, 2], got {subpix_window_cells}")
+        self._setup(
+            DetectorConfig(
+                dictionary=dictionary,
+                refine=refine,
+                refine_window_px=int(subpix_window_px),
+                refine_window_cells=float(subpix_window_cells),
+                detect_inverted=detect_inverted,
+            )
+        )
+
+    @classmethod
+    def from_config(cls, config: DetectorConfig) -> MarkerDetector:
+        """A detector for a validated configuration."""
+        self = cls.__new__(cls)
+        self._setup(config)
+        return self
+
+    def _setup(self, cfg: DetectorConfig) -> None:
+        cv2 = require_cv2()
         self._cv2 = cv2
-        self.dictionary_name = dictionary
-        self.refine: RefineMethod = refine
-        self._dictionary = aruco_dictionary(dictionary)
+        self.config = cfg
+        if cfg.dictionary_file is not None:
+            self._dictionary = load_dictionary_file(cfg.dictionary_file)
+            self.dictionary_name = str(cfg.dictionary_file)
+        else:
+            self._dictionary = aruco_dictionary(cfg.dictionary)
+            self.dictionary_name = cfg.dictionary
+        self.refine: RefineMethod = cfg.refine
+        size = self.dictionary_size
+        if cfg.allowed_ids is not None and max(cfg.allowed_ids) >= size:
+            bad = sorted(i for i in cfg.allowed_ids if i >= size)
+            raise ConfigError(
+                f"allowed_ids: ids {bad} are not in {self.dictionary_name} (ids 0..{size - 1})"
+            )
         params = cv2.aruco.DetectorParameters()
-        params.cornerRefinementMethod = getattr(cv2.aruco, _REFINE[refine])
-        params.cornerRefinementWinSize = int(subpix_window_px)
-        params.relativeCornerRefinmentWinSize = float(subpix_window_cells)
-        params.detectInvertedMarker = bool(detect_inverted)
+        params.cornerRefinementMethod = getattr(cv2.aruco, _REFINE[cfg.refine])
+        params.cornerRefinementWinSize = int(cfg.refine_window_px)
+        params.relativeCornerRefinmentWinSize = float(cfg.refine_window_cells)
+        params.detectInvertedMarker = bool(cfg.detect_inverted)
+        params.adaptiveThreshWinSizeMin = int(cfg.adaptive_window_min_px)
+        params.adaptiveThreshWinSizeMax = int(cfg.adaptive_window_max_px)
+        params.adaptiveThreshWinSizeStep = int(cfg.adaptive_window_step_px)
+        params.minMarkerPerimeterRate = float(cfg.min_marker_perimeter_rate)
+        params.maxMarkerPerimeterRate = float(cfg.max_marker_perimeter_rate)
+        params.errorCorrectionRate = float(cfg.error_correction_rate)
         self._params = params
+        self._allowed = (
+            None if cfg.allowed_ids is None else np.array(sorted(cfg.allowed_ids), dtype=np.int64)
+        )
         self._detector = cv2.aruco.ArucoDetector(self._dictionary, params)
 
     @property
@@ -140,6 +400,19 @@ class MarkerDetector:
         """The underlying ``cv2.aruco.ArucoDetector`` (for benchmarks and drawing)."""
         return self._detector
 
+    def _gray(self, image: ArrayLike) -> NDArray[np.uint8]:
+        img = np.asarray(image)
+        if img.dtype != np.uint8:
+            raise ConfigError(f"image must be uint8, got {img.dtype}")
+        if img.ndim == 3 and img.shape[2] == 3:
+            img = self._cv2.cvtColor(img, self._cv2.COLOR_BGR2GRAY)
+        elif img.ndim == 3 and img.shape[2] == 1:
+            img = img[..., 0]
+        elif img.ndim != 2:
+            raise ConfigError(f"image must have shape (H, W) or (H, W, 3), got {img.shape}")
+        out: NDArray[np.uint8] = img
+        return out
+
     def detect(self, image: ArrayLike) -> Detections:
         """Detect markers in one image.
 
@@ -151,18 +424,19 @@ class MarkerDetector:
         Returns
         -------
         Detections
+            Only allowed ids (if the configuration restricts them); the others are counted in
+            ``not_allowed``.
         """
-        img = np.asarray(image)
-        if img.dtype != np.uint8:
-            raise ConfigError(f"image must be uint8, got {img.dtype}")
-        if img.ndim == 3 and img.shape[2] == 3:
-            img = self._cv2.cvtColor(img, self._cv2.COLOR_BGR2GRAY)
-        elif img.ndim == 3 and img.shape[2] == 1:
-            img = img[..., 0]
-        elif img.ndim != 2:
-            raise ConfigError(f"image must have shape (H, W) or (H, W, 3), got {img.shape}")
-        corners, ids, _rejected = self._detector.detectMarkers(img)
-        return detections_from_opencv(corners, ids)
+        corners, ids, _rejected = self._detector.detectMarkers(self._gray(image))
+        return self._filter(detections_from_opencv(corners, ids))
+
+    def _filter(self, det: Detections) -> Detections:
+        if self._allowed is None or len(det) == 0:
+            return det
+        keep = np.isin(det.ids, self._allowed)
+        if keep.all():
+            return det
+        return Detections(det.ids[keep], det.corners_px[keep], int(np.count_nonzero(~keep)))
 
 
 def detections_from_opencv(corners: Any, ids: Any) -> Detections:

@@ -11,9 +11,14 @@ rejected, and counted, when
   border has displaced corners,
 * an observer's prediction for the robot is given and the detection is farther than the gate radius
   from it (``gated``),
-* more than one detection remains for a robot (``duplicate``): with a prediction the one nearest to
-  it is kept and the others are counted; without one there is no basis to choose, so all of them are
-  dropped and counted (a wrong identity is worse than a missing frame, which the observer bridges).
+* more than one detection remains for a robot (``duplicate``, e.g. a printed copy of its marker or
+  a false identity): with a prediction the one nearest to it (the one consistent with the track) is
+  kept and the others are counted and reported in ``TrackUpdate.duplicates``; without one there is
+  no basis to choose, so all of them are dropped, counted and reported (a wrong identity is worse
+  than a missing frame, which the observer bridges).
+
+Markers the detector dropped because their id is not in its ``allowed_ids`` are counted as
+``not_allowed`` (from ``Detections.not_allowed``).
 
 **The marker's height above the floor.** The tracked point is the image of the marker centre, a
 point on the plane ``z = marker_height`` parallel to the floor, directly above the axle centre. A
@@ -66,6 +71,7 @@ class RejectionCounts:
     border: int = 0
     gated: int = 0
     duplicate: int = 0
+    not_allowed: int = 0
 
     def __add__(self, other: RejectionCounts) -> RejectionCounts:
         return RejectionCounts(
@@ -73,11 +79,12 @@ class RejectionCounts:
             self.border + other.border,
             self.gated + other.gated,
             self.duplicate + other.duplicate,
+            self.not_allowed + other.not_allowed,
         )
 
     @property
     def total(self) -> int:
-        return self.unknown_id + self.border + self.gated + self.duplicate
+        return self.unknown_id + self.border + self.gated + self.duplicate + self.not_allowed
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,11 +99,15 @@ class TrackUpdate:
         Detections dropped in this frame.
     missing : tuple
         Robots with no measurement in this frame.
+    duplicates : tuple of Measurement
+        The detections rejected as ``duplicate`` (a second marker with a robot's id), as they would
+        have been measured, so that a caller can report where they were.
     """
 
     measurements: tuple[Measurement, ...]
     rejected: RejectionCounts
     missing: tuple[RobotId, ...] = field(default=())
+    duplicates: tuple[Measurement, ...] = field(default=())
 
     def by_robot(self) -> dict[RobotId, Measurement]:
         """The measurements keyed by robot."""
@@ -255,6 +266,11 @@ class MarkerTracker:
 
         measurements: list[Measurement] = []
         missing: list[RobotId] = []
+        dups: list[Measurement] = []
+
+        def measured(j: int, robot: RobotId) -> Measurement:
+            return Measurement(float(t_s), robot, np.array(centers[j]), headings[j])
+
         for robot in self._robots:
             js = candidates.get(robot, [])
             pred = predictions.get(robot)
@@ -268,24 +284,24 @@ class MarkerTracker:
                     dist = [d for d, o in zip(dist, ok, strict=True) if o]
                 if len(js) > 1:
                     duplicate += len(js) - 1
-                    js = [js[dist.index(min(dist))]]
+                    best = js[dist.index(min(dist))]
+                    dups.extend(measured(j, robot) for j in js if j != best)
+                    js = [best]
             elif len(js) > 1:
                 duplicate += len(js)
+                dups.extend(measured(j, robot) for j in js)
                 js = []
             if js:
-                j = js[0]
-                measurements.append(
-                    Measurement(float(t_s), robot, np.array(centers[j]), headings[j])
-                )
+                measurements.append(measured(js[0], robot))
                 self._last_seen[robot] = float(t_s)
                 self._frames_since[robot] = 0
             else:
                 missing.append(robot)
                 if robot in self._frames_since:
                     self._frames_since[robot] += 1
-        rejected = RejectionCounts(unknown, border, gated, duplicate)
+        rejected = RejectionCounts(unknown, border, gated, duplicate, int(detections.not_allowed))
         self._totals = self._totals + rejected
-        return TrackUpdate(tuple(measurements), rejected, tuple(missing))
+        return TrackUpdate(tuple(measurements), rejected, tuple(missing), tuple(dups))
 
 
 def _check_gate(gate_px: float | None) -> None:

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from pixelpath.errors import ConfigError, VisionError
 from pixelpath.fileio import atomic_path
 from pixelpath.vision._cv import require_cv2
-from pixelpath.vision.detect import Detections, MarkerDetector
+from pixelpath.vision.detect import DEFAULT_DICTIONARY, Detections, MarkerDetector
 from pixelpath.vision.markers import marker_center_px, marker_heading_img_rad
 from pixelpath.vision.sources import DEFAULT_FPS, open_source
 
@@ -200,7 +200,7 @@ def run_track(
     source: str,
     *,
     out_dir: Path,
-    dictionary: str = "DICT_4X4_50",
+    dictionary: str = DEFAULT_DICTIONARY,
     fps: float | None = None,
     video_out: Path | None = None,
     max_frames: int | None = None,
