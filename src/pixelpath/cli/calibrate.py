@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from pixelpath.cli._console import EXIT_OK, summary
 from pixelpath.errors import ConfigError
+
+if TYPE_CHECKING:
+    from pixelpath.calibration import Calibration
 
 __all__ = ["add_calibrate_parser", "calibration_rows"]
 
@@ -23,10 +27,10 @@ def _image_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def calibration_rows(cal: Any) -> list[tuple[str, str]]:
+def calibration_rows(cal: Calibration) -> list[tuple[str, str]]:
     """The quality summary of a :class:`~pixelpath.calibration.Calibration`."""
     names = ("l11", "l12", "l22", "p1", "p2")
-    rows = [("method", cal.method)]
+    rows: list[tuple[str, str]] = [("method", cal.method)]
     if cal.duration_s is not None:
         rows.append(
             ("data", f"{cal.valid_samples} of {cal.samples} rows detected, {cal.duration_s:.1f} s")
@@ -50,20 +54,19 @@ def calibration_rows(cal: Any) -> list[tuple[str, str]]:
     return rows
 
 
-def _print(cal: Any, out: Path, quiet: bool, assumed_size: bool) -> None:
+def _print(cal: Calibration, out: Path, quiet: bool, assumed_size: bool) -> None:
     if quiet:
         return
-    from pixelpath.cli import _summary
-
     rows = calibration_rows(cal)
     if assumed_size:
         rows[-1] = (rows[-1][0], rows[-1][1] + " (assumed: pass --image-size)")
-    _summary(f"pixelpath calibrate {cal.method}", rows)
+    summary(f"pixelpath calibrate {cal.method}", rows)
     print(f"wrote {out}")
 
 
 def _cmd_motion(args: argparse.Namespace) -> int:
-    from pixelpath.calibration import calibrate_motion, read_motion_track, write_calibration
+    from pixelpath.calibration import calibrate_motion
+    from pixelpath.io import read_motion_track, write_calibration
 
     out = Path(args.out)
     _check_out(out)
@@ -78,11 +81,12 @@ def _cmd_motion(args: argparse.Namespace) -> int:
     )
     write_calibration(out, cal)
     _print(cal, out, args.quiet, args.image_size is None)
-    return 0
+    return EXIT_OK
 
 
 def _cmd_points(args: argparse.Namespace) -> int:
-    from pixelpath.calibration import calibrate_points, read_point_pairs, write_calibration
+    from pixelpath.calibration import calibrate_points
+    from pixelpath.io import read_point_pairs, write_calibration
 
     out = Path(args.out)
     _check_out(out)
@@ -99,7 +103,7 @@ def _cmd_points(args: argparse.Namespace) -> int:
     )
     write_calibration(out, cal)
     _print(cal, out, args.quiet, args.image_size is None)
-    return 0
+    return EXIT_OK
 
 
 def _check_out(out: Path) -> None:
