@@ -76,7 +76,7 @@ def test_detections_match_the_ground_truth(
         pos_err.append(np.hypot(du, dv))
         d = float(row["heading_rad"]) - frame.marker_heading_img_rad[i]
         head_err.append(abs(np.degrees((d + np.pi) % (2 * np.pi) - np.pi)))
-        corners = np.array([float(row[k]) for k in CSV_HEADER[6:]]).reshape(4, 2)
+        corners = np.array([float(row[k]) for k in CSV_HEADER[6:14]]).reshape(4, 2)
         assert np.abs(corners - frame.marker_corners_px[i]).max() < 1.5
         assert float(row["t_s"]) == pytest.approx(int(row["frame"]) / 30.0, abs=2e-3)
     assert sorted({int(r["frame"]) for r in rows}) == list(range(FRAMES))

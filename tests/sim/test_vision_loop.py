@@ -383,7 +383,7 @@ CASES: list[tuple[str, dict[str, Any], str]] = [
     (
         "id outside the dictionary",
         _demo(markers={"id": 50}),
-        "markers.id: must be < 50 for DICT_4X4_50",
+        "markers.id: must be < 50 for DICT_5X5_50",
     ),
     (
         "plate too small for the marker",

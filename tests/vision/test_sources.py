@@ -158,7 +158,7 @@ def test_run_track_on_video_matches_ground_truth(video_path, footage, tmp_path, 
     assert header == list(CSV_HEADER)
     assert ",".join(header) == (
         "frame,t_s,marker_id,u_px,v_px,heading_rad,c0_u_px,c0_v_px,c1_u_px,c1_v_px,"
-        "c2_u_px,c2_v_px,c3_u_px,c3_v_px"
+        "c2_u_px,c2_v_px,c3_u_px,c3_v_px,t_source"
     )
     pos, head = [], []
     for row in rows:

@@ -1,4 +1,10 @@
-"""``pixelpath calibrate motion|points``: write calibration.json from a track or from floor points."""
+"""``pixelpath calibrate motion|points|lens``: write calibration.json from a track, from floor points,
+or (the lens) from ChArUco views.
+
+``calibrate motion`` and ``calibrate points`` keep a lens already in ``--out``; ``calibrate lens``
+keeps the ground calibration already there (run it first: the tracks and points the ground
+calibration uses should be undistorted by the lens).
+"""
 
 from __future__ import annotations
 
@@ -6,7 +12,9 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pixelpath.cli._console import EXIT_OK, summary
+import numpy as np
+
+from pixelpath.cli._console import EXIT_OK, positive_int, summary
 from pixelpath.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -79,7 +87,7 @@ def _cmd_motion(args: argparse.Namespace) -> int:
         image_size_px=(w, h),
         window_s=args.window_s,
     )
-    write_calibration(out, cal)
+    write_calibration(out, cal, lens=_existing_lens(out))
     _print(cal, out, args.quiet, args.image_size is None)
     return EXIT_OK
 
@@ -101,8 +109,82 @@ def _cmd_points(args: argparse.Namespace) -> int:
         ransac_px=args.ransac_px,
         image_size_px=(w, h),
     )
-    write_calibration(out, cal)
+    write_calibration(out, cal, lens=_existing_lens(out))
     _print(cal, out, args.quiet, args.image_size is None)
+    return EXIT_OK
+
+
+def _existing_lens(out: Path) -> Any:
+    """The lens of an existing ``--out`` (kept when the ground calibration is rewritten)."""
+    if not out.is_file():
+        return None
+    from pixelpath.io.calibration_json import read_lens
+
+    try:
+        return read_lens(out)
+    except ConfigError:
+        return None  # an unreadable old file is replaced, as before
+
+
+def _cmd_lens(args: argparse.Namespace) -> int:
+    import os
+
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+    from pixelpath.io.calibration_json import write_lens
+    from pixelpath.vision.lens import BoardSpec, calibrate_lens, detect_charuco
+    from pixelpath.vision.sources import open_source
+
+    out = Path(args.out)
+    _check_out(out)
+    board = BoardSpec.parse(args.board, dictionary=args.dictionary)
+    board.opencv_board()  # a bad dictionary fails before the source is read
+    views = []
+    size: tuple[int, int] | None = None
+    with open_source(args.source) as frames:
+        step = args.step or max(1, (frames.frame_count or 0) // 100)
+        for frame in frames:
+            if frame.frame_index % step:
+                continue
+            h, w = frame.image.shape[:2]
+            if size is None:
+                size = (w, h)
+            elif size != (w, h):
+                raise ConfigError(
+                    f"{args.source}: frame {frame.frame_index} is {w}x{h}, the first was "
+                    f"{size[0]}x{size[1]}; all views need one size"
+                )
+            views.append(detect_charuco(frame.image, board, name=f"frame {frame.frame_index}"))
+    assert size is not None
+    usable = [v for v in views if len(v.ids) >= 8]
+    if len(usable) > args.max_views:  # evenly spread over the source
+        keep = np.linspace(0, len(usable) - 1, args.max_views).round().astype(int)
+        usable = [usable[i] for i in sorted(set(keep.tolist()))]
+    result = calibrate_lens(usable or views, board, size)
+    write_lens(out, result.lens)
+    if not args.quiet:
+        lens = result.lens
+        k = lens.camera_matrix
+        d = lens.dist_coeffs
+        summary(
+            "pixelpath calibrate lens",
+            [
+                ("views", f"{len(result.used_views)} used of {len(views)} read"),
+                ("reprojection RMS", f"{lens.rms_px:.3f} px"),
+                ("focal", f"fx {k[0, 0]:.2f} px, fy {k[1, 1]:.2f} px"),
+                ("principal point", f"({k[0, 2]:.2f}, {k[1, 2]:.2f}) px"),
+                (
+                    "distortion",
+                    ", ".join(
+                        f"{n} {v:+.5f}"
+                        for n, v in zip(("k1", "k2", "p1", "p2", "k3"), d, strict=True)
+                    ),
+                ),
+                ("coverage", f"{100 * result.coverage:.0f} % of the image regions"),
+                ("board tilt", f"{min(result.tilts_deg):.0f}° to {max(result.tilts_deg):.0f}°"),
+                ("image size", f"{size[0]}x{size[1]}"),
+            ],
+        )
+        print(f"wrote {out}")
     return EXIT_OK
 
 
@@ -114,7 +196,7 @@ def _check_out(out: Path) -> None:
 
 
 def add_calibrate_parser(sub: Any) -> None:
-    """Add ``calibrate motion`` and ``calibrate points`` to the CLI's subparsers."""
+    """Add ``calibrate motion``, ``calibrate points`` and ``calibrate lens`` to the subparsers."""
     cal = sub.add_parser("calibrate", help="estimate the camera's limited parameters")
     kinds = cal.add_subparsers(dest="calibrate_kind", metavar="KIND", parser_class=type(cal))
     kinds.required = True
@@ -170,3 +252,42 @@ def add_calibrate_parser(sub: Any) -> None:
     )
     common(points)
     points.set_defaults(func=_cmd_points)
+
+    lens = kinds.add_parser(
+        "lens", help="intrinsics and lens distortion from ChArUco views (images, a folder, a video)"
+    )
+    lens.add_argument("source", metavar="SOURCE", help="image folder, one image, or a video")
+    lens.add_argument(
+        "--board",
+        metavar="SPEC",
+        required=True,
+        help="charuco:COLSxROWS:SQUARE_M:MARKER_M, e.g. charuco:9x6:0.04:0.03",
+    )
+    lens.add_argument(
+        "--dictionary",
+        metavar="D",
+        default="DICT_5X5_100",
+        help="the board's ArUco dictionary, case-insensitive (default DICT_5X5_100)",
+    )
+    lens.add_argument(
+        "--step",
+        metavar="N",
+        type=int,
+        default=None,
+        help="use every N-th frame (default: about 100 frames of a video, every image)",
+    )
+    lens.add_argument(
+        "--max-views",
+        metavar="N",
+        type=int,
+        default=40,
+        help="calibrate from at most N views, spread over the source (default 40)",
+    )
+    lens.add_argument(
+        "--out",
+        metavar="FILE",
+        default="calibration.json",
+        help="calibration.json to write or update (default calibration.json)",
+    )
+    lens.add_argument("--quiet", action="store_true", help="print nothing on success")
+    lens.set_defaults(func=_cmd_lens)

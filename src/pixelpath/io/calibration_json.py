@@ -17,6 +17,13 @@
       "created_by": "pixelpath 0.1.0"
     }
 
+**format_version 2** is the same document with a ``lens`` object (the camera's intrinsics and
+distortion from ``pixelpath calibrate lens``; :func:`pixelpath.vision.lens.lens_to_dict`), or a
+document with only ``format_version``, ``lens`` and ``created_by`` when the lens was calibrated
+before the ground. Files without a lens are still written as version 1, and version 1 files are
+still read. :func:`read_lens` returns the lens (None for a file without one); :func:`write_lens`
+adds or replaces the lens of an existing file, keeping the rest.
+
 Writing is atomic (a temporary file in the same directory, then ``os.replace``). Reading is strict:
 unknown or missing keys, wrong shapes or types, NaN/infinity, a wrong ``format_version`` or
 ``image_to_ground`` inconsistent with the limited parameters raise :class:`ConfigError` naming the
@@ -44,15 +51,19 @@ from pixelpath.io.atomic import atomic_write_text
 
 __all__ = [
     "FORMAT_VERSION",
+    "LENS_FORMAT_VERSION",
     "calibration_from_dict",
     "calibration_to_dict",
     "read_calibration",
+    "read_lens",
     "write_calibration",
+    "write_lens",
 ]
 
 FloatArray = NDArray[np.float64]
 
 FORMAT_VERSION = 1
+LENS_FORMAT_VERSION = 2
 _THETA_NAMES = ("l11", "l12", "l22", "p1", "p2")
 _TOP_KEYS = (
     "format_version",
@@ -99,9 +110,23 @@ def calibration_to_dict(calibration: Calibration) -> dict[str, Any]:
     }
 
 
-def write_calibration(path: str | os.PathLike[str], calibration: Calibration) -> None:
-    """Write calibration.json atomically (temporary file in the same directory + ``os.replace``)."""
+def write_calibration(
+    path: str | os.PathLike[str], calibration: Calibration, *, lens: Any = None
+) -> None:
+    """Write calibration.json atomically (temporary file in the same directory + ``os.replace``).
+
+    With ``lens`` (a :class:`~pixelpath.vision.lens.LensModel`) the file is format_version 2.
+    """
     doc = calibration_to_dict(calibration)
+    if lens is not None:
+        from pixelpath.vision.lens import lens_to_dict
+
+        doc["format_version"] = LENS_FORMAT_VERSION
+        doc["lens"] = lens_to_dict(lens)
+    _write_doc(path, doc)
+
+
+def _write_doc(path: str | os.PathLike[str], doc: Mapping[str, Any]) -> None:
     text = json.dumps(doc, indent=2, allow_nan=False)
     # one line per innermost list of numbers (matrix rows, vectors)
     text = re.sub(
@@ -193,10 +218,21 @@ def calibration_from_dict(doc: Any, *, source: str = "calibration.json") -> Cali
         Naming the field, e.g. ``calibration.json: covariance[2]: must be a row of 5 numbers``.
     """
     rd = _Reader(source)
+    if isinstance(doc, Mapping) and doc.get("format_version") == LENS_FORMAT_VERSION:
+        if "lens" in doc and "method" not in doc:
+            raise ConfigError(
+                f"{source}: holds only a lens (from pixelpath calibrate lens), no ground "
+                "calibration: run pixelpath calibrate motion or points with --out to this file"
+            )
+        doc = {k: v for k, v in doc.items() if k != "lens"}
+        doc["format_version"] = FORMAT_VERSION
     top = rd.obj(doc, "", _TOP_KEYS)
     version = top["format_version"]
     if isinstance(version, bool) or version != FORMAT_VERSION:
-        raise rd.fail("format_version", f"must be {FORMAT_VERSION}, got {_kind(version)}")
+        raise rd.fail(
+            "format_version",
+            f"must be {FORMAT_VERSION} or {LENS_FORMAT_VERSION}, got {_kind(version)}",
+        )
     method = top["method"]
     if method not in ("motion", "points"):
         raise rd.fail("method", f"must be 'motion' or 'points', got {_kind(method)}")
@@ -302,6 +338,62 @@ def read_calibration(path: str | os.PathLike[str]) -> Calibration:
     ConfigError
         Unreadable file, invalid JSON, or any invalid field (the message names it).
     """
+    source, doc = _read_doc(path)
+    return calibration_from_dict(doc, source=source)
+
+
+def read_lens(path: str | os.PathLike[str]) -> Any:
+    """The :class:`~pixelpath.vision.lens.LensModel` of calibration.json, or None if it has none.
+
+    Raises
+    ------
+    ConfigError
+        Unreadable file, invalid JSON, an invalid ``lens`` (the message names the field), or a
+        version-2 document whose ground part is invalid.
+    """
+    from pixelpath.vision.lens import lens_from_dict
+
+    source, doc = _read_doc(path)
+    if not isinstance(doc, Mapping) or doc.get("format_version") != LENS_FORMAT_VERSION:
+        calibration_from_dict(doc, source=source)  # a valid version-1 file has no lens
+        return None
+    if "lens" not in doc:
+        raise ConfigError(f"{source}: lens: missing (format_version 2 needs it)")
+    if "method" in doc:
+        calibration_from_dict(doc, source=source)
+    else:
+        extra = sorted(set(doc) - {"format_version", "lens", "created_by"})
+        if extra:
+            raise ConfigError(f"{source}: unknown key(s) {', '.join(extra)} in a lens-only file")
+    return lens_from_dict(doc["lens"], source=source)
+
+
+def write_lens(path: str | os.PathLike[str], lens: Any) -> None:
+    """Add (or replace) the lens of calibration.json at ``path``, keeping its ground calibration.
+
+    A missing file becomes a lens-only document (format_version 2). An existing file must be a
+    valid calibration.json (it is read strictly first).
+    """
+    from pixelpath.vision.lens import lens_to_dict
+
+    if Path(path).exists():
+        source, doc = _read_doc(path)
+        if isinstance(doc, Mapping) and "method" in doc:
+            cal = calibration_from_dict(doc, source=source)
+            write_calibration(path, cal, lens=lens)
+            return
+        read_lens(path)  # a lens-only file: check it, then replace it
+    _write_doc(
+        path,
+        {
+            "format_version": LENS_FORMAT_VERSION,
+            "lens": lens_to_dict(lens),
+            "created_by": f"pixelpath {__version__}",
+        },
+    )
+
+
+def _read_doc(path: str | os.PathLike[str]) -> tuple[str, Any]:
     source = Path(path).name
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -312,4 +404,4 @@ def read_calibration(path: str | os.PathLike[str]) -> Calibration:
         doc = json.loads(text, parse_constant=float)
     except ValueError as exc:
         raise ConfigError(f"{source}: not valid JSON: {exc}") from exc
-    return calibration_from_dict(doc, source=source)
+    return source, doc

@@ -234,7 +234,7 @@ class MarkersConfig(_Strict):
     size_m: SFloat = Field(0.08, gt=0)
     height_m: SFloat = Field(0.05, ge=0)
     body_radius_m: SFloat = Field(0.1, gt=0)
-    dictionary: SStr = "DICT_4X4_50"
+    dictionary: SStr = "DICT_5X5_50"  # pixelpath.vision.detect.DEFAULT_DICTIONARY
 
     @field_validator("dictionary")
     @classmethod

@@ -11,9 +11,10 @@ random generator, so writing a video never changes the run), in colour, with
 
 Overlays live in the reference image; with a moving camera they are drawn through the *true* map
 from the reference image to the frame at the capture time (for the tracked point's plane), so they
-stay on the floor as the view sways. The file is written with OpenCV's ``mp4v`` codec to a
-temporary file beside the target and moved into place (``os.replace``) only when the run finishes;
-an error removes it.
+stay on the floor as the view sways. The file is H.264 in MP4 (yuv420p, faststart; what browsers
+play), written with PyAV (:class:`~pixelpath.vision.h264.H264Writer`), each frame shown at its
+capture time, to a temporary file beside the target and moved into place (``os.replace``) only when
+the run finishes; an error removes it.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import os
 import secrets
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -31,6 +32,7 @@ from pixelpath.errors import ConfigError, VisionError
 from pixelpath.geometry.homography import apply_homography
 from pixelpath.sim.camera_motion import CameraMotion, camera_world_to_image
 from pixelpath.vision._cv import require_cv2
+from pixelpath.vision.h264 import H264Writer
 
 if TYPE_CHECKING:
     from pixelpath.scenario import Scenario
@@ -62,7 +64,7 @@ def _fixed(points_px: FloatArray) -> NDArray[np.int32]:
 
 
 class RunVideo:
-    """Writes a run's camera view with overlays to ``path`` (mp4v); a context manager.
+    """Writes a run's camera view with overlays to ``path`` (H.264 MP4); a context manager.
 
     Parameters
     ----------
@@ -71,14 +73,16 @@ class RunVideo:
     scenario : Scenario
         The run's scenario (camera, motion, reference, obstacles, markers).
     fps : float
-        Frame rate written into the file (the camera rate).
+        Nominal frame rate of the file (the camera rate); each frame is timed by its capture time.
     seed : int
         Seed of the video's own renderer noise (analytic sensing only).
 
     Raises
     ------
     VisionError
-        When the folder does not exist or OpenCV cannot open a writer there.
+        When the folder does not exist or the video cannot be created there.
+    MissingDependencyError
+        When PyAV is not installed (the message says how to install it).
     """
 
     def __init__(self, path: Path, scenario: Scenario, *, fps: float, seed: int = 0) -> None:
@@ -121,13 +125,11 @@ class RunVideo:
         token = f"{os.getpid()}.{secrets.token_hex(4)}"
         suffix = self.path.suffix or ".mp4"
         self._tmp = self.path.with_name(f".{self.path.stem}.{token}.partial{suffix}")
-        fourcc = self._cv2.VideoWriter_fourcc(*"mp4v")
-        self._writer: Any = self._cv2.VideoWriter(
-            str(self._tmp), fourcc, float(fps), self._size, True
-        )
-        if not self._writer.isOpened():
+        try:
+            self._writer = H264Writer(self._tmp, fps=float(fps))
+        except VisionError:
             self._tmp.unlink(missing_ok=True)
-            raise VisionError(f"{self.path}: cannot open a video writer (mp4v)")
+            raise
 
     def __enter__(self) -> RunVideo:
         return self
@@ -238,16 +240,16 @@ class RunVideo:
             1,
             aa,
         )
-        self._writer.write(out)
+        self._writer.write(out, t_capture_s)
         self.frames += 1
 
     def finish(self) -> Path:
         """Close the file and move it into place; returns its path."""
-        self._writer.release()
+        self._writer.close()
         os.replace(self._tmp, self.path)
         return self.path
 
     def abort(self) -> None:
         """Close and delete the partial file."""
-        self._writer.release()
+        self._writer.close()
         self._tmp.unlink(missing_ok=True)

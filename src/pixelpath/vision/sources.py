@@ -9,9 +9,16 @@
 * any other file: a video, read with ``cv2.VideoCapture``.
 
 Iterating yields :class:`Frame` ``(frame_index, t_s, image)`` with a 0-based index and the time of
-the frame [s]: the video's own timestamps (``CAP_PROP_POS_MSEC``) when it has them, else
-``index / fps``; ``index / fps`` for folders (``fps`` defaults to 30); time since the first frame
-for cameras. Passing ``fps`` forces ``t_s = index / fps`` for every kind. Images are BGR uint8
+the frame [s]: the video's own timestamps (``CAP_PROP_POS_MSEC``) while they are trustworthy, else
+``index / fps`` with the declared rate; ``index / fps`` for folders (``fps`` defaults to 30); time
+since the first frame for cameras. Passing ``fps`` forces ``t_s = index / fps`` for every kind.
+
+A video's timestamps are trusted while they are finite, start at or after 0, strictly increase, and
+each step is within ``[1/4, 4]`` times the declared frame interval (when the file declares a rate);
+uneven steps inside that band are real variable-rate timing and kept. From the first frame that
+breaks this, the rest of the video steps by ``1 / declared rate`` from the last trusted time. :attr:`FrameSource.time_source`
+says which clock the frame just yielded used: ``"timestamps"``, ``"frame_rate"`` (index / declared
+or default rate), ``"forced_fps"`` (the ``fps`` argument) or ``"clock"`` (a live camera). Images are BGR uint8
 ``(H, W, 3)`` (folders are read in colour too, so every source looks the same to the caller).
 
 Errors are :class:`~pixelpath.errors.VisionError` with one line naming the path: a missing path, an
@@ -59,11 +66,14 @@ class FrameSource:
         The source's frame rate if known.
     frame_count : int or None
         Number of frames if known in advance (folders and most video files).
+    time_source : str
+        Which clock gave the ``t_s`` of the frame just yielded (see the module docstring).
     """
 
     description: str
     nominal_fps: float | None
     frame_count: int | None
+    time_source: str = "frame_rate"
 
     def __iter__(self) -> Iterator[Frame]:  # pragma: no cover - overridden
         raise NotImplementedError
@@ -90,6 +100,7 @@ class _ImageFiles(FrameSource):
         self.description = description
         self.nominal_fps = fps if fps is not None else DEFAULT_FPS
         self.frame_count = len(files)
+        self.time_source = "frame_rate" if fps is None else "forced_fps"
         self._first = self._read(files[0])
 
     def _read(self, path: Path) -> NDArray[np.uint8]:
@@ -143,13 +154,23 @@ class _Capture(FrameSource):
     def _time(self, index: int, msec: float, previous: float | None) -> tuple[float, bool]:
         """``(t_s, timestamps_still_trusted)`` for frame ``index``."""
         if self._forced_fps is not None:
+            self.time_source = "forced_fps"
             return index / self._forced_fps, False
         if self._live:
+            self.time_source = "clock"
             return time.monotonic() - self._t0, True
         t = msec / 1000.0
-        if np.isfinite(t) and t >= 0 and (previous is None or t > previous):
+        ok = np.isfinite(t) and t >= 0 and (previous is None or t > previous)
+        if ok and previous is not None and self.nominal_fps:
+            step = (t - previous) * self.nominal_fps
+            ok = 0.25 <= step <= 4.0
+        if ok:
+            self.time_source = "timestamps"
             return t, True
-        return index / (self.nominal_fps or DEFAULT_FPS), False
+        self.time_source = "frame_rate"
+        rate = self.nominal_fps or DEFAULT_FPS
+        # continue from the last trusted time, so that t_s never steps back
+        return (index / rate if previous is None else previous + 1.0 / rate), False
 
     def __iter__(self) -> Iterator[Frame]:
         cv2 = self._cv2
@@ -164,8 +185,10 @@ class _Capture(FrameSource):
         while image is not None:
             if trusted:
                 t, trusted = self._time(index, msec, previous)
-            else:  # once a timestamp went backwards, use the frame rate for the rest
-                t = index / (self._forced_fps or self.nominal_fps or DEFAULT_FPS)
+            elif self._forced_fps is not None:
+                t = index / self._forced_fps
+            else:  # once a timestamp was not trustworthy, use the frame rate for the rest
+                t = (previous or 0.0) + 1.0 / (self.nominal_fps or DEFAULT_FPS)
             previous = t
             yield Frame(index, t, image)
             index += 1

@@ -1,9 +1,14 @@
 """Detect markers in a video, camera or image folder and write them to CSV (``pixelpath track``).
 
 :func:`run_track` is the whole command minus argument parsing. It writes ``out_dir/detections.csv``,
-one row per detected marker per frame (the format: :mod:`pixelpath.io.detections_csv`). Every
-detection is written (no id filtering, no border test): this is the raw detector output for offline
-analysis. The CSV (and the optional annotated video) are written to a temporary file in the same
+one row per detected marker per frame, sorted by ``(frame, marker_id)`` (the format:
+:mod:`pixelpath.io.detections_csv`). Every detection of an allowed id is written (no border test, no
+tracking): this is the raw detector output for offline analysis. With a lens model the corners are
+undistorted (:meth:`~pixelpath.vision.lens.LensModel.undistort_points`) before the centre and heading
+are computed, so every number in the CSV is in the ideal (undistorted) image; the annotated video
+shows the frames as the camera saw them, with the detections drawn where they were found. The video
+is H.264 MP4 (:class:`~pixelpath.vision.h264.H264Writer`) at the source's timing: each frame is shown
+at its ``t_s``. The CSV (and the optional annotated video) are written to a temporary file in the same
 folder and moved into place only when the run succeeds, so an error never leaves a half-written file
 behind.
 """
@@ -20,11 +25,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pixelpath.errors import ConfigError, VisionError
+from pixelpath.errors import ConfigError
 from pixelpath.io.atomic import atomic_path
 from pixelpath.io.detections_csv import open_detections_csv
 from pixelpath.vision._cv import require_cv2
-from pixelpath.vision.detect import DEFAULT_DICTIONARY, Detections, MarkerDetector
+from pixelpath.vision.detect import DEFAULT_DICTIONARY, Detections, DetectorConfig, MarkerDetector
+from pixelpath.vision.h264 import H264Writer
+from pixelpath.vision.lens import LensModel
 from pixelpath.vision.markers import marker_center_px, marker_heading_img_rad
 from pixelpath.vision.sources import DEFAULT_FPS, open_source
 
@@ -51,6 +58,13 @@ class TrackSummary:
     video_path : Path or None
     interrupted : bool
         The run was stopped with Ctrl-C; the files hold every frame processed until then.
+    time_source : str
+        Where ``t_s`` came from (:attr:`~pixelpath.vision.sources.FrameSource.time_source`), e.g.
+        ``"timestamps"``, or ``"timestamps, then frame_rate from frame 57"``.
+    not_allowed : int
+        Detections dropped because their id is not allowed.
+    undistorted : bool
+        A lens model undistorted the detections.
     """
 
     frames: int
@@ -61,6 +75,9 @@ class TrackSummary:
     csv_path: Path
     video_path: Path | None
     interrupted: bool = False
+    time_source: str = "frame_rate"
+    not_allowed: int = 0
+    undistorted: bool = False
 
     def to_text(self) -> str:
         """A few human-readable lines for the CLI."""
@@ -69,6 +86,12 @@ class TrackSummary:
             f"frames with detections: {self.frames_with_detections} "
             f"({100.0 * self.detection_rate:.1f} %)",
             f"detections: {self.detections}",
+        ]
+        if self.not_allowed:
+            lines.append(f"ignored (id not allowed): {self.not_allowed}")
+        lines += [
+            f"t_s from: {self.time_source}",
+            f"undistorted by the lens model: {'yes' if self.undistorted else 'no'}",
             f"processing: {self.processing_fps:.1f} frames/s",
             f"csv: {self.csv_path}",
         ]
@@ -125,40 +148,13 @@ def annotate(image: NDArray[np.uint8], detections: Detections) -> NDArray[np.uin
     return result
 
 
-class _VideoOut:
-    def __init__(self, path: Path, fps: float) -> None:
-        self._cv2 = require_cv2()
-        self._path = path
-        self._fps = fps
-        self._writer: Any = None
-        self._size: tuple[int, int] | None = None
-
-    def write(self, image: NDArray[np.uint8], where: str) -> None:
-        size = (int(image.shape[1]), int(image.shape[0]))
-        if self._writer is None:
-            fourcc = self._cv2.VideoWriter_fourcc(*"mp4v")
-            self._writer = self._cv2.VideoWriter(str(self._path), fourcc, self._fps, size, True)
-            if not self._writer.isOpened():
-                raise VisionError(f"{self._path}: cannot open a video writer (mp4v)")
-            self._size = size
-        elif self._size is not None and size != self._size:
-            raise VisionError(
-                f"{where}: frame size {size[0]}x{size[1]} differs from the first frame's "
-                f"{self._size[0]}x{self._size[1]}; the annotated video needs one size"
-            )
-        self._writer.write(image)
-
-    def close(self) -> None:
-        if self._writer is not None:
-            self._writer.release()
-            self._writer = None
-
-
 def run_track(
     source: str,
     *,
     out_dir: Path,
     dictionary: str = DEFAULT_DICTIONARY,
+    detector_config: DetectorConfig | None = None,
+    lens: LensModel | None = None,
     fps: float | None = None,
     video_out: Path | None = None,
     max_frames: int | None = None,
@@ -174,11 +170,15 @@ def run_track(
     out_dir : Path
         Output folder, created if missing.
     dictionary : str
-        ArUco dictionary name.
+        ArUco dictionary name (case-insensitive); ignored when ``detector_config`` is given.
+    detector_config : DetectorConfig, optional
+        The full detector configuration (dictionary or dictionary file, allowed ids, thresholds).
+    lens : LensModel, optional
+        Undistort every detection with this lens (its image size must be the frames').
     fps : float, optional
         Force ``t_s = frame / fps`` (otherwise the video's timestamps, or 30 fps for images).
     video_out : Path, optional
-        Also write an annotated mp4 (mp4v) here: outlines, ids, heading arrows, TL corner circled.
+        Also write an annotated H.264 MP4 here: outlines, ids, heading arrows, TL corner circled.
     max_frames : int, optional
         Stop after this many frames. A camera runs until Ctrl-C otherwise, which ends the run
         normally (``TrackSummary.interrupted``) with the output complete up to that frame.
@@ -198,7 +198,16 @@ def run_track(
     """
     if max_frames is not None and (int(max_frames) != max_frames or max_frames < 1):
         raise ConfigError(f"max_frames must be an integer >= 1, got {max_frames}")
-    detector = MarkerDetector(dictionary)
+    config = (
+        detector_config if detector_config is not None else DetectorConfig(dictionary=dictionary)
+    )
+    detector = MarkerDetector.from_config(config)
+    if video_out is not None:
+        from pixelpath.vision.h264 import require_av
+
+        require_av()  # before any output exists
+    sources_used: list[tuple[int, str]] = []
+    not_allowed = 0
     out_dir = Path(out_dir)
     csv_path = out_dir / "detections.csv"
     frames = with_det = n_det = 0
@@ -215,32 +224,41 @@ def run_track(
         if max_frames is not None:
             total = max_frames if total is None else min(total, max_frames)
         tmp_csv = stack.enter_context(atomic_path(csv_path, ".csv"))
-        video: _VideoOut | None = None
+        video: H264Writer | None = None
         if video_out is not None:
             video_out = Path(video_out)
             video_out.parent.mkdir(parents=True, exist_ok=True)
-            tmp_video = stack.enter_context(atomic_path(video_out, video_out.suffix or ".mp4"))
-            video = _VideoOut(tmp_video, frames_in.nominal_fps or DEFAULT_FPS)
-            stack.callback(video.close)  # released before the file is moved into place
+            tmp_video = stack.enter_context(atomic_path(video_out, ".mp4"))
+            video = H264Writer(tmp_video, fps=frames_in.nominal_fps or DEFAULT_FPS)
+            stack.callback(video.close)  # closed before the file is moved into place
         bar = _progress_bar(stack, total) if progress else None
         with open_detections_csv(tmp_csv) as writer:
             try:
                 for frame in frames_in:
-                    det = detector.detect(frame.image)
+                    det = _sorted(detector.detect(frame.image))
+                    not_allowed += det.not_allowed
+                    src = frames_in.time_source
+                    if not sources_used or sources_used[-1][1] != src:
+                        sources_used.append((frame.frame_index, src))
+                    corners = det.corners_px
+                    if lens is not None and len(det):
+                        _check_lens(lens, frame.image, source)
+                        corners = lens.undistort_points(corners)
                     writer.write(
                         frame.frame_index,
                         frame.t_s,
                         det.ids,
-                        det.corners_px,
-                        marker_center_px(det.corners_px),
-                        marker_heading_img_rad(det.corners_px),
+                        corners,
+                        marker_center_px(corners),
+                        marker_heading_img_rad(corners),
+                        t_source=src,
                     )
                     frames += 1
                     n_det += len(det)
                     with_det += int(len(det) > 0)
                     if video is not None:
                         where = f"{source} frame {frame.frame_index}"
-                        video.write(annotate(frame.image, det), where)
+                        video.write(annotate(frame.image, det), frame.t_s, where=where)
                     if bar is not None:
                         bar()
                     if max_frames is not None and frames >= max_frames:
@@ -257,7 +275,32 @@ def run_track(
         csv_path=csv_path,
         video_path=video_out,
         interrupted=interrupted,
+        time_source=", then ".join(
+            src if k == 0 else f"{src} from frame {i}" for k, (i, src) in enumerate(sources_used)
+        )
+        or "none (no frames)",
+        not_allowed=not_allowed,
+        undistorted=lens is not None,
     )
+
+
+def _sorted(det: Detections) -> Detections:
+    """Detections in the CSV's order: by marker id, then by position (u, v) for repeated ids."""
+    if len(det) < 2:
+        return det
+    c = det.corners_px.mean(axis=1)
+    order = np.lexsort((c[:, 1], c[:, 0], det.ids))
+    return Detections(det.ids[order], det.corners_px[order], det.not_allowed)
+
+
+def _check_lens(lens: LensModel, image: NDArray[np.uint8], source: str) -> None:
+    size = (int(image.shape[1]), int(image.shape[0]))
+    if size != lens.image_size_px:
+        w, h = lens.image_size_px
+        raise ConfigError(
+            f"--calibration: the lens was calibrated for {w}x{h} images, {source} has "
+            f"{size[0]}x{size[1]}"
+        )
 
 
 def _progress_bar(stack: contextlib.ExitStack, total: int | None) -> Any:
