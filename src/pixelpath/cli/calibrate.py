@@ -272,14 +272,14 @@ def add_calibrate_parser(sub: Any) -> None:
     lens.add_argument(
         "--step",
         metavar="N",
-        type=int,
+        type=positive_int,
         default=None,
         help="use every N-th frame (default: about 100 frames of a video, every image)",
     )
     lens.add_argument(
         "--max-views",
         metavar="N",
-        type=int,
+        type=positive_int,
         default=40,
         help="calibrate from at most N views, spread over the source (default 40)",
     )
