@@ -251,3 +251,105 @@ def test_ctrl_c_keeps_the_rows_so_far(image_folder, tmp_path, monkeypatch):
     _, rows = read_csv(tmp_path / "detections.csv")
     assert {int(r["frame"]) for r in rows} == {0, 1, 2}
     assert "Ctrl-C" in summary.to_text()
+
+
+def test_time_source_is_stated(video_path, image_folder):
+    with open_source(str(video_path)) as src:
+        list(src)
+        assert src.time_source == "timestamps"
+    with open_source(str(video_path), fps=10.0) as src:
+        list(src)
+        assert src.time_source == "forced_fps"
+    with open_source(str(image_folder)) as src:
+        assert src.time_source == "frame_rate"
+
+
+def test_untrustworthy_timestamps_fall_back_to_the_frame_rate(video_path, monkeypatch):
+    from pixelpath.vision import sources
+
+    real = sources._Capture._time
+    calls = {"n": 0}
+
+    def jumpy(self, index, msec, previous):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        if index == 5:
+            msec = msec + 10_000.0  # a 10 s jump: not this video's timing
+        return real(self, index, msec, previous)
+
+    monkeypatch.setattr(sources._Capture, "_time", jumpy)
+    with open_source(str(video_path)) as src:
+        frames = list(src)
+        assert src.time_source == "frame_rate"
+    t = np.array([f.t_s for f in frames])
+    np.testing.assert_allclose(np.diff(t), 1.0 / FPS, atol=1e-6)  # even, and never backwards
+
+
+def test_run_track_rows_sorted_with_time_source_and_h264_video(video_path, tmp_path):
+    av = pytest.importorskip("av")
+    video = tmp_path / "annotated.mp4"
+    summary = run_track(str(video_path), out_dir=tmp_path / "o", video_out=video)
+    header, rows = read_csv(summary.csv_path)
+    assert header[: len(CSV_HEADER) - 1] == list(CSV_HEADER[:-1]) and header[-1] == "t_source"
+    keys = [(int(r["frame"]), int(r["marker_id"])) for r in rows]
+    assert keys == sorted(keys) and len(keys) == 2 * N_FRAMES
+    assert {r["t_source"] for r in rows} == {"timestamps"}
+    assert summary.time_source == "timestamps"
+    assert "t_s from: timestamps" in summary.to_text()
+    with av.open(str(video)) as c:
+        s = c.streams.video[0]
+        assert s.codec_context.name == "h264"
+        decoded = [float(f.time) for f in c.decode(video=0)]
+    t_csv = sorted({float(r["t_s"]) for r in rows})
+    np.testing.assert_allclose(decoded, np.array(t_csv) - t_csv[0], atol=1e-3)
+
+
+def test_run_track_allowed_ids(image_folder, tmp_path):
+    from pixelpath.vision.detect import DetectorConfig
+
+    summary = run_track(
+        str(image_folder),
+        out_dir=tmp_path,
+        detector_config=DetectorConfig(dictionary="dict_5x5_50", allowed_ids=[17]),
+    )
+    _, rows = read_csv(summary.csv_path)
+    assert {r["marker_id"] for r in rows} == {"17"}
+    assert summary.not_allowed == N_FRAMES
+    assert f"ignored (id not allowed): {N_FRAMES}" in summary.to_text()
+
+
+def test_run_track_undistorts_with_the_lens(synth, tmp_path):
+    from pixelpath.vision.lens import LensModel
+
+    cam = synth.cameras()["down"]
+    lens = LensModel.from_parameters(
+        fx_px=1000.0,
+        fy_px=1000.0,
+        cx_px=639.5,
+        cy_px=359.5,
+        image_size_px=(1280, 720),
+        k1=-0.3,
+        k2=0.08,
+    )
+    ideal = Renderer(1280, 720)
+    bent = Renderer(1280, 720, lens=lens)
+    rng = np.random.default_rng(2)
+    poses = synth.random_poses(cam, 3, rng, margin_px=150.0)
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    truth = ideal.render(cam.world_to_image, poses, [1, 2, 3], rng).marker_center_px
+    cv2.imwrite(str(folder / "f.png"), bent.render(cam.world_to_image, poses, [1, 2, 3], rng).image)
+    raw = run_track(str(folder), out_dir=tmp_path / "raw")
+    fixed = run_track(str(folder), out_dir=tmp_path / "fixed", lens=lens)
+    assert fixed.undistorted and not raw.undistorted
+
+    def centres(path):
+        _, rows = read_csv(path)
+        return np.array([[float(r["u_px"]), float(r["v_px"])] for r in rows])
+
+    err_fixed = np.linalg.norm(centres(fixed.csv_path) - truth, axis=1)
+    err_raw = np.linalg.norm(centres(raw.csv_path) - truth, axis=1)
+    assert err_fixed.max() < 0.5  # in the ideal camera's image
+    assert err_raw.max() > 10.0  # the lens moved them by many pixels
+    small = LensModel(lens.camera_matrix, lens.dist_coeffs, (640, 480))
+    with pytest.raises(ConfigError, match="the lens was calibrated for 640x480 images"):
+        run_track(str(folder), out_dir=tmp_path / "bad", lens=small)

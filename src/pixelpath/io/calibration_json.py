@@ -354,7 +354,13 @@ def read_lens(path: str | os.PathLike[str]) -> Any:
     from pixelpath.vision.lens import lens_from_dict
 
     source, doc = _read_doc(path)
-    if not isinstance(doc, Mapping) or doc.get("format_version") != LENS_FORMAT_VERSION:
+    version = doc.get("format_version") if isinstance(doc, Mapping) else None
+    if isinstance(version, bool) or version not in (FORMAT_VERSION, LENS_FORMAT_VERSION):
+        raise ConfigError(
+            f"{source}: format_version: must be {FORMAT_VERSION} or {LENS_FORMAT_VERSION}, "
+            f"got {_kind(version)}"
+        )
+    if version != LENS_FORMAT_VERSION:
         calibration_from_dict(doc, source=source)  # a valid version-1 file has no lens
         return None
     if "lens" not in doc:

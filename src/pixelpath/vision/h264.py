@@ -76,6 +76,10 @@ class H264Writer:
         self._t0: float | None = None
         self._last_pts = -1
         self.frames = 0
+        if not self.path.parent.is_dir():
+            raise VisionError(
+                f"{self.path}: cannot create the video (no folder {self.path.parent})"
+            )
         try:
             self._container = self._av.open(
                 str(self.path), mode="w", format="mp4", options={"movflags": "+faststart"}
