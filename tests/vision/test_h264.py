@@ -50,7 +50,7 @@ def test_gray_frames_default_times_and_non_increasing_times(tmp_path: Path) -> N
             w.write(np.full((40, 60), 30 * k, np.uint8), 1.0 if k < 2 else None)
     _, _, width, height, times, n = inspect(path)
     assert (width, height, n) == (60, 40, 4)
-    assert all(b > a for a, b in zip(times, times[1:], strict=False))
+    assert np.all(np.diff(times) > 0)
 
 
 def test_writer_errors(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
