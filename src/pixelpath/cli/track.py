@@ -44,6 +44,8 @@ def parse_ids(text: str) -> frozenset[int]:
 _PARAM_FLAGS = {
     "refine_window_px": "--refine-window-px",
     "refine_window_cells": "--refine-window-cells",
+    "refine_accuracy_px": "--refine-accuracy-px",
+    "refine_iterations": "--refine-iterations",
     "adaptive_window_min_px": "--adaptive-window-min-px",
     "adaptive_window_max_px": "--adaptive-window-max-px",
     "adaptive_window_step_px": "--adaptive-window-step-px",
@@ -164,7 +166,11 @@ def add_track_parser(sub: Any) -> None:
         help="corner refinement (default subpix)",
     )
     for name, flag in _PARAM_FLAGS.items():
-        kind = int if name.endswith("_px") else float
+        kind = (
+            int
+            if name.endswith(("window_px", "_min_px", "_max_px", "_step_px", "iterations"))
+            else float
+        )
         track.add_argument(
             flag,
             dest=name,

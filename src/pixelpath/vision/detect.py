@@ -177,7 +177,12 @@ def load_dictionary_file(path: str | Path) -> Any:
     return dictionary
 
 
-_POSITIVE = ("refine_window_cells", "min_marker_perimeter_rate", "max_marker_perimeter_rate")
+_POSITIVE = (
+    "refine_window_cells",
+    "refine_accuracy_px",
+    "min_marker_perimeter_rate",
+    "max_marker_perimeter_rate",
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,6 +209,13 @@ class DetectorConfig:
         Largest half-size of the refinement window [px] (``cornerRefinementWinSize``).
     refine_window_cells : float
         Half-size of the window in marker cells (``relativeCornerRefinmentWinSize``), in (0, 2].
+    refine_accuracy_px, refine_iterations : float, int
+        Stop the refinement when a step is below ``refine_accuracy_px`` or after
+        ``refine_iterations`` steps (``cornerRefinementMinAccuracy``, ``...MaxIterations``).
+        pixelpath's 0.001 px / 100 (OpenCV's are 0.1 px / 30) runs ``cornerSubPix`` to convergence:
+        with OpenCV's, where the iteration stops depends on float32 rounding of the absolute
+        coordinates, and the same marker cropped out of the frame came out up to 0.024 px
+        different; converged, 0.0007 px (the windowed detector relies on it), at no measurable cost.
     adaptive_window_min_px, adaptive_window_max_px, adaptive_window_step_px : int
         Range and step of the adaptive-threshold window sizes (``adaptiveThreshWinSize*``), odd
         sizes >= 3 (OpenCV's defaults 3, 23, 10).
@@ -223,6 +235,8 @@ class DetectorConfig:
     refine: RefineMethod = "subpix"
     refine_window_px: int = 5
     refine_window_cells: float = 0.5
+    refine_accuracy_px: float = 0.001
+    refine_iterations: int = 100
     adaptive_window_min_px: int = 3
     adaptive_window_max_px: int = 23
     adaptive_window_step_px: int = 10
@@ -269,6 +283,9 @@ class DetectorConfig:
             raise ConfigError(
                 f"adaptive_window_max_px must be >= adaptive_window_min_px ({lo}), got {hi}"
             )
+        it = self.refine_iterations
+        if isinstance(it, bool) or int(it) != it or it < 1:
+            raise ConfigError(f"refine_iterations must be an integer >= 1, got {it}")
         if isinstance(step, bool) or int(step) != step or step < 1:
             raise ConfigError(f"adaptive_window_step_px must be an integer >= 1, got {step}")
         for name in _POSITIVE:
@@ -377,6 +394,8 @@ class MarkerDetector:
         params.cornerRefinementMethod = getattr(cv2.aruco, _REFINE[cfg.refine])
         params.cornerRefinementWinSize = int(cfg.refine_window_px)
         params.relativeCornerRefinmentWinSize = float(cfg.refine_window_cells)
+        params.cornerRefinementMinAccuracy = float(cfg.refine_accuracy_px)
+        params.cornerRefinementMaxIterations = int(cfg.refine_iterations)
         params.detectInvertedMarker = bool(cfg.detect_inverted)
         params.adaptiveThreshWinSizeMin = int(cfg.adaptive_window_min_px)
         params.adaptiveThreshWinSizeMax = int(cfg.adaptive_window_max_px)

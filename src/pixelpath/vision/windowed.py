@@ -15,7 +15,7 @@ decides whether and where a marker is depends only on a neighbourhood of the mar
 parameters that are relative to the image size: the perimeter bounds ``min/maxMarkerPerimeterRate``
 (fractions of the image's larger side). Each window therefore gets a detector whose rates are
 rescaled so that the absolute bounds in pixels are the full frame's (detectors are cached per window
-size, which is rounded up to a multiple of 32 px). The neighbourhoods are:
+size, which is rounded up to a multiple of 16 px). The neighbourhoods are:
 the adaptive threshold (a window of up to ``adaptive_window_max_px``, so a pixel's binary value
 depends on pixels up to half of that away), the corner refinement (``cornerSubPix`` in a window of
 ``refine_window_px``), and the bits sampled inside the marker. A window is the marker's predicted
@@ -23,8 +23,11 @@ bounding box, grown by the prediction uncertainty and by a margin of
 ``adaptive_window_max_px // 2 + refine_window_px + 4`` px, so every pixel those steps read is the
 same as in the full frame; a detection is accepted only when its corners lie at least that margin
 inside the window (others would have been computed from a cut neighbourhood) and windows that
-overlap are merged. The tests check on rendered sequences that the corners equal the full frame's
-within 0.01 px.
+overlap are merged. One more thing differs with the window's position: ``cornerSubPix`` iterates in
+float32 on absolute coordinates, so where it stops depends on rounding unless it converges; the
+detector's default stopping rule (0.001 px, :class:`~pixelpath.vision.detect.DetectorConfig`) makes
+it converge. The tests check on rendered sequences that the corners equal the full frame's within
+0.01 px (0.0007 px measured; 0.024 px with OpenCV's default 0.1 px stopping rule).
 
 Prediction: constant velocity in the image from the marker's last two detections (per frame);
 uncertainty ``base_uncertainty_px + speed_factor * |velocity|``.
@@ -50,7 +53,7 @@ __all__ = ["WindowStats", "WindowedDetector"]
 
 FloatArray = NDArray[np.float64]
 
-_QUANTUM_PX = 32
+_QUANTUM_PX = 16
 
 
 @dataclass(frozen=True, slots=True)
