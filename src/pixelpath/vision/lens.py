@@ -28,22 +28,27 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pixelpath.errors import CalibrationError, ConfigError
 
+if TYPE_CHECKING:
+    from pixelpath.vision.detect import Detections, MarkerDetector
+
 __all__ = [
     "BoardSpec",
     "CharucoView",
     "LensCalibration",
     "LensModel",
+    "UndistortingDetector",
     "calibrate_lens",
     "detect_charuco",
     "lens_from_dict",
     "lens_to_dict",
+    "undistort_detections",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -205,6 +210,45 @@ class LensModel:
             out[ok] = np.asarray(und, dtype=np.float64).reshape(-1, 1, 2)
         res: FloatArray = out.reshape(p.shape)
         return res
+
+
+def undistort_detections(detections: Detections, lens: LensModel) -> Detections:
+    """The same detections with every corner undistorted into the ideal camera's image.
+
+    The centre and heading computed from the result (:mod:`pixelpath.vision.markers`) are then
+    those of the ideal camera: undistort the points first, then do the geometry.
+    """
+    from pixelpath.vision.detect import Detections
+
+    if len(detections) == 0 or lens.is_identity:
+        return detections
+    return Detections(
+        detections.ids, lens.undistort_points(detections.corners_px), detections.not_allowed
+    )
+
+
+class UndistortingDetector:
+    """A :class:`~pixelpath.vision.detect.MarkerDetector` whose detections are undistorted.
+
+    ``detect(image)`` detects in the camera's (distorted) image and returns the corners in the
+    ideal image (:func:`undistort_detections`), so a tracker, stabiliser or closed loop behind it
+    works in the undistorted image. The image must have the lens's size.
+    """
+
+    def __init__(self, detector: MarkerDetector, lens: LensModel) -> None:
+        self.detector = detector
+        self.lens = lens
+
+    def detect(self, image: ArrayLike) -> Detections:
+        """Detect, then undistort (see the class docstring)."""
+        shape = np.shape(image)
+        if len(shape) < 2 or (int(shape[1]), int(shape[0])) != self.lens.image_size_px:
+            w, h = self.lens.image_size_px
+            raise ConfigError(f"image must be {w}x{h} for this lens, got shape {shape}")
+        return undistort_detections(self.detector.detect(image), self.lens)
+
+    def __getattr__(self, name: str) -> Any:  # dictionary_size, opencv_detector, ...
+        return getattr(self.detector, name)
 
 
 # --------------------------------------------------------------------------- serialisation

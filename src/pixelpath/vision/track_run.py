@@ -31,7 +31,7 @@ from pixelpath.io.detections_csv import open_detections_csv
 from pixelpath.vision._cv import require_cv2
 from pixelpath.vision.detect import DEFAULT_DICTIONARY, Detections, DetectorConfig, MarkerDetector
 from pixelpath.vision.h264 import H264Writer
-from pixelpath.vision.lens import LensModel
+from pixelpath.vision.lens import LensModel, undistort_detections
 from pixelpath.vision.markers import marker_center_px, marker_heading_img_rad
 from pixelpath.vision.sources import DEFAULT_FPS, open_source
 
@@ -243,7 +243,7 @@ def run_track(
                     corners = det.corners_px
                     if lens is not None and len(det):
                         _check_lens(lens, frame.image, source)
-                        corners = lens.undistort_points(corners)
+                        corners = undistort_detections(det, lens).corners_px
                     writer.write(
                         frame.frame_index,
                         frame.t_s,
