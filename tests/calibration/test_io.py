@@ -124,7 +124,8 @@ _DELETE = object()
 @pytest.mark.parametrize(
     ("field", "value", "message"),
     [
-        ("format_version", 2, "format_version: must be 1, got 2"),
+        ("format_version", 3, "format_version: must be 1 or 2, got 3"),
+        ("format_version", 2, r"lens: missing \(format_version 2 needs the lens object\)"),
         ("format_version", True, "format_version: must be 1"),
         ("method", "magic", "method: must be 'motion' or 'points'"),
         ("limited_parameters.l22", 0, "limited_parameters.l22: must be a nonzero number, got 0"),

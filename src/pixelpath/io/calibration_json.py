@@ -224,6 +224,8 @@ def calibration_from_dict(doc: Any, *, source: str = "calibration.json") -> Cali
                 f"{source}: holds only a lens (from pixelpath calibrate lens), no ground "
                 "calibration: run pixelpath calibrate motion or points with --out to this file"
             )
+        if "lens" not in doc:
+            raise ConfigError(f"{source}: lens: missing (format_version 2 needs the lens object)")
         doc = {k: v for k, v in doc.items() if k != "lens"}
         doc["format_version"] = FORMAT_VERSION
     top = rd.obj(doc, "", _TOP_KEYS)
