@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from pixelpath.cli import main
+from pixelpath.io.outputs import MARKER
 
 METRIC_KEYS = {
     "status",
@@ -35,6 +36,7 @@ METRIC_KEYS = {
 }
 TRACE_HEADER = [
     "t_s",
+    "robot",
     "x_m",
     "y_m",
     "heading_rad",
@@ -107,7 +109,7 @@ def circle_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, Path, str
 def test_sim_example_writes_the_documented_files(circle_run: tuple[int, Path, str]) -> None:
     code, out, stdout = circle_run
     assert code == 0
-    assert sorted(p.name for p in out.iterdir()) == sorted(
+    assert sorted(p.name for p in out.iterdir() if p.name != MARKER) == sorted(
         ["metrics.json", "trace.csv", "camera.json", "path.png", "speeds.png", "error.png"]
     )
     assert "RMS error after convergence" in stdout and "wrote" in stdout
@@ -121,7 +123,8 @@ def test_sim_example_writes_the_documented_files(circle_run: tuple[int, Path, st
         rows = list(csv.reader(fh))
     assert rows[0] == TRACE_HEADER
     assert len(rows) == 1 + metrics["frames"]
-    body = np.array(rows[1:], dtype=float)  # no empty cells: no dropout in this example
+    assert {r[1] for r in rows[1:]} == {"robot"}
+    body = np.array([r[:1] + r[2:] for r in rows[1:]], dtype=float)  # no empty cells: no dropout
     assert body[-1, 0] == pytest.approx(60.0 - 1 / 30)
     assert np.sqrt(np.mean(body[:, -1] ** 2)) == pytest.approx(metrics["rms_error_px"], rel=1e-12)
     camera = json.loads((out / "camera.json").read_text())
@@ -138,7 +141,9 @@ def test_sim_example_writes_the_documented_files(circle_run: tuple[int, Path, st
     for name in ("path.png", "speeds.png", "error.png"):
         w, h = _check_png(out / name)
         assert w > 200 and h > 200
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left
+    assert not [
+        p for p in out.iterdir() if p.name.startswith(".") and p.name != MARKER
+    ]  # no temporary files left
 
 
 def test_dropped_frames_are_empty_cells_and_default_out_dir(
