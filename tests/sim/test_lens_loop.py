@@ -50,7 +50,7 @@ def _lens(s: Scenario) -> LensModel:
 
 def _run(monkeypatch: pytest.MonkeyPatch, s: Scenario, *, distort: bool, model: bool) -> RunResult:
     lens = _lens(s)
-    real = world._make_sensor
+    real = world.make_sensor
 
     def make(scenario: Scenario, camera: Any) -> Any:
         sensor = real(scenario, camera)
@@ -63,7 +63,7 @@ def _run(monkeypatch: pytest.MonkeyPatch, s: Scenario, *, distort: bool, model: 
         return sensor
 
     with monkeypatch.context() as m:
-        m.setattr(world, "_make_sensor", make)
+        m.setattr(world, "make_sensor", make)
         return simulate(s)
 
 
