@@ -10,7 +10,7 @@ Usage::
 
     python benchmarks/bench_calibration.py [--cameras 10] [--json results.json]
 
-The MATH.md §7 column is the reference figure of the math note (different data: triangles and
+The docs/math.md §7 column is the reference figure of the math note (different data: triangles and
 circles; 4/8/25 DLT points), which the implementation should match or beat.
 """
 
@@ -44,9 +44,9 @@ CENTER = np.array([(WIDTH - 1) / 2.0, (HEIGHT - 1) / 2.0])
 MAX_SPEED_MPS, MAX_TURN_RADPS, MAX_ACCEL_MPS2 = 0.5, 1.5, 0.5
 DURATIONS = (10.0, 20.0, 30.0, 60.0)
 NOISES = (0.25, 0.5, 1.0)
-# MATH.md §7 reference (work area): 20 random triangles, 0.5 px, 1 % speed: median 1.22 %
+# docs/math.md §7 reference (work area): 20 random triangles, 0.5 px, 1 % speed: median 1.22 %
 MATH_MOTION_WORK = {0.5: 0.0122}
-# MATH.md §7 DLT reference, 0.5 px + 2 mm (work area)
+# docs/math.md §7 DLT reference, 0.5 px + 2 mm (work area)
 MATH_DLT_WORK = {("4", "spread"): 0.0085, ("25", "spread"): 0.0095, ("8", "clustered"): 0.023}
 
 
@@ -234,7 +234,7 @@ def print_tables(
     print("Motion calibration: speed-map error (median over cameras), 1 % speed noise")
     print(
         "| noise [px] | duration [s] | work area | work area max | full image | predicted (work) "
-        "| solve [s] | refused | MATH.md §7 |"
+        "| solve [s] | refused | docs/math.md §7 |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in motion:
@@ -260,7 +260,7 @@ def print_tables(
         )
     print()
     print("Point calibration (DLT): speed-map error (median over cameras), 0.5 px + 2 mm noise")
-    print("| points | layout | work area | full image | solve [s] | refused | MATH.md §7 |")
+    print("| points | layout | work area | full image | solve [s] | refused | docs/math.md §7 |")
     print("|---|---|---|---|---|---|---|")
     for r in points:
         print(

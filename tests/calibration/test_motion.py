@@ -1,4 +1,4 @@
-"""Motion calibration (MATH.md §7): exactness, accuracy under noise, the mirror bit, refusals."""
+"""Motion calibration (docs/math.md §7): exactness, accuracy under noise, the mirror bit, refusals."""
 
 from __future__ import annotations
 
@@ -204,7 +204,7 @@ def test_refuses_parallel_lines() -> None:
 
 
 def test_refuses_two_directions_without_pairs_across_the_turns() -> None:
-    """A square with slow in-place turns: 4 of 5 parameters (MATH.md §7); the rank check says so."""
+    """A square with slow in-place turns: 4 of 5 parameters (docs/math.md §7); the rank check says so."""
     slow = (0.0, np.pi / 2.0 / 3.0, 3.0)
     t, v, w = piecewise([(0.3, 0.0, 3.0), slow, (0.3, 0.0, 3.0), slow, (0.3, 0.0, 3.0)])
     d = drive(TILTED.ground_to_image, v, w, t, np.random.default_rng(2), px_noise=0.5)

@@ -52,7 +52,7 @@ def test_dlt_homography_maps_source_to_target() -> None:
 
 
 def test_noisy_points_accuracy_and_predicted_error() -> None:
-    """0.5 px and 2 mm noise; spread matters more than count (MATH.md §7)."""
+    """0.5 px and 2 mm noise; spread matters more than count (docs/math.md §7)."""
     rng = np.random.default_rng(1)
     results: dict[str, list[float]] = {"corners": [], "25 spread": [], "8 clustered": []}
     ratios = []

@@ -255,7 +255,7 @@ def _closed_loop_deviation(
 
 
 def test_exact_model_gives_the_linear_error_dynamics() -> None:
-    """e'' + k1 e' + k0 e = 0 per axis: e(t) = (e0 + (e0' + wn e0) t) exp(-wn t) (MATH.md §4).
+    """e'' + k1 e' + k0 e = 0 per axis: e(t) = (e0 + (e0' + wn e0) t) exp(-wn t) (docs/math.md §4).
 
     The deviation is first order in the zero-order-hold step (measured 0.014, 0.007 px for 4 and
     2 ms with a 10 px initial error, over 6 s).

@@ -1,4 +1,4 @@
-"""The image observer (MATH.md §4): Kalman gain, pole placement, dropout and latency compensation."""
+"""The image observer (docs/math.md §4): Kalman gain, pole placement, dropout and latency compensation."""
 
 from __future__ import annotations
 
@@ -57,7 +57,7 @@ def test_kalman_gain_matches_the_riccati_solution_everywhere(
 
 
 def _closed_form_exact(lam: float) -> tuple[float, float]:
-    """MATH.md's closed form evaluated with 60 significant digits (no cancellation)."""
+    """docs/math.md's closed form evaluated with 60 significant digits (no cancellation)."""
     from decimal import Decimal, getcontext
 
     getcontext().prec = 60

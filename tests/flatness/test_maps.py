@@ -1,4 +1,4 @@
-"""Flat maps of the unicycle in the image (MATH.md §2–3), checked against a simulated unicycle."""
+"""Flat maps of the unicycle in the image (docs/math.md §2–3), checked against a simulated unicycle."""
 
 from __future__ import annotations
 

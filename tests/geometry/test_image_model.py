@@ -1,4 +1,4 @@
-"""The limited-parameter image model (MATH.md §1): canonical form, metric, gauge invariance."""
+"""The limited-parameter image model (docs/math.md §1): canonical form, metric, gauge invariance."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Tests of pixelpath.path.follow: monotone progress, the reference's timing and the stopping ramp.
 
-MATH.md §5–6: one global closest-point search at start-up, afterwards a monotone window
+docs/math.md §5–6: one global closest-point search at start-up, afterwards a monotone window
 ``[s_prev, s_prev + f]`` (never jumps across a self-intersection); with ``timing="arc_length"`` the
 reference moves at constant image speed ``V`` and its velocity/acceleration are the chain rule of
 ``c(s(t))``; with ``timing="parameter"`` ``s_dot = kappa``; near the goal the speed ramps down to the

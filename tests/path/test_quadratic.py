@@ -45,7 +45,7 @@ def coordinate_range(path: QuadraticPath, axis: int) -> tuple[float, float]:
 
 
 def zigzag(n_waypoints: int, spacing_px: float = 40.0) -> FloatArray:
-    """Waypoints at u = 0, 40, 80, ... alternating v = 100, 140 (MATH.md §5 table)."""
+    """Waypoints at u = 0, 40, 80, ... alternating v = 100, 140 (docs/math.md §5 table)."""
     i = np.arange(n_waypoints)
     return np.stack([spacing_px * i, np.where(i % 2 == 0, 100.0, 140.0)], axis=-1)
 
@@ -311,7 +311,7 @@ def test_zigzag_overshoot_reproduces_the_math_note_table(
     tangent_max_slope: float,
     energy_max_slope: float,
 ) -> None:
-    """MATH.md §5 table: n segments (n + 1 waypoints) 40 px apart, v alternating 100, 140."""
+    """docs/math.md §5 table: n segments (n + 1 waypoints) 40 px apart, v alternating 100, 140."""
     points = zigzag(n_segments + 1)
 
     def max_slope(path: QuadraticPath) -> float:
@@ -590,7 +590,7 @@ def test_window_restricts_the_answer(
 
 
 def test_window_does_not_jump_across_a_self_intersection() -> None:
-    """A loop whose last leg crosses the first: the window keeps to the first pass (MATH.md §6)."""
+    """A loop whose last leg crosses the first: the window keeps to the first pass (docs/math.md §6)."""
     points = np.array([[100, 300], [300, 300], [400, 200], [300, 100], [200, 200], [200, 400]])
     path = QuadraticPath.from_waypoints(points)
     crossing = path.point(88.534)  # found numerically; the last leg passes here near s = 735.7

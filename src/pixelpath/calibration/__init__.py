@@ -1,7 +1,7 @@
 """Calibration of the limited parameters: from the robot's own motion, or from ground points.
 
 * :func:`calibrate_motion` -- robust nonlinear least squares on pairwise odometry distances
-  (MATH.md §7), from a :class:`MotionTrack` recorded while driving an :func:`excitation_manoeuvre`;
+  (docs/math.md §7), from a :class:`MotionTrack` recorded while driving an :func:`excitation_manoeuvre`;
 * :func:`calibrate_points` -- Hartley-normalised DLT from image/ground point pairs (optional RANSAC);
 * :func:`speed_map_error` / :func:`predicted_speed_map_error` -- the accuracy measure.
 

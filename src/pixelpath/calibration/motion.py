@@ -1,10 +1,10 @@
-"""Calibration of the limited parameters from the robot's own motion (MATH.md §7).
+"""Calibration of the limited parameters from the robot's own motion (docs/math.md §7).
 
 Data: the image track of the robot's axle centre and the commands ``(speed_mps, turn_radps)`` it was
 driven with. Unknowns: ``theta = (l11, l12, l22, p1, p2)`` in normalised image coordinates
 ``c_n = (c_px - center_px) / scale_px``. With ``w(c; theta) = pi(N(theta) c_n)`` (the virtual ground
 frame) and ``w_odo`` the pose dead-reckoned from the commands in the robot's own frame, the residuals
-are the gauge-invariant *pairwise odometry distances* (MATH.md §7 (b))
+are the gauge-invariant *pairwise odometry distances* (docs/math.md §7 (b))
 
     r_ij = ||w(c_i) - w(c_j)|| - ||w_odo_i - w_odo_j||,     lag_min <= j - i <= lag_max,
 
@@ -419,7 +419,7 @@ def _fronto_guess(prob: _Problem, sign: float) -> FloatArray:
 def _linear_guess(
     track: MotionTrack, odo: FloatArray, cn_all: FloatArray, prob: _Problem, lag: int
 ) -> FloatArray | None:
-    """The linear method of MATH.md §1: ``(-v_dot, u_dot) M(c) G_12 e(phi) = 0`` for G_12 up to scale.
+    """The linear method of docs/math.md §1: ``(-v_dot, u_dot) M(c) G_12 e(phi) = 0`` for G_12 up to scale.
 
     Tangents are central chords over ``lag`` rows, headings come from the odometry (any SE(2) gauge
     is absorbed by G_12). Returns None when the system is degenerate.
@@ -792,7 +792,7 @@ def calibrate_motion(
     work_fraction: float = WORK_AREA_FRACTION,
     max_predicted_error: float = 0.25,
 ) -> Calibration:
-    """Estimate the limited parameters from a driven track (MATH.md §7, pairwise odometry distances).
+    """Estimate the limited parameters from a driven track (docs/math.md §7, pairwise odometry distances).
 
     Parameters
     ----------
@@ -812,10 +812,10 @@ def calibrate_motion(
         Its scale is 2.5 robust standard deviations (MAD) of the residuals, re-estimated once.
     initial : {"auto", "fronto", "linear"}
         Starting point: fronto-parallel ``(s, 0, +-s, 0, 0)`` with ``s`` from the median ratio of
-        odometry to image distances; the linear method of MATH.md §1; or both, keeping the lower cost
+        odometry to image distances; the linear method of docs/math.md §1; or both, keeping the lower cost
         ("auto", default).
     turn_sign_source : {"auto", "turns", "convention"}
-        Where ``sign(l22)`` comes from (the distances cannot tell, MATH.md §7):
+        Where ``sign(l22)`` comes from (the distances cannot tell, docs/math.md §7):
 
         * "turns": the commanded turns against the curvature of the image track; needs >= 1 rad of
           turning while moving, with >= 75 % (turn-weighted) agreement;

@@ -1,9 +1,9 @@
-"""Calibration from ground-point correspondences: Hartley-normalised DLT (MATH.md §7).
+"""Calibration from ground-point correspondences: Hartley-normalised DLT (docs/math.md §7).
 
 ``w ~ H c`` (image pixels -> ground metres). Both point sets are normalised (centroid at the origin,
 mean distance sqrt(2)), each correspondence gives two rows ``[0, -W c^T, Y c^T; W c^T, 0, -X c^T]`` of
 ``A h = 0``, ``h`` is the right singular vector of the smallest singular value, and the result is
-denormalised. The limited parameters follow by canonicalisation (MATH.md §1); the full ``H`` is kept
+denormalised. The limited parameters follow by canonicalisation (docs/math.md §1); the full ``H`` is kept
 too (metric, in the user's ground frame).
 
 The covariance is a first-order propagation of isotropic image noise through the whole pipeline

@@ -3,7 +3,7 @@
 The *speed map* of an image model is ``c, u -> ||Q(c) u||``: the ground speed [m/s] of an image motion of
 unit speed in direction ``u`` at pixel ``c``. It is gauge invariant (it does not depend on the ground
 frame) and it is exactly what image-space control needs of the camera, so it is the accuracy measure of a
-calibration (MATH.md §7). Two versions are computed on the same grid:
+calibration (docs/math.md §7). Two versions are computed on the same grid:
 
 * :func:`speed_map_error` compares an estimate with a reference model (the *true* error; tests and
   benchmarks use it with the simulated camera as the reference);
@@ -82,7 +82,7 @@ class Calibration:
         (``model.center_px``, ``model.scale_px``).
     image_to_ground : ndarray, shape (3, 3)
         Pixels -> metres. For ``method == "motion"`` it is the representative ``N S^-1`` of the
-        virtual ground frame (MATH.md §1; the true ground frame is not observable from motion). For
+        virtual ground frame (docs/math.md §1; the true ground frame is not observable from motion). For
         ``method == "points"`` it is the full homography into the user's (metric) ground frame.
     covariance : ndarray, shape (5, 5)
         Covariance of ``theta`` (normalised coordinates, metres).
@@ -230,7 +230,7 @@ def speed_map_error(
 def speed_map_log_gradient(
     theta: ArrayLike, points_n: ArrayLike, dirs_n: ArrayLike
 ) -> tuple[FloatArray, FloatArray]:
-    """``log ||Q_N(c) u||`` and its gradient with respect to theta (MATH.md §1, normalised units).
+    """``log ||Q_N(c) u||`` and its gradient with respect to theta (docs/math.md §1, normalised units).
 
     ``Q_N u = L y`` with ``d = 1 + p.c``, ``k = p.u / d`` and ``y = (u - c k) / d``.
 

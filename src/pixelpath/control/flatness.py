@@ -1,4 +1,4 @@
-"""The image-space flatness controller (MATH.md §4).
+"""The image-space flatness controller (docs/math.md §4).
 
 Per camera frame, from the observer's flat state ``(c, c_dot)`` and the reference ``(c_d, c_dot_d,
 c_ddot_d)``:

@@ -1,4 +1,4 @@
-"""A linear observer of the flat state in the image (MATH.md §4).
+"""A linear observer of the flat state in the image (docs/math.md §4).
 
 Each image axis is a double integrator ``(u, u_dot)`` driven by the known flat input (the image
 acceleration implied by the applied command, held over the period). The gain is the steady-state
@@ -101,7 +101,7 @@ class ObserverGains:
     def steady_state_kalman(
         cls, dt_s: float, accel_noise_px_s2: float, meas_noise_px: float
     ) -> ObserverGains:
-        """Closed-form steady-state Kalman gain for white-noise acceleration (MATH.md §4).
+        """Closed-form steady-state Kalman gain for white-noise acceleration (docs/math.md §4).
 
         ``lambda = sigma_a dt^2 / sigma_px``; ``alpha = -(l^2 + 8 l - (l + 4) sqrt(l^2 + 8 l)) / 8``,
         ``beta = (l^2 + 4 l - l sqrt(l^2 + 8 l)) / 4``.

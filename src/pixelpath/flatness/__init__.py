@@ -1,4 +1,4 @@
-"""Differential flatness of the unicycle in the image plane (MATH.md §2–3)."""
+"""Differential flatness of the unicycle in the image plane (docs/math.md §2–3)."""
 
 from pixelpath.flatness.maps import (
     controls_to_flat_input,

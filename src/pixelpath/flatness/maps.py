@@ -1,7 +1,7 @@
 """The flat maps of the unicycle seen through a homography, in the image-measurable form.
 
 The flat output is ``c``, the image of the axle centre (px). With ``xi = Q(c) c_dot`` (ground velocity,
-m/s) and ``r = p . c_dot_n / d`` (MATH.md §2):
+m/s) and ``r = p . c_dot_n / d`` (docs/math.md §2):
 
 * ``nu = sigma |xi|``, ``phi = atan2(sigma xi)`` (heading in the model's virtual ground frame);
 * ``omega = det Q (c_dot x c_ddot) / |xi|^2``;
@@ -144,7 +144,7 @@ def flat_input_to_controls(
     *,
     min_speed_mps: float = 0.0,
 ) -> tuple[FloatArray, FloatArray]:
-    """(nu_dot, omega) = P (vflat - alpha), in the image-measurable form of MATH.md §3.
+    """(nu_dot, omega) = P (vflat - alpha), in the image-measurable form of docs/math.md §3.
 
     ``nu_dot = xi . Q vflat / nu - 2 r nu`` and ``omega = det Q (c_dot x vflat) / nu^2``, with
     ``nu`` replaced by ``max(|nu|, min_speed_mps)`` (sign kept) in the divisions (the low-speed floor).

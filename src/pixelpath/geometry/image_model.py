@@ -1,6 +1,6 @@
 """The limited-parameter image model: everything image-space control needs of the camera.
 
-MATH.md §1. Write the image-to-ground homography in normalised image coordinates
+docs/math.md §1. Write the image-to-ground homography in normalised image coordinates
 ``c_n = (c_px - center_px) / scale_px`` and factor it as ``H_n ~ E N`` with ``E`` in SE(2) (pure gauge:
 the ground frame's origin and heading, which control never needs) and
 
@@ -73,7 +73,7 @@ def _as_center(name: str, center_px: ArrayLike, scale_px: float) -> FloatArray:
 
 
 def canonicalize(image_to_ground_n: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Factor a normalised image-to-ground homography as ``H_n ~ E N`` (MATH.md §1).
+    """Factor a normalised image-to-ground homography as ``H_n ~ E N`` (docs/math.md §1).
 
     Parameters
     ----------
@@ -110,7 +110,7 @@ def canonicalize(image_to_ground_n: ArrayLike) -> tuple[FloatArray, FloatArray, 
 
 
 def image_velocity_jacobian(ground_to_image: Homography, points_px: ArrayLike) -> FloatArray:
-    """J(c) = M(c) G_12 / (G_3 . w), from G alone (MATH.md §1, eq. 3). Shape (..., 2, 2), px/m."""
+    """J(c) = M(c) G_12 / (G_3 . w), from G alone (docs/math.md §1, eq. 3). Shape (..., 2, 2), px/m."""
     g = ground_to_image.matrix
     c = np.asarray(points_px, dtype=np.float64)
     w = apply_homography(np.linalg.inv(g), c)
@@ -122,7 +122,7 @@ def image_velocity_jacobian(ground_to_image: Homography, points_px: ArrayLike) -
 
 
 def ground_velocity_jacobian(image_to_ground: Homography, points_px: ArrayLike) -> FloatArray:
-    """Q(c) = M(w) H_12 / (H_3 . c), from H alone (MATH.md §1, eq. 6). Shape (..., 2, 2), m/px."""
+    """Q(c) = M(w) H_12 / (H_3 . c), from H alone (docs/math.md §1, eq. 6). Shape (..., 2, 2), m/px."""
     h = image_to_ground.matrix
     c = np.asarray(points_px, dtype=np.float64)
     w = apply_homography(h, c)
@@ -135,7 +135,7 @@ def ground_velocity_jacobian(image_to_ground: Homography, points_px: ArrayLike) 
 
 @dataclass(frozen=True, slots=True)
 class ImageModel:
-    """The five limited parameters with their normalisation (MATH.md §1).
+    """The five limited parameters with their normalisation (docs/math.md §1).
 
     Attributes
     ----------

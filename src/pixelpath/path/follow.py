@@ -1,6 +1,6 @@
 """Path following: the reference point, velocity and acceleration along a waypoint path.
 
-MATH.md §5–6. The desired point is the closest point of the path to the robot's estimated image
+docs/math.md §5–6. The desired point is the closest point of the path to the robot's estimated image
 position, searched once globally at start-up and afterwards inside a *monotone progress window*
 ``[s_prev, s_prev + window_forward_px]`` so that the reference never jumps back across a
 self-intersection. Its velocity and acceleration follow by the chain rule with a progress rate

@@ -1,7 +1,7 @@
 """C¹ piecewise-quadratic paths through image waypoints, with exact closest-point queries.
 
-The curve is the paper's path (Rao, Taylor and Kumar, ICRA 2005, Sec. IV) with the corrections of
-MATH.md §5–6:
+The curve is the paper's path (Rao, Kumar and Taylor, ICRA 2005, Sec. IV) with the corrections of
+docs/math.md §5–6:
 
 * segment ``i`` is ``c_i(σ) = a2ⁱ σ² + a1ⁱ σ + a0ⁱ`` for ``σ ∈ [0, h_i]``, with chord-length
   parameters ``h_i = |P_i − P_{i−1}|`` [px], so the global parameter ``s ∈ [0, S]`` is measured in
@@ -34,7 +34,7 @@ IntArray: TypeAlias = NDArray[np.intp]
 BoolArray: TypeAlias = NDArray[np.bool_]
 
 EndCondition: TypeAlias = Literal["midpoint", "linear", "tangent", "min_energy"]
-"""The free condition that completes the C¹ interpolation conditions (MATH.md §5)."""
+"""The free condition that completes the C¹ interpolation conditions (docs/math.md §5)."""
 
 END_CONDITIONS: tuple[EndCondition, ...] = ("midpoint", "linear", "tangent", "min_energy")
 """Every accepted value of ``end``, the default first."""
@@ -51,7 +51,7 @@ _GL_WT: FloatArray = 0.5 * _GL_W  # weights on [0, 1]
 # |c''| h >= _CLOSED_FORM_MIN_TURN * max|c'|.  Below it the closed form cancels (relative error
 # ~ eps / ratio) while the 16-point rule is exact to rounding (|c'| has no zero within ~h/ratio).
 _CLOSED_FORM_MIN_TURN = 1e-3
-# Straight-segment test for the closest-point cubic (MATH.md §6), in the scaled variable x = σ/h.
+# Straight-segment test for the closest-point cubic (docs/math.md §6), in the scaled variable x = σ/h.
 _LINEAR_RTOL = 1e-12
 # Closest-point queries are processed in blocks of about this many (query, segment) pairs, so the
 # (3 or 5, q, N) work arrays stay cache-sized (~128-640 kB) whatever the number of queries.
@@ -127,7 +127,7 @@ def _merge_consecutive(points: FloatArray, tol: float) -> FloatArray:
 
 
 def _propagate(m0: FloatArray, delta: FloatArray) -> FloatArray:
-    """Slopes ``m_0..m_n`` from ``m_0`` by ``m_i = 2Δ_i − m_{i−1}`` (MATH.md §5)."""
+    """Slopes ``m_0..m_n`` from ``m_0`` by ``m_i = 2Δ_i − m_{i−1}`` (docs/math.md §5)."""
     m = np.empty((len(delta) + 1, 2))
     m[0] = m0
     for i in range(len(delta)):
@@ -194,11 +194,11 @@ def _split_at_midpoints(
 
 
 def _arc_closed(a2: FloatArray, a1: FloatArray, sigma: FloatArray) -> FloatArray:
-    """``∫_0^σ |c'|`` in closed form (MATH.md §5), written stably.
+    """``∫_0^σ |c'|`` in closed form (docs/math.md §5), written stably.
 
     With ``w = 2 a2`` (``c' = a1 + w σ``), ``t = σ + w·a1/|w|²`` and ``e = |w × a1| / |w|²``,
     ``|c'| = |w| √(t² + e²)`` and ``∫ |c'| = |w|/2 · (t √(t² + e²) + e² asinh(t/e))``. This equals
-    the ``ln(2√(Aq) + 2Aσ + B)`` form of MATH.md up to a constant, and it stays exact for
+    the ``ln(2√(Aq) + 2Aσ + B)`` form of docs/math.md up to a constant, and it stays exact for
     ``a1 ∥ a2`` (``e = 0``, where ``c'`` may pass through zero), where the log form is 0·log 0.
     """
     wu, wv = 2.0 * a2[..., 0], 2.0 * a2[..., 1]
@@ -417,7 +417,7 @@ class QuadraticPath:
         image_size_px: tuple[float, float] | None = None,
         merge_tol_px: float = 1e-6,
     ) -> QuadraticPath:
-        """Interpolate waypoints with a C¹ piecewise-quadratic curve (MATH.md §5).
+        """Interpolate waypoints with a C¹ piecewise-quadratic curve (docs/math.md §5).
 
         The curve passes exactly (to rounding) through every waypoint, with chord-length segment
         parameters. The C¹ conditions leave one 2-vector free; ``end`` chooses it:
@@ -645,7 +645,7 @@ class QuadraticPath:
     def arc_length(self, s: ArrayLike) -> FloatArray:
         """True image arc length from the start of the path to parameter ``s``.
 
-        Per segment in closed form (MATH.md §5, in an asinh form that is exact for a1 ∥ a2), by 16-point
+        Per segment in closed form (docs/math.md §5, in an asinh form that is exact for a1 ∥ a2), by 16-point
         Gauss–Legendre where the segment is nearly straight (``|c''| h < 1e-3 max|c'|``).
 
         Parameters
@@ -715,7 +715,7 @@ class QuadraticPath:
         near_s: ArrayLike | None = None,
         window_px: float | tuple[float, float] | None = None,
     ) -> Closest:
-        """Exact closest point on the path to each query point (MATH.md §6).
+        """Exact closest point on the path to each query point (docs/math.md §6).
 
         For every (query, segment) pair the stationarity condition of ``|c(σ) − q|²`` is the
         corrected eq. (17) cubic, solved in closed form (vectorised over all pairs at once, then two
@@ -732,7 +732,7 @@ class QuadraticPath:
             ``[0, S]``. Must be given together with ``window_px``.
         window_px : float or (float, float), optional
             ``f`` or ``(b, f)`` [px of parameter, >= 0]: search only ``s ∈ [near_s − b, near_s + f]
-            ∩ [0, S]`` (a scalar means ``b = f``). This is the monotone progress window of MATH.md
+            ∩ [0, S]`` (a scalar means ``b = f``). This is the monotone progress window of docs/math.md
             §6 (``b ≈ 0``), which does not jump across self-intersections.
 
         Returns

@@ -1,4 +1,4 @@
-"""A moving overhead camera: the camera at time ``t`` as a pure function of ``t`` (MATH.md §8).
+"""A moving overhead camera: the camera at time ``t`` as a pure function of ``t`` (docs/math.md §8).
 
 The scenario's ``[camera]`` is the *reference* camera, the camera at ``t = 0``: the waypoints, the
 reference curve, the obstacles, the field of view and the error all live in its image. With

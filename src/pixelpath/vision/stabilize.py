@@ -1,4 +1,4 @@
-"""Moving camera: register each frame to a reference image through fixed landmarks (MATH.md §8).
+"""Moving camera: register each frame to a reference image through fixed landmarks (docs/math.md §8).
 
 Fixed markers (landmarks, no three collinear) are detected in every frame. Their corners in the
 frame and in the reference image give a homography ``frame_to_reference`` ``S_k`` with
@@ -15,7 +15,7 @@ error of about ``d * h / (Z - h)`` on the ground (``h`` the marker height, ``Z``
 e.g. 1 mm (0.4 px at 400 px/m) for 5 cm of sway at 2.5 m. Landmarks mounted at the markers' height
 remove it.
 
-Velocities need the camera-motion term of MATH.md §8; feed the mapped *positions* to the observer
+Velocities need the camera-motion term of docs/math.md §8; feed the mapped *positions* to the observer
 instead, as recommended there.
 """
 

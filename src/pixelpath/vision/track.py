@@ -25,7 +25,7 @@ point on the plane ``z = marker_height`` parallel to the floor, directly above t
 unicycle on the floor is the same unicycle, with the same ``(x, y, heading)``, on that raised plane,
 so the image-space controller is exact when it uses the *marker plane's* homography
 (``plane_to_image`` of the camera at ``z = marker_height``), not the floor's. Calibrating from
-motion (MATH.md §7) fits the map of the points actually tracked, so it estimates exactly the marker
+motion (docs/math.md §7) fits the map of the points actually tracked, so it estimates exactly the marker
 plane's limited parameters with no extra step. A calibration from floor points (marker corners taped
 to the floor, a DLT on ground correspondences) gives the floor homography instead; lifting it to the
 marker plane needs the camera itself (intrinsics and pose, i.e. the full 3x4 projection), because a
