@@ -63,9 +63,7 @@ class _ScalarOps:
     def where(cond: bool, a: float, b: float) -> float:
         return a if cond else b
 
-    @staticmethod
-    def abs(x: float) -> float:
-        return x if x >= 0 else -x
+    abs = staticmethod(abs)  # the builtin: a C call, NaN stays NaN as with np.abs
 
     @staticmethod
     def logical_or(a: bool, b: bool) -> bool:

@@ -128,6 +128,12 @@ class Supervisor:
         self.stalled = False
         self.applied_speed_mps: FloatArray = np.zeros(n)
         self.clamp_count = np.zeros(n, dtype=np.int64)
+        # the first robot's limits as floats, for the one-robot methods
+        self._one = (
+            float(self.max_accel_mps2[0]) * self.dt_s,
+            float(self.max_speed_mps[0]),
+            float(self.max_turn_radps[0]),
+        )
         self.halt_count = np.zeros(n, dtype=np.int64)
         self.events: list[SupervisorEvent] = []
 
@@ -277,8 +283,7 @@ class Supervisor:
         halted = bad or self.fault[0] is not None or bool(self.lost[0]) or self.stalled
         halted = halted or self.emergency
         prev = float(self.applied_speed_mps[0])
-        step = float(self.max_accel_mps2[0]) * self.dt_s
-        vmax, wmax = float(self.max_speed_mps[0]), float(self.max_turn_radps[0])
+        step, vmax, wmax = self._one
         lo = prev - step
         lo = lo if lo > 0.0 else 0.0
         hi = prev + step
@@ -293,8 +298,9 @@ class Supervisor:
         clamped = not halted and not stop and (sp != speed_mps or w != turn_radps)
         if halted:
             sp = w = 0.0
-        self.clamp_count[0] += clamped
-        self.halt_count[0] += halted
+            self.halt_count[0] += 1
+        elif clamped:
+            self.clamp_count[0] += 1
         self.applied_speed_mps[0] = sp
         return sp, w, clamped, halted
 
