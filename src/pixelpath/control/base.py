@@ -62,7 +62,11 @@ class ControlOutput:
     flat_accel_px_s2: FloatArray
     saturated: BoolArray
     probing: BoolArray
-    invalid: BoolArray
+    invalid: BoolArray = None  # type: ignore[assignment]  # None: no robot invalid (filled in)
+
+    def __post_init__(self) -> None:
+        if self.invalid is None:
+            object.__setattr__(self, "invalid", np.zeros(np.shape(self.saturated), dtype=bool))
 
 
 class ControllerBase:
