@@ -159,10 +159,10 @@ def test_a_curve_that_leaves_the_image_between_waypoints_is_refused() -> None:
             "reference.timing",
             "must be one of 'arc_length' or 'parameter', got 'time'",
         ),
-        ({"speed_px_s": 0.0}, "reference.speed_px_s", "must be > 0, got 0.0"),
+        ({"speed_px_s": 0.0}, "reference.speed_px_s", "must be >= 0.01, got 0.0"),
         ({"speed_px_s": "fast"}, "reference.speed_px_s", "must be a number"),
         ({"arrive_px": 0.0}, "reference.arrive_px", "must be > 0"),
-        ({"decel_px_s2": -1.0}, "reference.decel_px_s2", "must be > 0"),
+        ({"decel_px_s2": -1.0}, "reference.decel_px_s2", "must be >= 0.01"),
         ({"radius_px": 10.0}, "reference.radius_px", "unknown key"),
     ],
 )

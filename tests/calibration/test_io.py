@@ -215,10 +215,19 @@ _HEADER = "t_s,u_px,v_px,speed_mps,turn_radps"
     [
         ("t_s,u_px,v_px,speed_mps\n0,1,2,3\n", "line 1: missing column 'turn_radps'"),
         (_HEADER + ",extra\n0,1,2,3,4,5\n", "line 1: unknown column 'extra'"),
-        (_HEADER + "\n0,1,2,0.3,0\n1,1,x,0.3,0\n", "line 3, column v_px: not a number: 'x'"),
-        (_HEADER + "\n0,1,2,0.3,0\n1,1,2,nan,0\n", "line 3, column speed_mps: must be finite"),
+        (
+            _HEADER + "\n0,1,2,0.3,0\n1,1,x,0.3,0\n",
+            "line 3, column v_px: not a plain decimal number: 'x'",
+        ),
+        (
+            _HEADER + "\n0,1,2,0.3,0\n1,1,2,nan,0\n",
+            "line 3, column speed_mps: not a plain decimal number: 'nan'",
+        ),
         (_HEADER + "\n0,1,2,0.3,0\n1,1,2,0.3,\n", "line 3, column turn_radps: empty cell"),
-        (_HEADER + "\n0,1,2,0.3,0\n1,NaN,2,0.3,0\n", "line 3, column u_px: must be finite"),
+        (
+            _HEADER + "\n0,1,2,0.3,0\n1,NaN,2,0.3,0\n",
+            "line 3, column u_px: not a plain decimal number: 'NaN'",
+        ),
         (_HEADER + "\n0,1,2,0.3,0\n1,,2,0.3,0\n", "line 3, column u_px: empty cell"),
         (_HEADER + "\n0,1,2,0.3,0\n0,1,2,0.3,0\n", "line 3, column t_s: time must increase"),
         (_HEADER + "\n0,1,2,0.3\n", "line 2: expected 5 cells, got 4"),

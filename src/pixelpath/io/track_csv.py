@@ -12,6 +12,8 @@ from __future__ import annotations
 import csv
 import math
 import os
+import re
+import stat
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -37,28 +39,72 @@ MOTION_COLUMNS = ("t_s", "u_px", "v_px", "speed_mps", "turn_radps")
 POINT_COLUMNS = ("u_px", "v_px", "x_m", "y_m")
 
 
+#: Limits on a CSV input: file size [bytes], data rows, characters per cell, |number|.
+MAX_CSV_BYTES = 200_000_000
+MAX_CSV_ROWS = 2_000_000
+MAX_CELL_CHARS = 64
+MAX_ABS_VALUE = 1e12
+
+# plain ASCII decimal numbers only: no "_", no "+" sign, no full-width digits, no nan/inf/hex
+_NUMBER = re.compile(r"-?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?")
+
+
+def _short(text: str) -> str:
+    return repr(text) if len(text) <= 40 else f"{text[:30]!r}... ({len(text)} chars)"
+
+
 def _rows(
     path: str | os.PathLike[str], columns: Sequence[str]
 ) -> Iterator[tuple[int, dict[str, str]]]:
-    """Yield (line number, {column: cell}) of a CSV with exactly ``columns`` (any order)."""
+    """Yield (line number, {column: cell}) of a CSV with exactly ``columns`` (any order).
+
+    Only regular UTF-8 files up to :data:`MAX_CSV_BYTES` with at most :data:`MAX_CSV_ROWS` rows of
+    cells up to :data:`MAX_CELL_CHARS` characters; anything else is a ConfigError naming the line.
+    """
     source = Path(path).name
     try:
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            raise ConfigError(f"{source}: not a regular file (a directory, device, FIFO or socket)")
+        if st.st_size > MAX_CSV_BYTES:
+            raise ConfigError(f"{source}: too large ({st.st_size} bytes, at most {MAX_CSV_BYTES})")
         fh = open(path, encoding="utf-8-sig", newline="")  # noqa: SIM115 - closed below
     except OSError as exc:
         raise ConfigError(f"{source}: cannot read: {exc.strerror or exc}") from exc
     with fh:
         reader = csv.reader(fh)
         header: list[str] | None = None
-        for row in reader:
+        rows = 0
+        while True:
+            try:
+                row = next(reader)
+            except StopIteration:
+                break
+            except UnicodeDecodeError as exc:
+                hint = " (UTF-16?)" if exc.object[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
+                raise ConfigError(
+                    f"{source}: line {reader.line_num + 1}: not UTF-8 text{hint} "
+                    f"({exc.reason}); save the file as UTF-8"
+                ) from None
+            except csv.Error as exc:
+                raise ConfigError(
+                    f"{source}: line {reader.line_num}: not a valid CSV row ({str(exc)[:80]})"
+                ) from None
             line = reader.line_num
             if not row or all(not cell.strip() for cell in row):
                 continue
+            long = [cell for cell in row if len(cell) > MAX_CELL_CHARS]
+            if long:
+                raise ConfigError(
+                    f"{source}: line {line}: a cell of {len(long[0])} characters (at most "
+                    f"{MAX_CELL_CHARS}): {_short(long[0])}"
+                )
             if header is None:
                 header = [cell.strip() for cell in row]
                 unknown = [c for c in header if c not in columns]
                 if unknown:
                     raise ConfigError(
-                        f"{source}: line {line}: unknown column {unknown[0]!r} "
+                        f"{source}: line {line}: unknown column {_short(unknown[0])} "
                         f"(expected {', '.join(columns)})"
                     )
                 missing = [c for c in columns if c not in header]
@@ -72,22 +118,29 @@ def _rows(
                 raise ConfigError(
                     f"{source}: line {line}: expected {len(header)} cells, got {len(row)}"
                 )
+            rows += 1
+            if rows > MAX_CSV_ROWS:
+                raise ConfigError(f"{source}: more than {MAX_CSV_ROWS} data rows")
             yield line, {name: cell.strip() for name, cell in zip(header, row, strict=True)}
         if header is None:
             raise ConfigError(f"{source}: empty file (expected a header {', '.join(columns)})")
 
 
 def _cell(source: str, line: int, column: str, text: str) -> float:
+    """A plain decimal number (``-1.5``, ``2e-3``; not ``+7``, ``1_0``, ``１２``, ``nan``, ``inf``)
+    with ``|value| <= 1e12``."""
     if text == "":
         raise ConfigError(f"{source}: line {line}, column {column}: empty cell")
-    try:
-        value = float(text)
-    except ValueError:
+    if not _NUMBER.fullmatch(text):
         raise ConfigError(
-            f"{source}: line {line}, column {column}: not a number: {text!r}"
-        ) from None
-    if not math.isfinite(value):
-        raise ConfigError(f"{source}: line {line}, column {column}: must be finite, got {text!r}")
+            f"{source}: line {line}, column {column}: not a plain decimal number: {_short(text)}"
+        )
+    value = float(text)
+    if not abs(value) <= MAX_ABS_VALUE:
+        raise ConfigError(
+            f"{source}: line {line}, column {column}: out of range (|value| <= "
+            f"{MAX_ABS_VALUE:g}), got {_short(text)}"
+        )
     return value
 
 

@@ -16,6 +16,9 @@ from pixelpath.scenario.schema import ScenarioConfig
 
 __all__ = ["EXAMPLES", "example_text", "load_example", "load_scenario", "parse_scenario"]
 
+#: Largest scenario file accepted [characters] (the examples are about 2,000).
+MAX_SCENARIO_CHARS = 1_000_000
+
 EXAMPLES = ("circle", "ellipse", "figure8", "waypoints", "demo", "fleet")
 
 
@@ -31,27 +34,44 @@ def parse_scenario(
         config = ScenarioConfig.model_validate(data)
     except ValidationError as exc:
         raise _config_error(exc, source) from None
+    except RecursionError:
+        raise ConfigError(f"{source}: nested too deeply") from None
     return _attach_calibration(_resolve(config, source), base_dir)
 
 
 def _parse_toml(text: str, source: str) -> dict[str, Any]:
+    if len(text) > MAX_SCENARIO_CHARS:
+        raise ConfigError(
+            f"{source}: too large for a scenario ({len(text)} characters, at most "
+            f"{MAX_SCENARIO_CHARS})"
+        )
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{source}: invalid TOML: {exc}") from None
+        raise ConfigError(f"{source}: invalid TOML: {str(exc)[:200]}") from None
+    except RecursionError:
+        raise ConfigError(f"{source}: invalid TOML: nested too deeply") from None
 
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        if p.exists() and not p.is_dir() and not p.is_file():
+            raise ConfigError(f"{p}: not a regular file (a device, FIFO or socket)")
+        with p.open("rb") as fh:
+            raw = fh.read(MAX_SCENARIO_CHARS * 4 + 1)
+        text = raw.decode("utf-8")
     except FileNotFoundError:
         raise ConfigError(f"{p}: no such scenario file") from None
     except IsADirectoryError:
         raise ConfigError(f"{p}: is a directory, not a scenario file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{p}: cannot read: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{p}: not UTF-8 text (byte {exc.start}: {exc.reason}); save the scenario as UTF-8"
+        ) from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from None
     return parse_scenario(_parse_toml(text, p.name), source=p.name, base_dir=p.parent)
 
 

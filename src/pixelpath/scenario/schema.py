@@ -54,6 +54,18 @@ class _Strict(BaseModel):
 
 Pair = tuple[SFloat, SFloat]
 
+# Physical bounds (issue 9): generous, but a value such as 1e308 or 1e-300 is refused with the field
+# named instead of driving a command non-finite later. docs/scenario.md lists them.
+MAX_PX = 1e6  # |image coordinate| and image lengths [px]
+MAX_M = 1e4  # |ground coordinate| [m]
+MAX_DEG = 3600.0  # |angle| [deg]
+PxCoord = Annotated[SFloat, Field(ge=-MAX_PX, le=MAX_PX)]
+PxPair = tuple[PxCoord, PxCoord]
+MCoord = Annotated[SFloat, Field(ge=-MAX_M, le=MAX_M)]
+MPair = tuple[MCoord, MCoord]
+Angle = Annotated[SFloat, Field(ge=-MAX_DEG, le=MAX_DEG)]
+PxLength = Annotated[SFloat, Field(gt=0, le=MAX_PX)]
+
 
 class CameraMotionConfig(_Strict):
     """``[camera.motion]``: the camera sways about its optical centre (see ``docs/vision.md``)."""
@@ -61,20 +73,20 @@ class CameraMotionConfig(_Strict):
     kind: Literal["sway"] = "sway"
     sway_amplitude_deg: SFloat = Field(2.0, ge=0, le=20)
     roll_amplitude_deg: SFloat = Field(0.0, ge=0, le=20)
-    period_s: SFloat = Field(8.0, gt=0)
+    period_s: SFloat = Field(8.0, ge=0.1, le=3600)
     drift_mps: SFloat = Field(0.0, ge=0, le=1)
-    drift_heading_deg: SFloat = 0.0
+    drift_heading_deg: Angle = 0.0
 
 
 class CameraConfig(_Strict):
     width_px: SInt = Field(1280, gt=0, le=16384)
     height_px: SInt = Field(720, gt=0, le=16384)
-    focal_px: SFloat = Field(1000.0, gt=0)
-    height_m: SFloat = Field(3.0, gt=0)
+    focal_px: SFloat = Field(1000.0, ge=1, le=1e6)
+    height_m: SFloat = Field(3.0, gt=0, le=MAX_M)
     tilt_deg: SFloat = Field(20.0, gt=-89, lt=89)
-    yaw_deg: SFloat = 0.0
-    roll_deg: SFloat = 0.0
-    ground_to_image: list[list[SFloat]] | None = None
+    yaw_deg: Angle = 0.0
+    roll_deg: Angle = 0.0
+    ground_to_image: list[list[Annotated[SFloat, Field(ge=-1e12, le=1e12)]]] | None = None
     motion: CameraMotionConfig | None = None
 
     @model_validator(mode="after")
@@ -99,12 +111,12 @@ class CameraConfig(_Strict):
 
 
 class RobotConfig(_Strict):
-    start_px: Pair | None = None
-    start_m: Pair | None = None
-    heading_deg: SFloat = 90.0
-    max_speed_mps: SFloat = Field(0.5, gt=0)
-    max_turn_radps: SFloat = Field(2.0, gt=0)
-    max_accel_mps2: SFloat = Field(1.0, gt=0)
+    start_px: PxPair | None = None
+    start_m: MPair | None = None
+    heading_deg: Angle = 90.0
+    max_speed_mps: SFloat = Field(0.5, gt=0, le=20)
+    max_turn_radps: SFloat = Field(2.0, gt=0, le=100)
+    max_accel_mps2: SFloat = Field(1.0, gt=0, le=100)
 
     @model_validator(mode="after")
     def _one_start(self) -> RobotConfig:
@@ -114,21 +126,21 @@ class RobotConfig(_Strict):
 
 
 class _ReferenceBase(_Strict):
-    center_px: Pair | None = None
-    rotation_deg: SFloat = 0.0
-    phase_deg: SFloat = 0.0
-    period_s: SFloat = Field(30.0, gt=0)
+    center_px: PxPair | None = None
+    rotation_deg: Angle = 0.0
+    phase_deg: Angle = 0.0
+    period_s: SFloat = Field(30.0, ge=0.1, le=86400)
     clockwise: SBool = False
 
 
 class CircleConfig(_ReferenceBase):
     kind: Literal["circle"]
-    radius_px: SFloat = Field(150.0, gt=0)
+    radius_px: PxLength = 150.0
 
 
 class EllipseConfig(_ReferenceBase):
     kind: Literal["ellipse"]
-    semi_axes_px: tuple[Annotated[SFloat, Field(gt=0)], Annotated[SFloat, Field(gt=0)]] = (
+    semi_axes_px: tuple[PxLength, PxLength] = (
         200.0,
         120.0,
     )
@@ -136,17 +148,17 @@ class EllipseConfig(_ReferenceBase):
 
 class Figure8Config(_ReferenceBase):
     kind: Literal["figure8"]
-    size_px: tuple[Annotated[SFloat, Field(gt=0)], Annotated[SFloat, Field(gt=0)]] = (400.0, 200.0)
+    size_px: tuple[PxLength, PxLength] = (400.0, 200.0)
 
 
 class WaypointsConfig(_Strict):
     kind: Literal["waypoints"]
-    waypoints_px: list[Pair] = Field(min_length=2)
-    speed_px_s: SFloat = Field(30.0, gt=0)
+    waypoints_px: list[PxPair] = Field(min_length=2, max_length=10_000)
+    speed_px_s: SFloat = Field(30.0, ge=0.01, le=1e5)
     end: Literal["midpoint", "linear", "tangent", "min_energy"] = "midpoint"
     timing: Literal["arc_length", "parameter"] = "arc_length"
-    arrive_px: SFloat = Field(3.0, gt=0)
-    decel_px_s2: SFloat = Field(20.0, gt=0)
+    arrive_px: SFloat = Field(3.0, gt=0, le=1e4)
+    decel_px_s2: SFloat = Field(20.0, ge=0.01, le=1e7)
 
 
 ReferenceConfig = Annotated[
@@ -155,9 +167,9 @@ ReferenceConfig = Annotated[
 
 
 class ObstacleConfig(_Strict):
-    name: SStr | None = None
-    rect_px: tuple[SFloat, SFloat, SFloat, SFloat] | None = None
-    polygon_px: list[Pair] | None = Field(None, min_length=3)
+    name: SStr | None = Field(None, max_length=64)
+    rect_px: tuple[PxCoord, PxCoord, PxCoord, PxCoord] | None = None
+    polygon_px: list[PxPair] | None = Field(None, min_length=3, max_length=1000)
 
     @model_validator(mode="after")
     def _one_shape(self) -> ObstacleConfig:
@@ -181,29 +193,29 @@ CONTROLLER_KINDS = ("flatness", "pure_pursuit", "stanley")
 
 class ControllerConfig(_Strict):
     kind: Literal["flatness", "pure_pursuit", "stanley"] = "flatness"
-    natural_freq_radps: SFloat = Field(1.5, gt=0)
-    damping: SFloat = Field(1.0, gt=0)
-    min_speed_mps: SFloat = Field(0.02, gt=0)
-    probe_speed_mps: SFloat = Field(0.1, gt=0)
-    probe_duration_s: SFloat = Field(1.0, ge=0)
+    natural_freq_radps: SFloat = Field(1.5, gt=0, le=100)
+    damping: SFloat = Field(1.0, gt=0, le=10)
+    min_speed_mps: SFloat = Field(0.02, gt=0, le=20)
+    probe_speed_mps: SFloat = Field(0.1, gt=0, le=20)
+    probe_duration_s: SFloat = Field(1.0, ge=0, le=60)
     # baselines (see docs/baselines.md)
-    lookahead_px: SFloat = Field(15.0, gt=0)
-    cross_track_gain: SFloat = Field(4.0, gt=0)
-    heading_gain_radps: SFloat = Field(16.0, gt=0)
-    softening_px_s: SFloat = Field(5.0, gt=0)
+    lookahead_px: SFloat = Field(15.0, gt=0, le=1e4)
+    cross_track_gain: SFloat = Field(4.0, gt=0, le=1e3)
+    heading_gain_radps: SFloat = Field(16.0, gt=0, le=1e3)
+    softening_px_s: SFloat = Field(5.0, gt=0, le=1e5)
 
 
 class ObserverConfig(_Strict):
-    accel_noise_px_s2: SFloat = Field(10.0, gt=0)
-    min_noise_px: SFloat = Field(0.1, gt=0)
+    accel_noise_px_s2: SFloat = Field(10.0, gt=0, le=1e8)
+    min_noise_px: SFloat = Field(0.1, gt=0, le=100)
 
 
 class SensingConfig(_Strict):
-    rate_hz: SFloat = Field(30.0, gt=0, le=1000)
-    noise_px: SFloat = Field(0.5, ge=0)
+    rate_hz: SFloat = Field(30.0, ge=1, le=1000)
+    noise_px: SFloat = Field(0.5, ge=0, le=100)
     latency_s: SFloat = Field(0.0, ge=0, lt=1.0)
     dropout: SFloat = Field(0.0, ge=0, le=1)
-    lost_after_s: SFloat = Field(0.2, gt=0)
+    lost_after_s: SFloat = Field(0.2, gt=0, le=3600)
     # vision in the loop (docs/vision.md)
     mode: Literal["analytic", "rendered"] = "analytic"
     stabilize: SBool | None = None  # None: on exactly when the camera moves
@@ -230,10 +242,10 @@ MIN_MARKER_PX = 12.0
 class MarkersConfig(_Strict):
     """``[markers]``: the robot's ArUco marker, on a top plate ``height_m`` above the floor."""
 
-    id: SInt = Field(0, ge=0)
-    size_m: SFloat = Field(0.08, gt=0)
-    height_m: SFloat = Field(0.05, ge=0)
-    body_radius_m: SFloat = Field(0.1, gt=0)
+    id: SInt = Field(0, ge=0, le=100_000)
+    size_m: SFloat = Field(0.08, gt=0, le=10)
+    height_m: SFloat = Field(0.05, ge=0, le=10)
+    body_radius_m: SFloat = Field(0.1, gt=0, le=10)
     dictionary: SStr = "DICT_4X4_50"
 
     @field_validator("dictionary")
@@ -247,11 +259,11 @@ class MarkersConfig(_Strict):
 class LandmarkConfig(_Strict):
     """``[[landmarks]]``: a fixed ArUco marker lying on the floor, for stabilisation."""
 
-    id: SInt = Field(ge=0)
-    center_m: Pair | None = None
-    center_px: Pair | None = None
-    size_m: SFloat = Field(0.12, gt=0)
-    yaw_deg: SFloat = 0.0
+    id: SInt = Field(ge=0, le=100_000)
+    center_m: MPair | None = None
+    center_px: PxPair | None = None
+    size_m: SFloat = Field(0.12, gt=0, le=10)
+    yaw_deg: Angle = 0.0
 
     @model_validator(mode="after")
     def _one_center(self) -> LandmarkConfig:
@@ -262,16 +274,16 @@ class LandmarkConfig(_Strict):
 
 class RunConfig(_Strict):
     duration_s: SFloat = Field(60.0, gt=0, le=3600)
-    seed: SInt = Field(0, ge=0)
+    seed: SInt = Field(0, ge=0, le=2**63 - 1)
 
 
 class CalibrationConfig(_Strict):
     source: Literal["exact", "motion", "file"] = "exact"
-    path: SStr | None = None
+    path: SStr | None = Field(None, max_length=4096)
     duration_s: SFloat = Field(30.0, gt=0, le=600)
     speed_noise: SFloat = Field(0.01, ge=0, lt=0.5)
-    free_radius_m: SFloat | None = Field(None, gt=0)
-    start_px: Pair | None = None
+    free_radius_m: SFloat | None = Field(None, gt=0, le=MAX_M)
+    start_px: PxPair | None = None
 
     @model_validator(mode="after")
     def _path_for_file(self) -> CalibrationConfig:
@@ -286,7 +298,7 @@ class RobotsEntryConfig(RobotConfig):
     """``[[robots]]``: one of several robots in the view, each with its own marker and task."""
 
     name: SStr | None = Field(None, min_length=1, max_length=64)
-    marker_id: SInt | None = Field(None, ge=0)
+    marker_id: SInt | None = Field(None, ge=0, le=100_000)
     reference: ReferenceConfig
 
 
@@ -295,12 +307,12 @@ class ScenarioConfig(_Strict):
     robot: RobotConfig = RobotConfig()
     reference: ReferenceConfig | None = None
     robots: list[RobotsEntryConfig] = Field(default_factory=list, max_length=200)
-    obstacles: list[ObstacleConfig] = []
+    obstacles: list[ObstacleConfig] = Field(default_factory=list, max_length=1000)
     controller: ControllerConfig = ControllerConfig()
     observer: ObserverConfig = ObserverConfig()
     sensing: SensingConfig = SensingConfig()
     markers: MarkersConfig = MarkersConfig()
-    landmarks: list[LandmarkConfig] = []
+    landmarks: list[LandmarkConfig] = Field(default_factory=list, max_length=1000)
     calibration: CalibrationConfig = CalibrationConfig()
     run: RunConfig = RunConfig()
 
