@@ -35,6 +35,7 @@ from pixelpath.calibration.result import (
     WORK_AREA_FRACTION,
     Calibration,
     MirrorSource,
+    check_common_arguments,
     predicted_speed_map_error,
 )
 from pixelpath.errors import CalibrationError, ConfigError
@@ -59,6 +60,8 @@ TURN_CONSISTENCY_RANGE = (0.75, 4.0 / 3.0)
 METRES_PER_PIXEL_RANGE = (1e-4, 0.1)
 MAX_SPEED_MPS = 20.0
 MAX_TURN_RADPS = 100.0
+#: Longest accepted pair window [s].
+MAX_WINDOW_S = 60.0
 
 _EXCITE = "drive an excitation manoeuvre (pixelpath.calibration.excitation_manoeuvre)"
 
@@ -849,15 +852,20 @@ def calibrate_motion(
         (:func:`_turn_consistency` outside :data:`TURN_CONSISTENCY_RANGE`, e.g. ``t_s`` scaled),
         or a scale outside :data:`METRES_PER_PIXEL_RANGE`.
     """
-    center = np.asarray(center_px, dtype=np.float64)
-    if center.shape != (2,) or not np.all(np.isfinite(center)):
+    center, scale_px, image_size_px = check_common_arguments(
+        "calibrate_motion", center_px, scale_px, image_size_px, work_fraction, max_predicted_error
+    )
+    if not (isinstance(window_s, int | float) and 0 < window_s <= MAX_WINDOW_S):
         raise ConfigError(
-            f"calibrate_motion: center_px must be 2 finite numbers, got {center_px!r}"
+            f"calibrate_motion: window_s (--window-s) must be in (0, {MAX_WINDOW_S:g}] s, got "
+            f"{window_s!r:.40}"
         )
-    if not (np.isfinite(scale_px) and scale_px > 0):
-        raise ConfigError(f"calibrate_motion: scale_px must be > 0, got {scale_px}")
-    if not (np.isfinite(window_s) and window_s > 0):
-        raise ConfigError(f"calibrate_motion: window_s must be > 0, got {window_s}")
+    for arg, number, hi in (
+        ("min_duration_s", min_duration_s, 1e6),
+        ("min_valid_samples", min_valid_samples, 1e9),
+    ):
+        if not (isinstance(number, int | float) and 0 <= number <= hi):
+            raise ConfigError(f"calibrate_motion: {arg} must be in [0, {hi:g}], got {number!r:.40}")
     for name, value, allowed in (
         ("loss", loss, _LOSSES),
         ("initial", initial, ("auto", "fronto", "linear")),

@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 from pixelpath.calibration.result import (
     WORK_AREA_FRACTION,
     Calibration,
+    check_common_arguments,
     predicted_speed_map_error,
 )
 from pixelpath.errors import CalibrationError, ConfigError
@@ -246,14 +247,13 @@ def calibrate_points(
             f"calibrate_points: image_px and ground_m must pair up, got {image.shape[0]} and "
             f"{ground.shape[0]} points"
         )
-    if center.shape != (2,) or not np.all(np.isfinite(center)):
+    center, scale_px, image_size_px = check_common_arguments(
+        "calibrate_points", center, scale_px, image_size_px, work_fraction, max_predicted_error
+    )
+    if noise_px is not None and not (isinstance(noise_px, int | float) and 0 < noise_px <= 1e4):
         raise ConfigError(
-            f"calibrate_points: center_px must be 2 finite numbers, got {center_px!r}"
+            f"calibrate_points: noise_px must be in (0, 1e4] px, got {noise_px!r:.40}"
         )
-    if not (np.isfinite(scale_px) and scale_px > 0):
-        raise ConfigError(f"calibrate_points: scale_px must be > 0, got {scale_px}")
-    if noise_px is not None and not (np.isfinite(noise_px) and noise_px > 0):
-        raise ConfigError(f"calibrate_points: noise_px must be > 0, got {noise_px}")
     n_total = image.shape[0]
     if n_total > MAX_POINTS:
         raise ConfigError(
@@ -266,8 +266,10 @@ def calibrate_points(
         image_size_px = (round(2 * center[0] + 1), round(2 * center[1] + 1))
 
     if ransac:
-        if not (np.isfinite(ransac_px) and ransac_px > 0):
-            raise ConfigError(f"calibrate_points: ransac_px must be > 0, got {ransac_px}")
+        if not (isinstance(ransac_px, int | float) and 0 < ransac_px <= 1e4):
+            raise ConfigError(
+                f"calibrate_points: ransac_px must be in (0, 1e4] px, got {ransac_px!r:.40}"
+            )
         _check_geometry(image, ground)
         keep = _ransac_inliers(image, ground, ransac_px)
         if int(keep.sum()) < 4:

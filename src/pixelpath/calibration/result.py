@@ -26,6 +26,58 @@ from numpy.typing import ArrayLike, NDArray
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.image_model import ImageModel
 
+#: Bounds on the arguments every calibration shares (issue 9): image sides, |centre| and scale [px].
+MAX_IMAGE_SIDE_PX = 100_000
+MAX_COORD_PX = 1e6
+SCALE_RANGE_PX = (1.0, 1e6)
+
+
+def check_common_arguments(
+    name: str,
+    center_px: object,
+    scale_px: object,
+    image_size_px: object,
+    work_fraction: object,
+    max_predicted_error: object,
+) -> tuple[NDArray[np.float64], float, tuple[int, int] | None]:
+    """Validate the arguments of :func:`calibrate_points` / :func:`calibrate_motion` (ConfigError
+    naming the argument): ``center_px`` 2 finite numbers within ±1e6 px, ``scale_px`` in [1, 1e6],
+    ``image_size_px`` two integers in [1, 100000] (or None), ``work_fraction`` in (0, 1],
+    ``max_predicted_error`` > 0."""
+    try:
+        center = np.asarray(center_px, dtype=np.float64)
+    except (TypeError, ValueError):
+        center = np.full(1, np.nan)
+    if center.shape != (2,) or not np.all(np.abs(center) <= MAX_COORD_PX):
+        raise ConfigError(
+            f"{name}: center_px must be 2 finite numbers within ±{MAX_COORD_PX:g} px, got "
+            f"{center_px!r:.60}"
+        )
+    lo, hi = SCALE_RANGE_PX
+    if not (isinstance(scale_px, int | float | np.floating) and lo <= scale_px <= hi):
+        raise ConfigError(f"{name}: scale_px must be in [{lo:g}, {hi:g}] px, got {scale_px!r:.40}")
+    size: tuple[int, int] | None = None
+    if image_size_px is not None:
+        try:
+            w, h = image_size_px  # type: ignore[misc]
+        except (TypeError, ValueError):
+            w = h = None
+        if not all(isinstance(x, int | np.integer) and 1 <= x <= MAX_IMAGE_SIDE_PX for x in (w, h)):
+            raise ConfigError(
+                f"{name}: image_size_px must be two integers in [1, {MAX_IMAGE_SIDE_PX}], got "
+                f"{image_size_px!r:.60}"
+            )
+        size = (int(w), int(h))  # type: ignore[call-overload]
+    if not (isinstance(work_fraction, int | float) and 0 < work_fraction <= 1):
+        raise ConfigError(f"{name}: work_fraction must be in (0, 1], got {work_fraction!r:.40}")
+    if not (isinstance(max_predicted_error, int | float) and max_predicted_error > 0):
+        raise ConfigError(
+            f"{name}: max_predicted_error must be > 0 (inf: no limit), got "
+            f"{max_predicted_error!r:.40}"
+        )
+    return center, float(scale_px), size
+
+
 __all__ = [
     "WORK_AREA_FRACTION",
     "Calibration",
