@@ -171,7 +171,7 @@ def test_file_errors(tmp_path: Path) -> None:
         load_scenario(tmp_path)
     bad = tmp_path / "latin1.toml"
     bad.write_bytes(b'[reference]\nkind = "circle"\n# caf\xe9\n')
-    with pytest.raises(ConfigError, match="cannot read"):
+    with pytest.raises(ConfigError, match="not UTF-8 text"):
         load_scenario(bad)
     with pytest.raises(ConfigError, match="example: must be one of"):
         example_text("nope")

@@ -189,7 +189,7 @@ def flatness_update(
     lo = ops.minimum(lo, prev + da)  # below the floor, rise to it within the acceleration limit
     speed = ops.clip(sdes, lo, vmax)
     over = ops.abs(turn) > wmax
-    kappa = turn / speed
+    kappa = turn / ops.maximum(speed, 1e-300)  # speed > 0 unless max_accel dt underflows
     floor = ops.maximum(ops.minimum(prev - da, speed), lo)
     speed_turn = ops.maximum(wmax / ops.maximum(ops.abs(kappa), 1e-12), floor)
     speed = ops.where(over, ops.minimum(speed, speed_turn), speed)

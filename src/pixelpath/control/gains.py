@@ -13,9 +13,9 @@ value                     accepted              why
 ``damping``               (0, 10]               beyond ~2 the loop is only slower
 ``k0`` [1/s²]             (0, 1e4]              ``omega_n^2`` with the bound above
 ``k1`` [1/s]              (0, 2e3]              ``2 zeta omega_n`` with the bounds above
-``max_speed_mps``         (0, 20]               faster than any camera-tracked ground robot
-``max_turn_radps``        (0, 100]              ~16 turns per second
-``max_accel_mps2``        (0, 100]              ~10 g
+``max_speed_mps``         [1e-3, 20]            faster than any camera-tracked ground robot
+``max_turn_radps``        [1e-3, 100]           ~16 turns per second
+``max_accel_mps2``        [1e-3, 100]           ~10 g
 ``min_speed_mps``         (0, max_speed_mps)    the floor of the flat map
 ========================  ====================  ================================================
 """
@@ -47,18 +47,20 @@ MAX_K1 = 2.0 * MAX_DAMPING * MAX_NATURAL_FREQ_RADPS
 MAX_SPEED_MPS = 20.0
 MAX_TURN_RADPS = 100.0
 MAX_ACCEL_MPS2 = 100.0
+#: Smallest accepted speed, turn-rate and acceleration limit (a robot that cannot move is refused).
+MIN_LIMIT = 1e-3
 
 
-def check_range(name: str, value: object, hi: float, *, unit: str = "") -> float:
-    """``value`` as a float in ``(0, hi]``, or a ConfigError naming ``name`` (expected vs got)."""
+def check_range(name: str, value: object, hi: float, *, lo: float = 0.0, unit: str = "") -> float:
+    """``value`` as a float in ``(0, hi]`` (``[lo, hi]`` with ``lo > 0``), or a ConfigError naming
+    ``name`` (expected vs got)."""
+    span = f"[{lo:g}, {hi:g}]" if lo > 0 else f"(0, {hi:g}]"
     try:
         x = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
-        raise ConfigError(
-            f"{name}: must be a number in (0, {hi:g}]{unit}, got {value!r:.40}"
-        ) from None
-    if not (math.isfinite(x) and 0.0 < x <= hi):
-        raise ConfigError(f"{name}: must be in (0, {hi:g}]{unit}, got {x:.6g}")
+        raise ConfigError(f"{name}: must be a number in {span}{unit}, got {value!r:.40}") from None
+    if not (math.isfinite(x) and 0.0 < x <= hi and x >= lo):
+        raise ConfigError(f"{name}: must be in {span}{unit}, got {x:.6g}")
     return x
 
 
@@ -116,11 +118,11 @@ class RobotLimits:
     Parameters
     ----------
     max_speed_mps : float
-        [m/s], in ``(0, 20]``.
+        [m/s], in ``[1e-3, 20]``.
     max_turn_radps : float
-        [rad/s], in ``(0, 100]``.
+        [rad/s], in ``[1e-3, 100]``.
     max_accel_mps2 : float
-        [m/s²], in ``(0, 100]``.
+        [m/s²], in ``[1e-3, 100]``.
     min_speed_mps : float
         [m/s], in ``(0, max_speed_mps)``.
     """
@@ -136,7 +138,8 @@ class RobotLimits:
             ("max_turn_radps", MAX_TURN_RADPS),
             ("max_accel_mps2", MAX_ACCEL_MPS2),
         ):
-            object.__setattr__(self, name, check_range(f"robot.{name}", getattr(self, name), hi))
+            value = check_range(f"robot.{name}", getattr(self, name), hi, lo=MIN_LIMIT)
+            object.__setattr__(self, name, value)
         try:
             lo = float(self.min_speed_mps)
         except (TypeError, ValueError):

@@ -114,9 +114,9 @@ class RobotConfig(_Strict):
     start_px: PxPair | None = None
     start_m: MPair | None = None
     heading_deg: Angle = 90.0
-    max_speed_mps: SFloat = Field(0.5, gt=0, le=20)
-    max_turn_radps: SFloat = Field(2.0, gt=0, le=100)
-    max_accel_mps2: SFloat = Field(1.0, gt=0, le=100)
+    max_speed_mps: SFloat = Field(0.5, ge=1e-3, le=20)
+    max_turn_radps: SFloat = Field(2.0, ge=1e-3, le=100)
+    max_accel_mps2: SFloat = Field(1.0, ge=1e-3, le=100)
 
     @model_validator(mode="after")
     def _one_start(self) -> RobotConfig:

@@ -22,6 +22,7 @@ any output is written.
 
 from __future__ import annotations
 
+import stat
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -83,6 +84,34 @@ class FrameSource:
         self.close()
 
 
+#: Largest image accepted [pixels] (8K video is 33 megapixels); checked on the header, before decoding.
+MAX_IMAGE_PIXELS = 64_000_000
+
+
+def _check_image_header(path: Path) -> None:
+    """Refuse an image whose header claims more than :data:`MAX_IMAGE_PIXELS` (a 2.7 MB PNG can
+    claim 30000 x 30000 and take 6.5 GB to decode). Uses Pillow (a matplotlib dependency) to read
+    the header only; without it the check is skipped."""
+    try:
+        from PIL import Image
+    except ImportError:  # pragma: no cover - Pillow comes with matplotlib
+        return
+    try:
+        with Image.open(path) as im:
+            width, height = im.size
+    except Image.DecompressionBombError:
+        raise VisionError(
+            f"{path}: image too large (more than {MAX_IMAGE_PIXELS} pixels)"
+        ) from None
+    except Exception:  # not an image Pillow knows: OpenCV decides below
+        return
+    if width * height > MAX_IMAGE_PIXELS:
+        raise VisionError(
+            f"{path}: image too large: {width}x{height} = {width * height} pixels (at most "
+            f"{MAX_IMAGE_PIXELS})"
+        )
+
+
 class _ImageFiles(FrameSource):
     def __init__(self, files: list[Path], description: str, fps: float | None) -> None:
         self._cv2 = require_cv2()
@@ -93,6 +122,7 @@ class _ImageFiles(FrameSource):
         self._first = self._read(files[0])
 
     def _read(self, path: Path) -> NDArray[np.uint8]:
+        _check_image_header(path)
         image = self._cv2.imread(str(path), self._cv2.IMREAD_COLOR)
         if image is None:
             raise VisionError(f"{path}: cannot read this file as an image")
@@ -204,10 +234,18 @@ def open_source(source: str | Path, *, fps: float | None = None) -> FrameSource:
         raise ConfigError(f"fps must be > 0, got {fps}")
     text = str(source)
     if isinstance(source, str) and text.isdigit():
+        if not (text.isascii() and len(text) <= 3):
+            raise VisionError(
+                f"camera index: must be an integer 0..999, got {text[:24]!r}"
+                + ("..." if len(text) > 24 else "")
+            )
         return _Capture(int(text), f"camera {int(text)}", fps, live=True)
     path = Path(source)
     if not path.exists():
         raise VisionError(f"{path}: no such file or folder")
+    mode = path.stat().st_mode
+    if stat.S_ISFIFO(mode) or stat.S_ISSOCK(mode):
+        raise VisionError(f"{path}: a FIFO or socket, not a video, image or folder")
     if path.is_dir():
         files = sorted(
             (p for p in path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES),
