@@ -270,3 +270,52 @@ def test_bounds_accept_what_users_use() -> None:
     RobotLimits(max_speed_mps=20.0, max_turn_radps=100.0, max_accel_mps2=100.0)
     ProbeConfig(speed_mps=20.0, duration_s=60.0)
     FlatnessController(MODEL, Gains.from_natural_frequency(30.0), LIMITS, DT)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    limits=st.sampled_from(
+        [
+            RobotLimits(1e-3, 1e-3, 1e-3, 1e-4),
+            RobotLimits(20.0, 100.0, 100.0, 19.99),
+            RobotLimits(20.0, 1e-3, 100.0, 1e-4),
+            RobotLimits(1e-3, 100.0, 1e-3, 9e-4),
+        ]
+    ),
+    dt=st.sampled_from([1e-4, 1.0 / 30.0, 1.0, 10.0]),
+    kind=st.sampled_from(["flatness", "pure_pursuit", "stanley"]),
+    data=st.data(),
+)
+def test_extreme_accepted_configurations_stay_safe(
+    limits: RobotLimits, dt: float, kind: str, data: st.DataObject
+) -> None:
+    """The fuzzer found a max_accel of 5e-324 (speed 0, then a division by it) and a speed floor of
+    1e-300 (its square is 0); those are refused now, and every accepted extreme is safe."""
+    wn = min(1.5, 0.9 / dt)
+    probe = ProbeConfig(speed_mps=data.draw(st.sampled_from([1e-3, 0.1, 20.0])), duration_s=0.0)
+    ctl: ControllerBase
+    if kind == "flatness":
+        ctl = FlatnessController(MODEL, Gains.from_natural_frequency(wn), limits, dt, probe=probe)
+    else:
+        cls = PurePursuitController if kind == "pure_pursuit" else StanleyController
+        ctl = cls(MODEL, limits, dt, PATH, probe=probe)
+    fields = [data.draw(_arrays(1, 6)) for _ in range(5)]
+    for k in range(6):
+        prev = ctl.speed_mps.copy()
+        est = FlatState(fields[0][k], fields[1][k])
+        ref = _reference(kind, fields[2][k], fields[3][k], fields[4][k])
+        out = ctl.step(k * dt, est, ref)
+        _check(out, prev, np.ones(1, dtype=bool), ctl)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"max_accel_mps2": 5e-324}, "robot.max_accel_mps2"),
+        ({"max_speed_mps": 1e-300}, "robot.max_speed_mps"),
+        ({"min_speed_mps": 1e-300}, "controller.min_speed_mps"),
+    ],
+)
+def test_limits_too_small_to_move_are_refused(kwargs: dict[str, float], field: str) -> None:
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        RobotLimits(**kwargs)

@@ -16,7 +16,7 @@ value                     accepted              why
 ``max_speed_mps``         [1e-3, 20]            faster than any camera-tracked ground robot
 ``max_turn_radps``        [1e-3, 100]           ~16 turns per second
 ``max_accel_mps2``        [1e-3, 100]           ~10 g
-``min_speed_mps``         (0, max_speed_mps)    the floor of the flat map
+``min_speed_mps``         [1e-4, max_speed)     the floor of the flat map (divided by)
 ========================  ====================  ================================================
 """
 
@@ -49,6 +49,8 @@ MAX_TURN_RADPS = 100.0
 MAX_ACCEL_MPS2 = 100.0
 #: Smallest accepted speed, turn-rate and acceleration limit (a robot that cannot move is refused).
 MIN_LIMIT = 1e-3
+#: Smallest accepted speed floor [m/s] (the flat map divides by its square).
+MIN_FLOOR_MPS = 1e-4
 
 
 def check_range(name: str, value: object, hi: float, *, lo: float = 0.0, unit: str = "") -> float:
@@ -124,7 +126,7 @@ class RobotLimits:
     max_accel_mps2 : float
         [m/s²], in ``[1e-3, 100]``.
     min_speed_mps : float
-        [m/s], in ``(0, max_speed_mps)``.
+        [m/s], in ``[1e-4, max_speed_mps)``.
     """
 
     max_speed_mps: float = 0.5
@@ -144,9 +146,9 @@ class RobotLimits:
             lo = float(self.min_speed_mps)
         except (TypeError, ValueError):
             lo = math.nan
-        if not 0 < lo < self.max_speed_mps:
+        if not MIN_FLOOR_MPS <= lo < self.max_speed_mps:
             raise ConfigError(
-                "controller.min_speed_mps: must be > 0 and < robot.max_speed_mps "
+                f"controller.min_speed_mps: must be >= {MIN_FLOOR_MPS:g} and < robot.max_speed_mps "
                 f"({self.max_speed_mps}), got {self.min_speed_mps!r:.40}"
             )
         object.__setattr__(self, "min_speed_mps", lo)

@@ -195,7 +195,7 @@ class ControllerConfig(_Strict):
     kind: Literal["flatness", "pure_pursuit", "stanley"] = "flatness"
     natural_freq_radps: SFloat = Field(1.5, gt=0, le=100)
     damping: SFloat = Field(1.0, gt=0, le=10)
-    min_speed_mps: SFloat = Field(0.02, gt=0, le=20)
+    min_speed_mps: SFloat = Field(0.02, ge=1e-4, le=20)
     probe_speed_mps: SFloat = Field(0.1, gt=0, le=20)
     probe_duration_s: SFloat = Field(1.0, ge=0, le=60)
     # baselines (see docs/baselines.md)
