@@ -59,12 +59,43 @@ HOSTILE_NUMBERS: list[Any] = [
     [1e308, 1e308],
     {"a": 1},
 ]
-HOSTILE_CELLS = ["", "nan", "inf", "1e300", "-1e300", "1_0", "１２", "+7", "0x1f", "x" * 200_000,
-                 "1e-320", "9" * 40, " ", "\x00", "1,2"]
+HOSTILE_CELLS = [
+    "",
+    "nan",
+    "inf",
+    "1e300",
+    "-1e300",
+    "1_0",
+    "１２",
+    "+7",
+    "0x1f",
+    "x" * 200_000,
+    "1e-320",
+    "9" * 40,
+    " ",
+    "\x00",
+    "1,2",
+]
 
 
-FLOATS = [0.0, -1.0, 1e308, -1e308, 1e-300, 5e-324, 1e6, 1e20, 1e-9, 1e9, 3600.0, math.nan,
-          math.inf, -math.inf, 1e-3, 1e4]
+FLOATS = [
+    0.0,
+    -1.0,
+    1e308,
+    -1e308,
+    1e-300,
+    5e-324,
+    1e6,
+    1e20,
+    1e-9,
+    1e9,
+    3600.0,
+    math.nan,
+    math.inf,
+    -math.inf,
+    1e-3,
+    1e4,
+]
 INTS = [0, -1, 1, 2**62, 10**20, 100_000, 16385]
 
 
@@ -132,7 +163,7 @@ def _scenario_input(rng: random.Random, folder: Path) -> list[str]:
     else:
         tables = [t for t, body in doc.items() if isinstance(body, dict)]
         table = rng.choice(tables)
-        keys = list(doc[table]) + ["unknown_key"]
+        keys = [*doc[table], "unknown_key"]
         if table == "run":
             keys.append("seed")
         key = rng.choice(keys)
@@ -153,11 +184,17 @@ def _track_rows(seed: int) -> list[list[str]]:
     cam = PinholeCamera(1280, 720, 1000.0, 3.0, tilt_deg=25.0, yaw_deg=10.0)
     g2i = cam.ground_to_image
     man = excitation_manoeuvre(
-        free_radius_m=1.0, max_speed_mps=0.3, max_turn_radps=1.5, max_accel_mps2=1.0, duration_s=20.0
+        free_radius_m=1.0,
+        max_speed_mps=0.3,
+        max_turn_radps=1.5,
+        max_accel_mps2=1.0,
+        duration_s=20.0,
     )
     start = g2i.inverse.apply(np.array([639.5, 359.5]))
     poses = integrate_commands(
-        np.array([start[0], start[1], 0.3]), man.speed_mps[:-1], man.turn_radps[:-1],
+        np.array([start[0], start[1], 0.3]),
+        man.speed_mps[:-1],
+        man.turn_radps[:-1],
         np.diff(man.t_s),
     )
     px = g2i.apply(poses[:, :2]) + np.random.default_rng(seed).normal(0, 0.5, (len(man.t_s), 2))
@@ -209,8 +246,22 @@ def _calibrate_input(rng: random.Random, folder: Path, motion_rows: list[list[st
     flags: list[str] = []
     if rng.random() < 0.3:
         flag = rng.choice(["--window-s", "--scale-px", "--image-size"])
-        value = rng.choice(["1e308", "-1", "0", "nan", "inf", "1e-300", "abc", "1e6",
-                            "100000x100000", "0x0", "99999999999999999999x1", "1280x720"])
+        value = rng.choice(
+            [
+                "1e308",
+                "-1",
+                "0",
+                "nan",
+                "inf",
+                "1e-300",
+                "abc",
+                "1e6",
+                "100000x100000",
+                "0x0",
+                "99999999999999999999x1",
+                "1280x720",
+            ]
+        )
         if flag == "--window-s" and rng.random() < 0.3:
             value = "1e308"
         flags = [flag, value]
@@ -273,7 +324,9 @@ def run(n_inputs: int, seed: int) -> dict[str, Any]:
             counts[f"exit {code}"] += 1
             if "Traceback" in text or code == 1:
                 counts["tracebacks"] += 1
-                examples.setdefault(f"traceback {i}", " ".join(a[:80] for a in argv) + " :: " + text[-400:])
+                examples.setdefault(
+                    f"traceback {i}", " ".join(a[:80] for a in argv) + " :: " + text[-400:]
+                )
             lines = [ln for ln in text.splitlines() if ln.strip()]
             if code == 2 and (len(lines) != 1 or len(lines[0]) > 300):
                 counts["bad error lines"] += 1

@@ -105,3 +105,66 @@ def test_csv_byte_fuzz_never_raises_anything_but_config_errors(tmp_path: Path, d
             reader(path)
         except ConfigError as exc:
             assert "\n" not in str(exc) and len(str(exc)) < 300
+
+
+@pytest.mark.parametrize("target", ["/proc/pixelpath-test.json", "/sys/pixelpath-test.json"])
+def test_unwritable_outputs_are_one_line_exit_2(
+    tmp_path: Path, target: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 9 §2: a missing or permission-denied output folder gave a traceback (exit 1)."""
+    from pixelpath.cli import main
+
+    pts = tmp_path / "p.csv"
+    pts.write_text("u_px,v_px,x_m,y_m\n100,100,0,0\n1000,100,3,0\n1000,600,3,2\n100,600,0,2\n")
+    assert main(["calibrate", "points", str(pts), "--out", target, "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot write" in err[0] and "Traceback" not in err[0]
+    assert main(["calibrate", "points", str(pts), "--out", str(tmp_path), "--quiet"]) == 2
+    assert "is a directory" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["calibrate", "motion", "t.csv", "--window-s", "1e308"], "--window-s: must be in"),
+        (["calibrate", "points", "t.csv", "--scale-px", "1e-300"], "--scale-px: must be in"),
+        (["calibrate", "points", "t.csv", "--image-size", "100000x100001"], "--image-size"),
+        (["track", "12345678901234567890", "--out", "o"], "camera index: must be an integer"),
+        (["track", "x", "--fps", "1e308"], "--fps: must be > 0 and <= 1e6"),
+        (["track", "x", "--max-frames", "１２"], "--max-frames: must be an integer"),
+    ],
+)
+def test_absurd_flags_are_one_line_exit_2(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pixelpath.cli import main
+
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and len(err[0]) < 300
+
+
+def test_image_header_claiming_10_gigapixels_is_refused(tmp_path: Path) -> None:
+    """Issue 9 §4: a 2.7 MB PNG claiming 30000x30000 took 6.5 GB to decode."""
+    import struct
+    import zlib
+
+    from pixelpath.errors import VisionError
+    from pixelpath.vision.sources import _check_image_header
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        crc = zlib.crc32(kind + data) & 0xFFFFFFFF
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", crc)
+
+    png = b"\x89PNG\r\n\x1a\n" + chunk(
+        b"IHDR", struct.pack(">IIBBBBB", 100_000, 100_000, 8, 0, 0, 0, 0)
+    )
+    png += chunk(b"IDAT", zlib.compress(b"\x00" * 10)) + chunk(b"IEND", b"")
+    path = tmp_path / "huge.png"
+    path.write_bytes(png)
+    with pytest.raises(VisionError, match="image too large"):
+        _check_image_header(path)

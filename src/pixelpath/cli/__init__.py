@@ -1,6 +1,7 @@
 """The ``pixelpath`` command line.
 
-Exit codes: 0 success, 2 bad input (one clear line on stderr, no traceback), 1 internal error.
+Exit codes: 0 success, 2 bad input (one clear line on stderr, no traceback) including a file that
+cannot be read or written, 1 internal error.
 
 One module per command (:mod:`~pixelpath.cli.sim` for ``sim`` and ``demo``,
 :mod:`~pixelpath.cli.track`, :mod:`~pixelpath.cli.calibrate`); what they share (the summary table,
@@ -60,6 +61,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("pixelpath: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # a file that cannot be read or written: the user's input, not a bug
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"pixelpath: error: {where}{exc.strerror or exc}"[:300], file=sys.stderr)
+        return EXIT_BAD_INPUT
     except Exception as exc:  # a bug: say so, with the traceback for the report
         import traceback
 

@@ -11,6 +11,7 @@ __all__ = [
     "EXIT_INTERNAL",
     "EXIT_OK",
     "LazyProgress",
+    "bounded_float",
     "fmt",
     "metrics_rows",
     "positive_float",
@@ -139,17 +140,31 @@ def positive_float(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+        raise argparse.ArgumentTypeError(f"must be a number, got {text[:40]!r}") from None
+    if not (value > 0 and value <= 1e6):
+        raise argparse.ArgumentTypeError(f"must be > 0 and <= 1e6, got {text[:40]}")
     return value
 
 
+def bounded_float(lo: float, hi: float) -> Any:
+    """An argparse type: a number in ``[lo, hi]`` (the message echoes at most 40 characters)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number, got {text[:40]!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be in [{lo:g}, {hi:g}], got {text[:40]}")
+        return value
+
+    return parse
+
+
 def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if not (text.isascii() and text.strip().isdigit() and len(text.strip()) <= 12):
+        raise argparse.ArgumentTypeError(f"must be an integer 1..1e12, got {text[:40]!r}")
+    value = int(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
     return value

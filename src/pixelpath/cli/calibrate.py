@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pixelpath.cli._console import EXIT_OK, summary
+from pixelpath.cli._console import EXIT_OK, bounded_float, summary
 from pixelpath.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -16,14 +16,12 @@ __all__ = ["add_calibrate_parser", "calibration_rows"]
 
 
 def _image_size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"must be WIDTHxHEIGHT, e.g. 1280x720, got {text!r}"
-        ) from None
-    if w <= 0 or h <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.isascii() and p.isdigit() and len(p) <= 6 for p in parts):
+        raise argparse.ArgumentTypeError(f"must be WIDTHxHEIGHT, e.g. 1280x720, got {text[:40]!r}")
+    w, h = int(parts[0]), int(parts[1])
+    if not (1 <= w <= 100_000 and 1 <= h <= 100_000):
+        raise argparse.ArgumentTypeError(f"each side must be 1..100000 px, got {text!r}")
     return w, h
 
 
@@ -135,7 +133,7 @@ def add_calibrate_parser(sub: Any) -> None:
         p.add_argument(
             "--scale-px",
             metavar="PX",
-            type=float,
+            type=bounded_float(1.0, 1e6),
             default=500.0,
             help="normalisation scale (default 500)",
         )
@@ -149,7 +147,7 @@ def add_calibrate_parser(sub: Any) -> None:
     motion.add_argument(
         "--window-s",
         metavar="S",
-        type=float,
+        type=bounded_float(1e-3, 60.0),
         default=1.5,
         help="pairs of samples at most this far apart are compared (default 1.5)",
     )
@@ -164,7 +162,7 @@ def add_calibrate_parser(sub: Any) -> None:
     points.add_argument(
         "--ransac-px",
         metavar="PX",
-        type=float,
+        type=bounded_float(1e-3, 1e4),
         default=3.0,
         help="RANSAC reprojection threshold (default 3 px)",
     )

@@ -1,7 +1,8 @@
 """Atomic file writing: a temporary file beside the target, renamed into place only when complete.
 
 A reader never sees a half-written file, and an interrupted or failed write leaves the previous file
-untouched. The file gets the usual permissions (``0o666`` less the umask), not the private ``0o600``
+untouched. A target that cannot be written (a folder, a missing or read-only folder, a full disk) is
+a :class:`~pixelpath.errors.ConfigError` naming it (exit code 2 in the CLI). The file gets the usual permissions (``0o666`` less the umask), not the private ``0o600``
 of a bare ``mkstemp``.
 """
 
@@ -12,6 +13,8 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+from pixelpath.errors import ConfigError
 
 __all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text"]
 
@@ -26,15 +29,23 @@ def _default_mode() -> int:
 def atomic_path(final: str | os.PathLike[str], suffix: str = ".tmp") -> Iterator[Path]:
     """Yield a temporary path beside ``final``; on success it replaces ``final``, on error it goes."""
     target = Path(final)
-    fd, name = tempfile.mkstemp(
-        prefix=f".{target.stem}.", suffix=f".partial{suffix}", dir=target.parent
-    )
+    if target.is_dir():
+        raise ConfigError(f"{target}: is a directory; give a file name")
+    try:
+        fd, name = tempfile.mkstemp(
+            prefix=f".{target.stem[:100]}.", suffix=f".partial{suffix}", dir=target.parent
+        )
+    except OSError as exc:
+        raise ConfigError(f"{target}: cannot write: {exc.strerror or exc}") from None
     os.close(fd)
     tmp = Path(name)
     try:
         yield tmp
         os.chmod(tmp, _default_mode())
         os.replace(tmp, target)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise ConfigError(f"{target}: cannot write: {exc.strerror or exc}") from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
