@@ -26,10 +26,11 @@ FloatArray = NDArray[np.float64]
 
 #: Physical bounds on a camera (generous; they refuse nonsense such as 1e-300 or 1e300 with the
 #: field named, instead of a singular homography later): image sides up to 100,000 px, focal length
-#: 1 px to 1e6 px (a 1e6 px focal length at 1280 px is a 0.07° field of view), height up to 10 km.
+#: 1 px to 1e6 px (a 1e6 px focal length at 1280 px is a 0.07° field of view), height 1 mm to 10 km.
 MAX_IMAGE_SIDE_PX = 100_000
 FOCAL_RANGE_PX = (1.0, 1e6)
 MAX_HEIGHT_M = 1e4
+MIN_HEIGHT_M = 1e-3
 
 
 def image_corners_px(width_px: int, height_px: int) -> FloatArray:
@@ -81,7 +82,7 @@ class PinholeCamera:
     focal_px : float
         Focal length in pixels (square pixels, no skew), in ``[1, 1e6]``.
     height_m : float
-        Height of the optical centre above the floor, in ``(0, 1e4]`` m.
+        Height of the optical centre above the floor, in ``[1e-3, 1e4]`` m.
     tilt_deg, yaw_deg, roll_deg : float
         Orientation (see the module docstring); ``tilt_deg = 0`` looks straight down. ``tilt_deg`` in
         ``(-89, 89)``, the others finite within ±3600.
@@ -112,9 +113,10 @@ class PinholeCamera:
             raise ConfigError(
                 f"camera.focal_px: must be in [{lo:g}, {hi:g}] px, got {self.focal_px:.6g}"
             )
-        if not (np.isfinite(self.height_m) and 0 < self.height_m <= MAX_HEIGHT_M):
+        if not (np.isfinite(self.height_m) and MIN_HEIGHT_M <= self.height_m <= MAX_HEIGHT_M):
             raise ConfigError(
-                f"camera.height_m: must be in (0, {MAX_HEIGHT_M:g}] m, got {self.height_m:.6g}"
+                f"camera.height_m: must be in [{MIN_HEIGHT_M:g}, {MAX_HEIGHT_M:g}] m, got "
+                f"{self.height_m:.6g}"
             )
         if not -89.0 < self.tilt_deg < 89.0:
             raise ConfigError(f"camera.tilt_deg: must be in (-89, 89), got {self.tilt_deg}")
@@ -133,6 +135,13 @@ class PinholeCamera:
                 f"camera.principal_px: must be 2 finite numbers, got {self.principal_px!r}"
             )
         object.__setattr__(self, "world_to_image", self._projection())
+        try:
+            self.plane_to_image(0.0)
+        except ConfigError:
+            raise ConfigError(
+                f"camera: focal_px = {self.focal_px:.6g} and height_m = {self.height_m:.6g} give a "
+                "degenerate view of the floor (the ground-to-image homography is singular)"
+            ) from None
 
     @property
     def principal(self) -> FloatArray:

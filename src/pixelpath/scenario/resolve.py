@@ -371,15 +371,18 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
                 "(part of the image does not see the ground)"
             )
     else:
-        camera = PinholeCamera(
-            w,
-            h,
-            cam_cfg.focal_px,
-            cam_cfg.height_m,
-            cam_cfg.tilt_deg,
-            cam_cfg.yaw_deg,
-            cam_cfg.roll_deg,
-        )
+        try:
+            camera = PinholeCamera(
+                w,
+                h,
+                cam_cfg.focal_px,
+                cam_cfg.height_m,
+                cam_cfg.tilt_deg,
+                cam_cfg.yaw_deg,
+                cam_cfg.roll_deg,
+            )
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: {exc}") from None
         if not camera.sees_ground_everywhere():
             raise ConfigError(
                 f"{source}: camera.tilt_deg: the camera does not see the ground in the whole image "

@@ -82,7 +82,7 @@ class CameraConfig(_Strict):
     width_px: SInt = Field(1280, gt=0, le=16384)
     height_px: SInt = Field(720, gt=0, le=16384)
     focal_px: SFloat = Field(1000.0, ge=1, le=1e6)
-    height_m: SFloat = Field(3.0, gt=0, le=MAX_M)
+    height_m: SFloat = Field(3.0, ge=1e-3, le=MAX_M)
     tilt_deg: SFloat = Field(20.0, gt=-89, lt=89)
     yaw_deg: Angle = 0.0
     roll_deg: Angle = 0.0
