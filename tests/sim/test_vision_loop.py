@@ -428,7 +428,7 @@ CASES: list[tuple[str, dict[str, Any], str]] = [
     (
         "zero sway period",
         _moving(camera={"motion": {**SWAY, "period_s": 0}}),
-        "camera.motion.period_s: must be > 0",
+        "camera.motion.period_s: must be >= 0.1",
     ),
     ("unknown mode", _demo(sensing={"mode": "video"}), "sensing.mode: "),
     ("stabilize not a boolean", _demo(sensing={"stabilize": "yes"}), "sensing.stabilize: "),
