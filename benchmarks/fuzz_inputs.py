@@ -285,17 +285,22 @@ def _calibrate_input(rng: random.Random, folder: Path, motion_rows: list[list[st
 
 
 def _check_trace(folder: Path, counts: Counter[str]) -> None:
+    """Every command of a finished run: finite, speed in [0, max_speed], |turn| <= max_turn (the
+    scenario's own limits; a multi-robot scenario is checked against the loosest)."""
     trace = folder / "out" / "trace.csv"
     if not trace.exists():
         return
+    doc = tomllib.loads((folder / "s.toml").read_text(encoding="utf-8"))
+    tables = [doc.get("robot", {}), *doc.get("robots", [])]
+    vmax = max(float(t.get("max_speed_mps", 0.5)) for t in tables)
+    wmax = max(float(t.get("max_turn_radps", 2.0)) for t in tables)
     with trace.open(encoding="utf-8") as fh:
-        reader = csv.DictReader(fh)
-        for row in reader:
+        for row in csv.DictReader(fh):
             counts["commands checked"] += 1
             speed, turn = float(row["speed_mps"] or "nan"), float(row["turn_radps"] or "nan")
             if not (math.isfinite(speed) and math.isfinite(turn)):
                 counts["non-finite commands"] += 1
-            elif not (0.0 <= speed <= 20.0 and abs(turn) <= 100.0):
+            elif not (0.0 <= speed <= vmax * (1 + 1e-12) and abs(turn) <= wmax * (1 + 1e-12)):
                 counts["over-limit commands"] += 1
 
 
@@ -349,6 +354,14 @@ def main() -> None:
     result = run(args.inputs, args.seed)
     elapsed = time.perf_counter() - started
     print(f"fuzz: {args.inputs} inputs, seed {args.seed}, {elapsed:.0f} s")
+    for key in (
+        "tracebacks",
+        "bad error lines",
+        "warnings on stderr",
+        "non-finite commands",
+        "over-limit commands",
+    ):
+        result["counts"].setdefault(key, 0)
     for key, value in sorted(result["counts"].items()):
         print(f"  {key:<24} {value}")
     for key, value in list(result["examples"].items())[:20]:
