@@ -1,7 +1,8 @@
 """Atomic file writing: a temporary file beside the target, renamed into place only when complete.
 
 A reader never sees a half-written file, and an interrupted or failed write leaves the previous file
-untouched. The file gets the usual permissions (``0o666`` less the umask), not the private ``0o600``
+untouched. A target that cannot be written (a folder, a missing or read-only folder, a full disk) is
+a :class:`~pixelpath.errors.ConfigError` naming it (exit code 2 in the CLI). The file gets the usual permissions (``0o666`` less the umask), not the private ``0o600``
 of a bare ``mkstemp``.
 """
 
@@ -29,17 +30,25 @@ def _default_mode() -> int:
 def atomic_path(final: str | os.PathLike[str], suffix: str = ".tmp") -> Iterator[Path]:
     """Yield a temporary path beside ``final``; on success it replaces ``final``, on error it goes."""
     target = Path(final)
+    if target.is_dir():
+        raise OutputError(f"{target}: is a directory; give a file name")
     if target.is_symlink() or (target.exists() and not stat.S_ISREG(target.stat().st_mode)):
         raise OutputError(f"{target}: not a regular file; pixelpath replaces only regular files")
-    fd, name = tempfile.mkstemp(
-        prefix=f".{target.stem}.", suffix=f".partial{suffix}", dir=target.parent
-    )
+    try:
+        fd, name = tempfile.mkstemp(
+            prefix=f".{target.stem[:100]}.", suffix=f".partial{suffix}", dir=target.parent
+        )
+    except OSError as exc:
+        raise OutputError(f"{target}: cannot write: {exc.strerror or exc}") from None
     os.close(fd)
     tmp = Path(name)
     try:
         yield tmp
         os.chmod(tmp, _default_mode())
         os.replace(tmp, target)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"{target}: cannot write: {exc.strerror or exc}") from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
