@@ -17,18 +17,36 @@ import argparse
 import dataclasses
 import json
 import time
+from concurrent.futures import ProcessPoolExecutor
 
-from pixelpath.sim.faults import run_fault_campaign
+from pixelpath.sim.faults import CampaignCounts, run_fault_campaign
+
+
+def _part(args: tuple[int, int, float]) -> CampaignCounts:
+    runs, seed, duration = args
+    return run_fault_campaign(runs, seed=seed, duration_s=duration)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10_000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--duration-s", type=float, default=8.0, help="each run's length")
+    ap.add_argument(
+        "--jobs", type=int, default=2, help="worker processes (seeds seed..seed+jobs-1)"
+    )
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args()
     started = time.perf_counter()
-    counts = run_fault_campaign(args.runs, seed=args.seed)
+    share = [args.runs // args.jobs + (k < args.runs % args.jobs) for k in range(args.jobs)]
+    with ProcessPoolExecutor(args.jobs) as pool:
+        parts = list(
+            pool.map(_part, [(n, args.seed + k, args.duration_s) for k, n in enumerate(share)])
+        )
+    counts = CampaignCounts()
+    for part in parts:
+        for field in dataclasses.fields(CampaignCounts):
+            setattr(counts, field.name, getattr(counts, field.name) + getattr(part, field.name))
     elapsed = time.perf_counter() - started
     rows = dataclasses.asdict(counts)
     width = max(len(k) for k in rows)

@@ -18,7 +18,7 @@ from pixelpath.calibration import (
     calibrate_motion,
     calibrate_points,
 )
-from pixelpath.errors import ConfigError
+from pixelpath.errors import ConfigError, OutputError
 from pixelpath.io import (
     calibration_from_dict,
     calibration_to_dict,
@@ -94,7 +94,7 @@ def test_atomic_write_leaves_old_file_on_failure(
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", fail)
-    with pytest.raises(ConfigError, match=r"calibration\.json: cannot write: disk full"):
+    with pytest.raises(OutputError, match=r"calibration\.json: cannot write: disk full"):
         write_calibration(path, points_cal)
     assert path.read_text() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["calibration.json"]  # no temp file left
