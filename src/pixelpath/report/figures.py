@@ -42,7 +42,7 @@ def _save(fig: Any, path: Path) -> None:
     buf = io.BytesIO()
     # a fixed layout (each figure sets its margins): a "tight" bounding box would draw every
     # figure twice, which was most of the time a run spent on its figures
-    fig.savefig(buf, format="png", dpi=110, pil_kwargs={"compress_level": 3})
+    fig.savefig(buf, format="png", dpi=110, pil_kwargs={"compress_level": 1})
     atomic_write_bytes(path, buf.getvalue())
 
 
@@ -208,7 +208,7 @@ def error_figure(result: RunResult, path: Path, *, label: str = "image error") -
     ax.set_xlabel("t [s]")
     ax.set_ylabel(f"{label} [px]")
     ax.set_title(f"{label.capitalize()} over time", y=1.0)
-    ax.grid(alpha=0.3, which="both")
+    ax.grid(alpha=0.3)  # major lines only: minor log ticks cost more than they show
     ax.legend(fontsize=8)
     _save(fig, path)
     plt.close(fig)
