@@ -18,7 +18,7 @@ from pixelpath.calibration import (
     calibrate_motion,
     calibrate_points,
 )
-from pixelpath.errors import ConfigError
+from pixelpath.errors import ConfigError, OutputError
 from pixelpath.io import (
     calibration_from_dict,
     calibration_to_dict,
@@ -94,7 +94,7 @@ def test_atomic_write_leaves_old_file_on_failure(
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", fail)
-    with pytest.raises(ConfigError, match=r"calibration\.json: cannot write: disk full"):
+    with pytest.raises(OutputError, match=r"calibration\.json: cannot write: disk full"):
         write_calibration(path, points_cal)
     assert path.read_text() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["calibration.json"]  # no temp file left
@@ -124,7 +124,8 @@ _DELETE = object()
 @pytest.mark.parametrize(
     ("field", "value", "message"),
     [
-        ("format_version", 2, "format_version: must be 1, got 2"),
+        ("format_version", 3, "format_version: must be 1 or 2, got 3"),
+        ("format_version", 2, r"lens: missing \(format_version 2 needs the lens object\)"),
         ("format_version", True, "format_version: must be 1"),
         ("method", "magic", "method: must be 'motion' or 'points'"),
         ("limited_parameters.l22", 0, "limited_parameters.l22: must be a nonzero number, got 0"),

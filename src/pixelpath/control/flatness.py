@@ -1,4 +1,4 @@
-"""The image-space flatness controller (MATH.md §4).
+"""The image-space flatness controller (docs/math.md §4).
 
 Per camera frame, from the observer's flat state ``(c, c_dot)`` and the reference ``(c_d, c_dot_d,
 c_ddot_d)``:
@@ -18,6 +18,8 @@ the flat map, singular at ``nu = 0``, is used. The controller sees only image qu
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -57,6 +59,20 @@ class FlatnessController(ControllerBase):
         Control period (the camera period) [s], in ``(0, 10]``; ``omega_n dt_s <= 1`` is required.
     n_robots : int
     probe : ProbeConfig
+
+    Examples
+    --------
+    >>> from pixelpath.control import Gains, RobotLimits
+    >>> from pixelpath.geometry import ImageModel, PinholeCamera
+    >>> from pixelpath.records import FlatReference, FlatState
+    >>> cam = PinholeCamera(1280, 720, focal_px=1000, height_m=3.0, tilt_deg=20)
+    >>> model = ImageModel.from_ground_to_image(cam.ground_to_image, cam.principal)
+    >>> ctrl = FlatnessController(model, Gains.from_natural_frequency(1.5), RobotLimits(), 1 / 30)
+    >>> est = FlatState(np.array([[640.0, 360.0]]), np.array([[0.0, 0.0]]))
+    >>> ref = FlatReference(est.position_px, np.array([[30.0, 0.0]]), np.zeros((1, 2)))
+    >>> out = ctrl.step(0.0, est, ref)  # from rest: the start-up probe, straight ahead
+    >>> bool(out.probing[0]), float(out.command.turn_radps[0])
+    (True, 0.0)
     """
 
     def __init__(
@@ -155,3 +171,39 @@ class FlatnessController(ControllerBase):
         if invalid.any():
             probing = self._rearm(invalid, probing)
         return ControlOutput(Command(speed, turn), flat_accel, saturated, probing, invalid)
+
+    def step1(
+        self, state: tuple[float, float, float, float], reference: tuple[float, ...], tracked: bool
+    ) -> tuple[float, float, float, float, bool, bool, bool]:
+        """:meth:`step` for a controller of one robot, on Python floats (no arrays in or out).
+
+        ``state`` is ``(u, v, u_dot, v_dot)``, ``reference`` starts with ``(u_d, v_d, u_dot_d,
+        v_dot_d, u_ddot_d, v_ddot_d)`` (a path follower's frame tuple will do). Returns ``(speed,
+        turn, flat_accel_u, flat_accel_v, saturated, probing, invalid)``; the same arithmetic as
+        :meth:`step` (the one fused kernel, on floats).
+        """
+        dt = self.dt_s
+        left = float(self.probe_left_s[0])
+        if tracked and left != left:  # NaN: not started, start the probe
+            left = self.probe.duration_s
+        probing = tracked and left > 0.5 * dt
+        out = flatness_update(
+            SCALAR,
+            self._theta,
+            self._gains,
+            self._limits,
+            dt,
+            state,
+            reference[:6],  # type: ignore[arg-type]
+            float(self.speed_mps[0]),
+            probing,
+            tracked,
+        )
+        speed, turn, au, av, saturated, invalid = out
+        self.speed_mps[0] = speed
+        if tracked:
+            left -= dt
+        if invalid:
+            left, probing = math.nan, False
+        self.probe_left_s[0] = left
+        return speed, turn, au, av, bool(saturated), probing, bool(invalid)

@@ -2,19 +2,20 @@
 
 A reader never sees a half-written file, and an interrupted or failed write leaves the previous file
 untouched. A target that cannot be written (a folder, a missing or read-only folder, a full disk) is
-a :class:`~pixelpath.errors.ConfigError` naming it (exit code 2 in the CLI). The file gets the usual permissions (``0o666`` less the umask), not the private ``0o600``
-of a bare ``mkstemp``.
+an :class:`~pixelpath.errors.OutputError` naming it (exit code 2 in the CLI). The file gets the
+usual permissions (``0o666`` less the umask), not the private ``0o600`` of a bare ``mkstemp``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from pixelpath.errors import ConfigError
+from pixelpath.errors import OutputError
 
 __all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text"]
 
@@ -29,14 +30,14 @@ def _default_mode() -> int:
 def atomic_path(final: str | os.PathLike[str], suffix: str = ".tmp") -> Iterator[Path]:
     """Yield a temporary path beside ``final``; on success it replaces ``final``, on error it goes."""
     target = Path(final)
-    if target.is_dir():
-        raise ConfigError(f"{target}: is a directory; give a file name")
+    if target.is_symlink() or (target.exists() and not stat.S_ISREG(target.stat().st_mode)):
+        raise OutputError(f"{target}: not a regular file; pixelpath replaces only regular files")
     try:
         fd, name = tempfile.mkstemp(
             prefix=f".{target.stem[:100]}.", suffix=f".partial{suffix}", dir=target.parent
         )
     except OSError as exc:
-        raise ConfigError(f"{target}: cannot write: {exc.strerror or exc}") from None
+        raise OutputError(f"{target}: cannot write: {exc.strerror or exc}") from None
     os.close(fd)
     tmp = Path(name)
     try:
@@ -45,7 +46,7 @@ def atomic_path(final: str | os.PathLike[str], suffix: str = ".tmp") -> Iterator
         os.replace(tmp, target)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
-        raise ConfigError(f"{target}: cannot write: {exc.strerror or exc}") from None
+        raise OutputError(f"{target}: cannot write: {exc.strerror or exc}") from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -16,10 +16,10 @@ from pixelpath.scenario.schema import ScenarioConfig
 
 __all__ = ["EXAMPLES", "example_text", "load_example", "load_scenario", "parse_scenario"]
 
+from pixelpath.scenarios import EXAMPLES
+
 #: Largest scenario file accepted [characters] (the examples are about 2,000).
 MAX_SCENARIO_CHARS = 1_000_000
-
-EXAMPLES = ("circle", "ellipse", "figure8", "waypoints", "demo", "fleet")
 
 
 def parse_scenario(

@@ -246,7 +246,7 @@ class MarkersConfig(_Strict):
     size_m: SFloat = Field(0.08, gt=0, le=10)
     height_m: SFloat = Field(0.05, ge=0, le=10)
     body_radius_m: SFloat = Field(0.1, gt=0, le=10)
-    dictionary: SStr = "DICT_4X4_50"
+    dictionary: SStr = "DICT_5X5_50"  # pixelpath.vision.detect.DEFAULT_DICTIONARY
 
     @field_validator("dictionary")
     @classmethod
