@@ -2,8 +2,8 @@
 
 A reader never sees a half-written file, and an interrupted or failed write leaves the previous file
 untouched. A target that cannot be written (a folder, a missing or read-only folder, a full disk) is
-a :class:`~pixelpath.errors.ConfigError` naming it (exit code 2 in the CLI). The file gets the usual permissions (``0o666`` less the umask), not the private ``0o600``
-of a bare ``mkstemp``.
+an :class:`~pixelpath.errors.OutputError` naming it (exit code 2 in the CLI). The file gets the
+usual permissions (``0o666`` less the umask), not the private ``0o600`` of a bare ``mkstemp``.
 """
 
 from __future__ import annotations
