@@ -15,31 +15,39 @@ __all__ = ["add_demo_parser", "add_sim_parser"]
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
+    from pixelpath.io.outputs import check_output_dir, check_output_file
     from pixelpath.report.figures import FigureWorker
 
     if (args.scenario is None) == (args.example is None):
         raise ConfigError("sim: give a SCENARIO.toml or --example NAME (exactly one)")
-    figures = FigureWorker()  # starts importing matplotlib now, beside the simulation
-    try:
-        return _sim(args, figures)
-    finally:
-        figures.close()
-
-
-def _sim(args: argparse.Namespace, figures: Any) -> int:
-    from pixelpath.io.outputs import check_output_dir, check_output_file, staged_output_dir
-    from pixelpath.io.run_files import write_run_files
-    from pixelpath.scenario import load_example, load_scenario
-    from pixelpath.sim.world import simulate
-
-    scenario = load_example(args.example) if args.example else load_scenario(args.scenario)
     name = args.example if args.example else Path(args.scenario).stem
-    # every output is checked before the run: a bad path fails in a second, not after a long run
+    # every output is checked before the run: a bad path fails at once, not after a long run
     out_dir = check_output_dir(args.out if args.out else Path("pixelpath-out") / name, "--out")
     video = getattr(args, "video", None)
     video_path = check_output_file(video, "--video") if video else None
     track_out = getattr(args, "track_out", None)
     track_path = check_output_file(track_out, "--track-out") if track_out else None
+    figures = FigureWorker()  # starts importing matplotlib now, beside the simulation
+    try:
+        return _sim(args, name, out_dir, video_path, track_path, figures)
+    finally:
+        figures.close()
+
+
+def _sim(
+    args: argparse.Namespace,
+    name: str,
+    out_dir: Path,
+    video_path: Path | None,
+    track_path: Path | None,
+    figures: Any,
+) -> int:
+    from pixelpath.io.outputs import staged_output_dir
+    from pixelpath.io.run_files import write_run_files
+    from pixelpath.scenario import load_example, load_scenario
+    from pixelpath.sim.world import simulate
+
+    scenario = load_example(args.example) if args.example else load_scenario(args.scenario)
     bar = LazyProgress(f"simulating {name}", enabled=not args.quiet and sys.stderr.isatty())
     try:
         result = simulate(scenario, progress=bar, video=video_path)

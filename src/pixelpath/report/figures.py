@@ -272,14 +272,18 @@ class FigureWorker:
         """Stop the drawing process (at once if it is still waiting or drawing)."""
         if self._proc is not None:
             if self._proc.is_alive():
-                self._proc.terminate()
-            self._proc.join(timeout=5)
+                self._proc.kill()  # nothing of its own to clean: the staging folder is the parent's
+            self._proc.join(timeout=2)
             self._conn.close()
             self._proc = self._conn = None
 
 
 def _serve_figures(conn: Any) -> None:
     """The drawing process: import matplotlib at once, then draw the one result it is sent."""
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler: a plain exit
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     try:
         import matplotlib.figure  # noqa: F401  (warm: the import is most of the first figure)
 
