@@ -11,9 +11,11 @@ Each input is one ``pixelpath`` invocation, run in-process through :func:`pixelp
   text, random bytes, UTF-16, most detections dropped, ``t_s`` scaled), or with hostile flags;
 * ``calibrate points`` likewise.
 
-Counted: exit codes; tracebacks (must be 0); error output that is not one line or longer than 300
-characters (must be 0); numpy warnings on stderr (must be 0); for ``sim`` runs that exit 0, commands
-in ``trace.csv`` that are non-finite or over the robot's limits (must be 0).
+Counted: exit codes; tracebacks (must be 0); hangs (an input over a minute, must be 0); partial
+outputs (temporary files left, or an output folder left by a failed run, must be 0); error output
+that is not one line or longer than 300 characters (must be 0); numpy warnings on stderr (must be
+0); for ``sim`` runs that exit 0, commands in ``trace.csv`` that are non-finite or over the robot's
+limits (must be 0).
 """
 
 from __future__ import annotations
@@ -304,6 +306,19 @@ def _check_trace(folder: Path, counts: Counter[str]) -> None:
                 counts["over-limit commands"] += 1
 
 
+#: An input that takes longer than this counts as a hang [s] (every run here is a few seconds).
+HANG_S = 60.0
+
+
+def _partial_outputs(folder: Path, code: int) -> list[str]:
+    """Leftovers that break "whole outputs or none": temporary files, or an output folder of a
+    failed run (a run that failed must leave no output folder of its own)."""
+    bad = [p.name for p in folder.rglob("*") if ".partial" in p.name or ".old-" in p.name]
+    if code != 0:
+        bad += [p.name for p in folder.iterdir() if p.is_dir() and (p / ".pixelpath-run").exists()]
+    return bad
+
+
 def run(n_inputs: int, seed: int) -> dict[str, Any]:
     rng = random.Random(seed)
     motion_rows = _track_rows(seed)
@@ -318,11 +333,19 @@ def run(n_inputs: int, seed: int) -> dict[str, Any]:
                 else _calibrate_input(rng, folder, motion_rows)
             )
             err = io.StringIO()
+            started = time.perf_counter()
             with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
                 try:
                     code = cli_main(argv)
                 except SystemExit as exc:
                     code = int(exc.code or 0)
+            if time.perf_counter() - started > HANG_S:
+                counts["hangs"] += 1
+                examples.setdefault(f"hang {i}", " ".join(a[:80] for a in argv))
+            partial = _partial_outputs(folder, code)
+            if partial:
+                counts["partial outputs"] += 1
+                examples.setdefault(f"partial {i}", ", ".join(partial))
             text = err.getvalue()
             counts["inputs"] += 1
             counts[f"{argv[0]} {argv[1] if argv[0] == 'calibrate' else ''}".strip()] += 1
@@ -356,6 +379,8 @@ def main() -> None:
     print(f"fuzz: {args.inputs} inputs, seed {args.seed}, {elapsed:.0f} s")
     for key in (
         "tracebacks",
+        "hangs",
+        "partial outputs",
         "bad error lines",
         "warnings on stderr",
         "non-finite commands",

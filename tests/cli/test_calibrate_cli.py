@@ -156,6 +156,14 @@ def test_sim_track_out_composes_with_calibrate(tmp_path: Path) -> None:
     assert m["calibration_method"] == "motion"
     assert m["calibration_speed_error"] < 0.03
     assert m["rms_error_after_convergence_px"] < 0.5
+    # the same calibration mirrored (the ground frame's y flipped: l22 changes sign) is refused:
+    # the simulator knows the camera, and a mirrored model reverses every turn (issue 9 §5)
+    doc = json.loads(cal.read_text())
+    doc["limited_parameters"]["l22"] *= -1
+    doc["image_to_ground"][1] = [-x for x in doc["image_to_ground"][1]]
+    cal.write_text(json.dumps(doc))
+    assert main(["sim", str(scen), "--out", str(tmp_path / "run3"), "--quiet"]) == 2
+    assert not (tmp_path / "run3").exists()
 
 
 def test_calibrate_console_script(tmp_path: Path) -> None:

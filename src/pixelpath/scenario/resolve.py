@@ -620,4 +620,12 @@ def _attach_calibration(scenario: Scenario, base_dir: Path | None) -> Scenario:
             f"{scenario.source}: calibration.path: {path.name} is for a "
             f"{cal.image_size_px[0]}x{cal.image_size_px[1]} image, the camera is {size[0]}x{size[1]}"
         )
+    # the simulator knows the true camera: a mirrored calibration would flip every turn
+    true_hand = scenario.exact_image_model().handedness
+    if cal.model.handedness != true_hand:
+        raise ConfigError(
+            f"{scenario.source}: calibration.path: {path.name} is mirrored: its handedness (sign "
+            f"of l22) is {cal.model.handedness:+d}, this camera's is {true_hand:+d}; every turn "
+            "would be reversed: recalibrate with the turn direction known (docs/calibration.md)"
+        )
     return replace(scenario, calibration_file=cal)
