@@ -240,14 +240,14 @@ def main() -> None:
         f"path reference cost, medians of {args.clock} time "
         "(today = numpy reference implementation)"
     )
-    head = f"{'case':<20} | {'component':<24} | {'today [us]':>11} | {'new [us]':>9} | "
+    head = f"{'case':<23} | {'component':<24} | {'today [us]':>11} | {'new [us]':>9} | "
     print(head + f"{'ratio':>6} | {'new/robot [us]':>14}")
     print("-" * (len(head) + 25))
     for row in table:
         row["ratio"] = row["today_us"] / row["new_us"]
         row["new_per_robot_us"] = row["new_us"] / row["robots"]
         print(
-            f"{row['case']:<20} | {row['component']:<24} | {row['today_us']:>11.1f} | "
+            f"{row['case']:<23} | {row['component']:<24} | {row['today_us']:>11.1f} | "
             f"{row['new_us']:>9.2f} | {row['ratio']:>5.0f}x | {row['new_per_robot_us']:>14.3f}"
         )
     print()
