@@ -84,6 +84,27 @@ def test_detections_match_the_ground_truth(
     assert np.max(head_err) <= 1.0
 
 
+def test_windowed_detection_gives_the_full_frame_detections(
+    rendered_video: tuple[Path, list[RenderedFrame]], tmp_path: Path
+) -> None:
+    video, _ = rendered_video
+    ids = ",".join(str(i) for i in IDS)
+    assert (
+        main(["track", str(video), "--out", str(tmp_path / "full"), "--ids", ids, "--quiet"]) == 0
+    )
+    argv = ["track", str(video), "--out", str(tmp_path / "win"), "--ids", ids, "--windowed", "10"]
+    assert main([*argv, "--quiet"]) == 0
+    full, win = (
+        _rows(tmp_path / "full" / "detections.csv"),
+        _rows(tmp_path / "win" / "detections.csv"),
+    )
+    assert len(full) == len(win) == 2 * FRAMES
+    for a, b in zip(full, win, strict=True):
+        assert (a["frame"], a["marker_id"]) == (b["frame"], b["marker_id"])
+        for key in CSV_HEADER[6:14]:
+            assert abs(float(a[key]) - float(b[key])) <= 0.01
+
+
 def test_annotated_video_max_frames_and_default_out_dir(
     rendered_video: tuple[Path, list[RenderedFrame]],
     tmp_path: Path,

@@ -118,6 +118,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
         video_out=Path(args.video) if args.video else None,
         max_frames=args.max_frames,
         progress=not args.quiet and sys.stderr.isatty(),
+        windowed_every=args.windowed,
     )
     if not args.quiet:
         print(summary.to_text())
@@ -191,5 +192,12 @@ def add_track_parser(sub: Any) -> None:
     )
     track.add_argument("--video", metavar="FILE.mp4", help="also write an annotated video")
     track.add_argument("--max-frames", metavar="N", type=positive_int, help="stop after N frames")
+    track.add_argument(
+        "--windowed",
+        metavar="N",
+        type=positive_int,
+        help="detect in windows around the tracked markers, a full frame at least every N frames "
+        "(faster; new markers are found at the next full frame)",
+    )
     track.add_argument("--quiet", action="store_true", help="print nothing on success")
     track.set_defaults(func=_cmd_track)

@@ -256,6 +256,28 @@ class MarkersConfig(_Strict):
         return value
 
 
+class DetectorOptionsConfig(_Strict):
+    """``[detector]``: the marker detector of rendered sensing (``docs/vision.md``).
+
+    The dictionary is ``markers.dictionary``; only the robots' and the landmarks' ids are allowed
+    (every other id is dropped and counted). ``windowed`` detects in windows around the tracked
+    markers, with a full-frame pass every ``full_every`` frames and whenever one of them is lost;
+    by default on for a fixed camera and off for a moving one (there every landmark moves in the
+    frame, and full frames stabilise a little better).
+    """
+
+    refine: Literal["subpix", "none", "contour", "apriltag"] = "subpix"
+    refine_window_px: SInt = Field(5, ge=1, le=64)
+    adaptive_window_min_px: SInt = Field(3, ge=3, le=255)
+    adaptive_window_max_px: SInt = Field(23, ge=3, le=255)
+    adaptive_window_step_px: SInt = Field(10, ge=1, le=255)
+    min_marker_perimeter_rate: SFloat = Field(0.03, gt=0, le=4)
+    max_marker_perimeter_rate: SFloat = Field(4.0, gt=0, le=8)
+    error_correction_rate: SFloat = Field(0.6, ge=0, le=1)
+    windowed: SBool | None = None
+    full_every: SInt = Field(10, ge=1, le=1000)
+
+
 class LandmarkConfig(_Strict):
     """``[[landmarks]]``: a fixed ArUco marker lying on the floor, for stabilisation."""
 
@@ -312,6 +334,7 @@ class ScenarioConfig(_Strict):
     observer: ObserverConfig = ObserverConfig()
     sensing: SensingConfig = SensingConfig()
     markers: MarkersConfig = MarkersConfig()
+    detector: DetectorOptionsConfig = DetectorOptionsConfig()
     landmarks: list[LandmarkConfig] = Field(default_factory=list, max_length=1000)
     calibration: CalibrationConfig = CalibrationConfig()
     run: RunConfig = RunConfig()

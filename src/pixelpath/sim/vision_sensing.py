@@ -67,6 +67,7 @@ if TYPE_CHECKING:
     from pixelpath.vision.detect import MarkerDetector
     from pixelpath.vision.stabilize import Stabilizer
     from pixelpath.vision.track import MarkerTracker
+    from pixelpath.vision.windowed import WindowedDetector
 
 __all__ = [
     "GATE_PX",
@@ -332,6 +333,34 @@ def make_renderer(scenario: Scenario) -> Renderer:
     )
 
 
+def _detector(scenario: Scenario, ids: list[int]) -> MarkerDetector | WindowedDetector:
+    """The scenario's marker detector (``[detector]``): only ``ids`` allowed, windowed if asked."""
+    from pixelpath.vision.detect import DetectorConfig, MarkerDetector
+    from pixelpath.vision.windowed import WindowedDetector
+
+    opts = scenario.config.detector
+    try:
+        config = DetectorConfig(
+            dictionary=scenario.config.markers.dictionary,
+            allowed_ids=frozenset(ids),
+            refine=opts.refine,
+            refine_window_px=opts.refine_window_px,
+            adaptive_window_min_px=opts.adaptive_window_min_px,
+            adaptive_window_max_px=opts.adaptive_window_max_px,
+            adaptive_window_step_px=opts.adaptive_window_step_px,
+            min_marker_perimeter_rate=opts.min_marker_perimeter_rate,
+            max_marker_perimeter_rate=opts.max_marker_perimeter_rate,
+            error_correction_rate=opts.error_correction_rate,
+        )
+    except ConfigError as exc:
+        raise ConfigError(f"{scenario.source}: detector.{exc}") from None
+    detector = MarkerDetector.from_config(config)
+    windowed = opts.windowed if opts.windowed is not None else not scenario.camera_moves
+    if not windowed:
+        return detector
+    return WindowedDetector(detector, full_every=opts.full_every, expected=ids)
+
+
 class RenderedSensor:
     """Render, detect, stabilise, track: the vision stack in the closed loop.
 
@@ -358,7 +387,7 @@ class RenderedSensor:
     def __init__(
         self,
         renderer: Renderer,
-        detector: MarkerDetector,
+        detector: MarkerDetector | WindowedDetector,
         tracker: MarkerTracker,
         reference: PinholeCamera,
         motion: CameraMotion | None,
@@ -396,7 +425,6 @@ class RenderedSensor:
         ConfigError
             When fewer than 4 landmarks are detected in the reference frame.
         """
-        from pixelpath.vision.detect import MarkerDetector
         from pixelpath.vision.stabilize import Stabilizer
         from pixelpath.vision.track import MarkerTracker
 
@@ -406,9 +434,9 @@ class RenderedSensor:
         cfg = scenario.config
         mk = cfg.markers
         renderer = make_renderer(scenario)
-        detector = MarkerDetector(mk.dictionary)
         ids = [lm.marker_id for lm in scenario.landmarks]
         robot_ids = [r.marker_id for r in scenario.robots] or [mk.id]
+        detector = _detector(scenario, robot_ids + ids)
         tracker = MarkerTracker(
             {marker: i for i, marker in enumerate(robot_ids)},
             image_size_px=(scenario.width_px, scenario.height_px),

@@ -34,6 +34,7 @@ from pixelpath.vision.h264 import H264Writer
 from pixelpath.vision.lens import LensModel, undistort_detections
 from pixelpath.vision.markers import marker_center_px, marker_heading_img_rad
 from pixelpath.vision.sources import DEFAULT_FPS, open_source
+from pixelpath.vision.windowed import WindowedDetector
 
 __all__ = ["TrackSummary", "annotate", "run_track"]
 
@@ -159,6 +160,7 @@ def run_track(
     video_out: Path | None = None,
     max_frames: int | None = None,
     progress: bool = False,
+    windowed_every: int | None = None,
 ) -> TrackSummary:
     """Detect markers in every frame of ``source`` and write ``out_dir/detections.csv``.
 
@@ -182,6 +184,11 @@ def run_track(
     max_frames : int, optional
         Stop after this many frames. A camera runs until Ctrl-C otherwise, which ends the run
         normally (``TrackSummary.interrupted``) with the output complete up to that frame.
+    windowed_every : int, optional
+        Detect in windows around the tracked markers, with a full-frame pass at least every this
+        many frames (and, with ``allowed_ids``, whenever one of them is not tracked). Faster where
+        few markers are in a large frame; a marker that enters the view outside a window is found
+        by the next full pass. Default: full frames only.
     progress : bool
         Show a progress bar on stderr.
 
@@ -201,7 +208,10 @@ def run_track(
     config = (
         detector_config if detector_config is not None else DetectorConfig(dictionary=dictionary)
     )
-    detector = MarkerDetector.from_config(config)
+    full = MarkerDetector.from_config(config)
+    detector: MarkerDetector | WindowedDetector = full
+    if windowed_every is not None:  # windows around tracked markers, a full pass every N frames
+        detector = WindowedDetector(full, full_every=windowed_every, expected=config.allowed_ids)
     if video_out is not None:
         from pixelpath.vision.h264 import require_av
 
