@@ -8,11 +8,11 @@ and the calibration (dead reckoning from commands) share it.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
+
+from pixelpath._types import FloatArray
 
 __all__ = ["integrate_commands", "step_unicycle"]
-
-FloatArray = NDArray[np.float64]
 
 
 def step_unicycle(

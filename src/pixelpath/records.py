@@ -14,6 +14,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
 
 __all__ = [
@@ -29,8 +30,6 @@ __all__ = [
     "RobotState",
     "SupervisorEvent",
 ]
-
-FloatArray = NDArray[np.float64]
 
 
 RobotId = int | str

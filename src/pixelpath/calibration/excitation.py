@@ -25,15 +25,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.kinematics import integrate_commands
 
 __all__ = ["Manoeuvre", "excitation_manoeuvre", "free_radius_m"]
 
-FloatArray = NDArray[np.float64]
 
 _DELTA = np.pi / 3.0  # interior angle between consecutive petal lines
 _TIP = 1.0 + 1.0 / np.sin(_DELTA / 2.0)  # farthest point of a petal, in arc radii (= 3)

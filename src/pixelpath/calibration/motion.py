@@ -31,6 +31,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import FloatArray, IntArray
 from pixelpath.calibration.result import (
     WORK_AREA_FRACTION,
     Calibration,
@@ -44,8 +45,6 @@ from pixelpath.kinematics import integrate_commands
 
 __all__ = ["MotionTrack", "calibrate_motion", "dead_reckon"]
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.intp]
 
 Initial = Literal["fronto", "linear", "auto"]
 Loss = Literal["linear", "soft_l1", "huber", "cauchy", "arctan"]

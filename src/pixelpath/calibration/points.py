@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.calibration.result import (
     WORK_AREA_FRACTION,
     Calibration,
@@ -41,7 +42,6 @@ from pixelpath.geometry.image_model import ImageModel, canonicalize
 
 __all__ = ["calibrate_points", "dlt_homography"]
 
-FloatArray = NDArray[np.float64]
 
 #: Most point pairs accepted (the solve is linear in N: about a second for this many).
 MAX_POINTS = 100_000

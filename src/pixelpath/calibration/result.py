@@ -23,6 +23,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.image_model import ImageModel
 
@@ -88,7 +89,6 @@ __all__ = [
     "speed_map_log_gradient",
 ]
 
-FloatArray = NDArray[np.float64]
 
 #: Fraction of the image width and height (centred) that makes up the *work area*.
 WORK_AREA_FRACTION = 0.6

@@ -6,8 +6,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from pixelpath._types import BoolArray, FloatArray
 from pixelpath.control.gains import MAX_SPEED_MPS, RobotLimits, check_range
 from pixelpath.errors import ConfigError
 from pixelpath.flatness.maps import controls_to_flat_input
@@ -16,8 +17,6 @@ from pixelpath.records import Command, FlatReference, FlatState
 
 __all__ = ["ControlOutput", "ControllerBase", "ProbeConfig"]
 
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
 
 #: Longest accepted start-up probe [s].
 MAX_PROBE_S = 60.0

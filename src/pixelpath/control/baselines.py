@@ -26,6 +26,7 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.control._kernel import MAX_POSITION_PX, MAX_VELOCITY_PX_S
 from pixelpath.control.base import ControllerBase, ControlOutput, ProbeConfig
 from pixelpath.control.gains import RobotLimits
@@ -38,8 +39,6 @@ from pixelpath.path.quadratic import QuadraticPath
 from pixelpath.records import Command, FlatReference, FlatState
 
 __all__ = ["PurePursuitController", "StanleyController"]
-
-FloatArray = NDArray[np.float64]
 
 
 def _wrap(angle: FloatArray) -> FloatArray:

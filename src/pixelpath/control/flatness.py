@@ -22,8 +22,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from pixelpath._types import FloatArray
 from pixelpath.control._kernel import ARRAY, SCALAR, flatness_update
 from pixelpath.control.base import ControllerBase, ControlOutput, ProbeConfig
 from pixelpath.control.gains import Gains, RobotLimits
@@ -32,9 +33,6 @@ from pixelpath.geometry.image_model import ImageModel
 from pixelpath.records import Command, FlatReference, FlatState
 
 __all__ = ["ControlOutput", "FlatnessController", "ProbeConfig", "flat_pd"]
-
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
 
 
 def flat_pd(gains: Gains, estimate: FlatState, reference: FlatReference) -> FloatArray:

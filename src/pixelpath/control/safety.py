@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import BoolArray, FloatArray
 from pixelpath.control.gains import RobotLimits
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.image_model import ImageModel
@@ -47,8 +48,6 @@ from pixelpath.records import Command
 
 __all__ = ["SafetyConfig", "SafetyFilter", "SafetyResult"]
 
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
 
 _HEADING_MIN_MPS = 0.03  # below this ground speed the observer's velocity gives no heading
 _MAX_PASSES = 10

@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.control.gains import RobotLimits
 
 __all__ = ["saturate"]
-
-FloatArray = NDArray[np.float64]
 
 
 def saturate(

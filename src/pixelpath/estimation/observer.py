@@ -32,14 +32,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import BoolArray, FloatArray
 from pixelpath.control._kernel import MAX_VELOCITY_PX_S
 from pixelpath.errors import ConfigError
 from pixelpath.records import FlatState
 
 __all__ = ["ImageObserver", "ObserverGains"]
 
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
 _F64 = np.dtype(np.float64)
 _State = tuple[Any, Any, Any, Any]  # (u, v, u_dot, v_dot): floats (one robot) or (n,) arrays
 

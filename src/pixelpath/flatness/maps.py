@@ -18,8 +18,9 @@ All functions broadcast over leading axes; points and vectors are ``(..., 2)``.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from pixelpath._types import FloatArray
 from pixelpath.geometry.image_model import ImageModel
 
 __all__ = [
@@ -31,8 +32,6 @@ __all__ = [
     "flat_to_pose",
     "pose_to_flat",
 ]
-
-FloatArray = NDArray[np.float64]
 
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:

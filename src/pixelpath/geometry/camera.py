@@ -17,12 +17,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.homography import Homography, homogenize
 
 __all__ = ["PinholeCamera", "image_corners_px", "in_image", "sees_ground_everywhere"]
 
-FloatArray = NDArray[np.float64]
 
 #: Physical bounds on a camera (generous; they refuse nonsense such as 1e-300 or 1e300 with the
 #: field named, instead of a singular homography later): image sides up to 100,000 px, focal length

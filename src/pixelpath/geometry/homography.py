@@ -12,13 +12,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
 
 __all__ = ["Homography", "apply_homography", "dehomogenize", "dlt_homography", "homogenize"]
-
-FloatArray = NDArray[np.float64]
 
 
 def homogenize(points: ArrayLike) -> FloatArray:

@@ -27,12 +27,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.errors import CalibrationError, ConfigError
 from pixelpath.geometry.homography import Homography, apply_homography
 
 __all__ = ["ImageModel", "canonicalize", "ground_velocity_jacobian", "image_velocity_jacobian"]
-
-FloatArray = NDArray[np.float64]
 
 
 def _normalizer(center_px: FloatArray, scale_px: float) -> FloatArray:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["polygon_contains", "polygon_signed_distance"]
+from pixelpath._types import FloatArray
 
-FloatArray = NDArray[np.float64]
+__all__ = ["polygon_contains", "polygon_signed_distance"]
 
 
 def polygon_contains(polygon_px: ArrayLike, points_px: ArrayLike) -> NDArray[np.bool_]:

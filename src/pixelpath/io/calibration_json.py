@@ -41,9 +41,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from pixelpath import __version__
+from pixelpath._types import FloatArray
 from pixelpath.calibration.result import Calibration, SpeedMapError
 from pixelpath.errors import ConfigError, PixelpathError
 from pixelpath.geometry.image_model import ImageModel, canonicalize
@@ -60,7 +60,6 @@ __all__ = [
     "write_lens",
 ]
 
-FloatArray = NDArray[np.float64]
 
 FORMAT_VERSION = 1
 LENS_FORMAT_VERSION = 2

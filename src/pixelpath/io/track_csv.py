@@ -18,8 +18,9 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from pixelpath._types import FloatArray
 from pixelpath.calibration.motion import MotionTrack
 from pixelpath.errors import ConfigError
 from pixelpath.io.atomic import atomic_write_text
@@ -33,7 +34,6 @@ __all__ = [
     "write_point_pairs",
 ]
 
-FloatArray = NDArray[np.float64]
 
 MOTION_COLUMNS = ("t_s", "u_px", "v_px", "speed_mps", "turn_radps")
 POINT_COLUMNS = ("u_px", "v_px", "x_m", "y_m")

@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from pixelpath._types import FloatArray, IntArray
 from pixelpath.errors import PathError
 from pixelpath.path.quadratic import (
     _GL_T,
@@ -59,8 +59,6 @@ __all__ = [
     "step_batch",
 ]
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.intp]
 
 _GL_NODES: tuple[tuple[float, float], ...] = tuple(
     (float(t), float(w)) for t, w in zip(_GL_T, _GL_WT, strict=True)

@@ -34,6 +34,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import FloatArray, IntArray
 from pixelpath.errors import ConfigError, PathError
 from pixelpath.path import _kernel
 from pixelpath.path._kernel import PathSet
@@ -50,8 +51,6 @@ __all__ = [
     "Timing",
 ]
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.intp]
 Timing = Literal["arc_length", "parameter"]
 
 Frame1 = tuple[float, float, float, float, float, float, float, float, float, float, float, bool]

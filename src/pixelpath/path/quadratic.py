@@ -23,15 +23,13 @@ from dataclasses import dataclass, field
 from typing import Literal, TypeAlias
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from pixelpath._types import BoolArray, FloatArray, IntArray
 from pixelpath.errors import PathError
 
 __all__ = ["END_CONDITIONS", "Closest", "EndCondition", "QuadraticPath"]
 
-FloatArray: TypeAlias = NDArray[np.float64]
-IntArray: TypeAlias = NDArray[np.intp]
-BoolArray: TypeAlias = NDArray[np.bool_]
 
 EndCondition: TypeAlias = Literal["midpoint", "linear", "tangent", "min_energy"]
 """The free condition that completes the C¹ interpolation conditions (docs/math.md §5)."""

@@ -15,12 +15,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
 from pixelpath.records import FlatReference
 
 __all__ = ["CircleReference", "CurveSet", "EllipseReference", "Figure8Reference", "TimedReference"]
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True, slots=True)

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.calibration import (
     Calibration,
     MotionTrack,
@@ -40,8 +40,6 @@ if TYPE_CHECKING:
     from pixelpath.sim.vision_sensing import Sensor
 
 __all__ = ["ExcitationRun", "calibrate_in_sim", "calibration_metrics"]
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True, slots=True)

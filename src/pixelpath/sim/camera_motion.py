@@ -35,15 +35,14 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.camera import PinholeCamera
 from pixelpath.geometry.homography import Homography
 
 __all__ = ["CameraMotion", "CameraMotionParameters", "camera_world_to_image"]
 
-FloatArray = NDArray[np.float64]
 
 #: Frequencies of the side sway and the roll relative to the pitch sway.
 SIDE_RATIO = 2.0 / 3.0

@@ -59,6 +59,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import BoolArray, FloatArray
 from pixelpath.errors import ConfigError
 from pixelpath.vision._cv import aruco_dictionary, require_cv2
 from pixelpath.vision.detect import DEFAULT_DICTIONARY
@@ -76,9 +77,7 @@ __all__ = [
     "render_clutter",
 ]
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-BoolArray = NDArray[np.bool_]
 F32Array = NDArray[np.float32]
 
 _CELL_TEXELS = 10  # canonical texels per marker cell

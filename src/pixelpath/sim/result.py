@@ -12,13 +12,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.calibration import MotionTrack
 from pixelpath.scenario import Scenario
 from pixelpath.sim.calibration_run import ExcitationRun
 
 __all__ = ["STATUS_ORDER", "TRACE_COLUMNS", "RunResult", "Trace", "overall_status"]
 
-FloatArray = NDArray[np.float64]
 
 TRACE_COLUMNS = (
     "t_s",

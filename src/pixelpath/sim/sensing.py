@@ -9,14 +9,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from pixelpath._types import FloatArray
 from pixelpath.geometry.camera import in_image
 from pixelpath.geometry.homography import Homography
 
 __all__ = ["AnalyticCamera", "in_image"]
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True, slots=True)

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError, VisionError
 from pixelpath.geometry.homography import apply_homography
 from pixelpath.sim.camera_motion import CameraMotion, camera_world_to_image
@@ -40,7 +41,6 @@ if TYPE_CHECKING:
 
 __all__ = ["RunVideo"]
 
-FloatArray = NDArray[np.float64]
 
 _SHIFT = 4
 _SCALE = 1 << _SHIFT

@@ -52,8 +52,9 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from pixelpath._types import FloatArray, ImageArray
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.camera import PinholeCamera, in_image
 from pixelpath.geometry.homography import apply_homography, dlt_homography
@@ -80,8 +81,6 @@ __all__ = [
     "make_renderer",
 ]
 
-FloatArray = NDArray[np.float64]
-ImageArray = NDArray[np.uint8]
 
 #: Gate radius around the observer's prediction [px] (the tracker's default): several frames of
 #: motion at any speed the robot can reach, far below the spacing of markers.

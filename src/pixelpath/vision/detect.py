@@ -24,6 +24,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
 from pixelpath.vision._cv import aruco_dictionary, require_cv2
 
@@ -39,7 +40,6 @@ __all__ = [
 DEFAULT_DICTIONARY = "DICT_5X5_50"
 """The tracker's default dictionary (the evidence is in docs/vision.md, "Choosing a dictionary")."""
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 RefineMethod = Literal["none", "subpix", "contour", "apriltag"]
 

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.errors import CalibrationError, ConfigError
 
 if TYPE_CHECKING:
@@ -51,7 +52,6 @@ __all__ = [
     "undistort_detections",
 ]
 
-FloatArray = NDArray[np.float64]
 
 DIST_NAMES = ("k1", "k2", "p1", "p2", "k3")
 _LENS_KEYS = ("camera_matrix", "distortion", "image_size_px", "rms_px", "views")

@@ -27,8 +27,9 @@ clockwise on the screen.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from pixelpath._types import BoolArray, FloatArray
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.camera import in_image
 
@@ -40,9 +41,6 @@ __all__ = [
     "pushforward_heading_rad",
     "touches_border",
 ]
-
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
 
 
 def _corners(corners_px: ArrayLike) -> FloatArray:

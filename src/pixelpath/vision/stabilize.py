@@ -25,8 +25,9 @@ from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.homography import apply_homography
 from pixelpath.vision._cv import require_cv2
@@ -35,7 +36,6 @@ from pixelpath.vision.markers import marker_center_px, pushforward_heading_rad
 
 __all__ = ["StabilizeMethod", "Stabilizer", "map_headings", "map_points"]
 
-FloatArray = NDArray[np.float64]
 StabilizeMethod = Literal["ransac", "magsac", "lstsq"]
 
 MIN_LANDMARKS = 4

@@ -46,8 +46,9 @@ from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.homography import apply_homography
 from pixelpath.records import Measurement, RobotId
@@ -59,8 +60,6 @@ from pixelpath.vision.markers import (
 )
 
 __all__ = ["MarkerTracker", "Measurement", "RejectionCounts", "TrackUpdate"]
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True, slots=True)

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
 from pixelpath.vision.detect import (
     Detections,
@@ -51,7 +52,6 @@ from pixelpath.vision.detect import (
 
 __all__ = ["WindowStats", "WindowedDetector"]
 
-FloatArray = NDArray[np.float64]
 
 _QUANTUM_PX = 16
 
