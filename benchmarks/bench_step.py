@@ -29,18 +29,17 @@ from typing import Any
 
 import numpy as np
 
-DEMO = [
-    [150, 560],
-    [270, 500],
-    [420, 520],
-    [560, 430],
-    [610, 260],
-    [760, 190],
-    [920, 280],
-    [950, 470],
-    [1060, 580],
-    [1170, 560],
-]
+
+def _demo_waypoints() -> list[list[float]]:
+    """The built-in demo's waypoints (the same path as ``pixelpath demo``)."""
+    import tomllib
+
+    from pixelpath.scenario import example_text
+
+    return list(tomllib.loads(example_text("demo"))["reference"]["waypoints_px"])
+
+
+DEMO = _demo_waypoints()
 FRAMES = 400
 
 

@@ -221,3 +221,31 @@ def test_a_curve_task_starts_its_clock_when_started() -> None:
     expected = ref.at(out.t_s - 1.0).position_px
     np.testing.assert_allclose(out.reference_px[0], expected, atol=1e-9)
     assert np.hypot(*(world.image_px()[0] - expected)) < 5.0
+
+
+class _Interrupting(World):
+    """A source that is interrupted (Ctrl-C) in the middle of a run."""
+
+    def __init__(self, at_step: int, **kwargs: object) -> None:
+        super().__init__(["r0"], [(300.0, 400.0)], 0.0, **kwargs)  # type: ignore[arg-type]
+        self.at_step = at_step
+        self.reads = 0
+        self.zeroed: list[float] = []
+
+    def read(self, t_s: float, predicted_px: np.ndarray) -> list:  # type: ignore[override]
+        self.reads += 1
+        if self.reads > self.at_step:
+            raise KeyboardInterrupt
+        return super().read(t_s, predicted_px)
+
+    def stop_all(self) -> None:
+        super().stop_all()
+        self.zeroed.append(self.reads)
+
+
+def test_an_interrupted_run_still_commands_every_robot_to_zero() -> None:
+    loop, world = _loop(), _Interrupting(60)
+    with pytest.raises(KeyboardInterrupt):
+        run(loop, world, world, SteppedClock(DT, 1000))
+    assert speeds(world)[-1, 0] > 0.0  # it was moving when interrupted
+    assert world.zeroed == [61]  # stop_all ran once, on the way out

@@ -94,3 +94,29 @@ def test_watchdogs_stop_lost_robots_and_stalled_cameras() -> None:
 def test_config_is_checked(bad: float) -> None:
     with pytest.raises(ConfigError, match=r"supervisor\.lost_after_s"):
         SupervisorConfig(lost_after_s=bad)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.tuples(any_float, any_float, st.booleans(), st.booleans()), min_size=1, max_size=30)
+)
+def test_the_one_robot_float_form_decides_as_the_array_form(
+    steps: list[tuple[float, float, bool, bool]],
+) -> None:
+    """check1/watch1 (the loop's one-robot path) against check/watch, step for step."""
+    a, b = _sup(), _sup()
+    for k, (speed, turn, seen, frame) in enumerate(steps):
+        t = 0.1 * k
+        since = 0.0 if seen else 1.0
+        since_frame = 0.0 if frame else 1.0
+        a.watch(t, np.array([since]), since_frame, np.array([True]))
+        blocked = b.watch1(t, since, since_frame, True)
+        assert blocked == bool(a.blocked()[0])
+        va = a.check(t, np.array([speed]), np.array([turn]))
+        vb = b.check1(t, speed, turn)
+        assert (float(va.speed_mps[0]), float(va.turn_radps[0])) == vb[:2]
+        assert (bool(va.clamped[0]), bool(va.halted[0])) == vb[2:]
+    assert [(e.kind, e.robot) for e in a.take_events()] == [
+        (e.kind, e.robot) for e in b.take_events()
+    ]
+    assert a.fault == b.fault and a.clamp_count.tolist() == b.clamp_count.tolist()
