@@ -249,3 +249,20 @@ def test_an_interrupted_run_still_commands_every_robot_to_zero() -> None:
         run(loop, world, world, SteppedClock(DT, 1000))
     assert speeds(world)[-1, 0] > 0.0  # it was moving when interrupted
     assert world.zeroed == [61]  # stop_all ran once, on the way out
+
+
+class _Dropping(World):
+    """A world whose link to r1 drops after 30 steps."""
+
+    def failures(self) -> list[tuple[object, str]]:
+        return [("r1", "serial cable unplugged")] if len(self.outputs) == 30 else []
+
+
+def test_a_dropped_link_stops_that_robot_at_once_and_latches() -> None:
+    loop = _loop(2)
+    world = _Dropping([f"r{i}" for i in range(2)], [(300.0, 400.0), (300.0, 460.0)], 0.0)
+    run(loop, world, world, SteppedClock(DT, 90))
+    s = speeds(world)
+    assert s[29, 1] > 0.0 and np.all(s[30:, 1] == 0.0) and s[-1, 0] > 0.0
+    events = [(e.robot, e.kind, e.reason) for o in world.outputs for e in o.events]
+    assert ("r1", "link_failed", "link: serial cable unplugged") in events

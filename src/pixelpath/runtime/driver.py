@@ -95,7 +95,7 @@ def run(
     try:
         for t in clock.ticks():
             for robot, reason in actuator.failures():
-                loop.stop(robot, f"link failed: {reason}")
+                loop.link_failed(robot, reason)
             reading = source.read(t, loop.predictions())
             last = loop.step(t, () if reading is None else reading, frame=reading is not None)
             actuator.send(last)

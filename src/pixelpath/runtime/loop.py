@@ -312,6 +312,11 @@ class Loop:
         i = self.index(robot)
         self._ops.append(lambda t: self.supervisor.latch(t, i, "stopped", reason))
 
+    def link_failed(self, robot: RobotId, reason: str) -> None:
+        """``robot``'s link failed: zero it at once and latch it (until :meth:`reset`)."""
+        i = self.index(robot)
+        self._ops.append(lambda t: self.supervisor.latch(t, i, "link_failed", f"link: {reason}"))
+
     def emergency_stop(self, reason: str = "emergency stop") -> None:
         """Every robot zero at once, latched until :meth:`reset`."""
         self._ops.append(lambda t: self.supervisor.emergency_stop(t, reason))
