@@ -8,13 +8,19 @@ import pytest
 
 PUBLIC = {
     "pixelpath.geometry": [
+        "CameraNetwork",
+        "CameraView",
+        "HandoffRule",
         "Homography",
         "ImageModel",
+        "ImageTransfer",
         "PinholeCamera",
+        "TransferFit",
         "apply_homography",
         "canonicalize",
         "dehomogenize",
         "dlt_homography",
+        "fit_image_transfer",
         "ground_velocity_jacobian",
         "homogenize",
         "image_corners_px",

@@ -1,4 +1,5 @@
-"""Geometry: homographies, the pinhole camera over the floor, and the limited-parameter image model."""
+"""Geometry: homographies, the pinhole camera over the floor, the limited-parameter image model, and
+the transfer between overlapping cameras' images."""
 
 from pixelpath.geometry.camera import (
     PinholeCamera,
@@ -19,15 +20,23 @@ from pixelpath.geometry.image_model import (
     ground_velocity_jacobian,
     image_velocity_jacobian,
 )
+from pixelpath.geometry.network import CameraNetwork, CameraView, HandoffRule
+from pixelpath.geometry.transfer import ImageTransfer, TransferFit, fit_image_transfer
 
 __all__ = [
+    "CameraNetwork",
+    "CameraView",
+    "HandoffRule",
     "Homography",
     "ImageModel",
+    "ImageTransfer",
     "PinholeCamera",
+    "TransferFit",
     "apply_homography",
     "canonicalize",
     "dehomogenize",
     "dlt_homography",
+    "fit_image_transfer",
     "ground_velocity_jacobian",
     "homogenize",
     "image_corners_px",

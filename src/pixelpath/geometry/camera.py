@@ -88,6 +88,9 @@ class PinholeCamera:
         ``(-89, 89)``, the others finite within ±3600.
     principal_px : (2,) array or None
         Principal point; ``None`` means the image centre.
+    origin_m : (2,) tuple
+        Where the optical axis meets the floor, in a world frame shared by several cameras
+        (default: the origin, which makes the ground frame the camera's own, as above).
     """
 
     width_px: int
@@ -98,6 +101,7 @@ class PinholeCamera:
     yaw_deg: float = 0.0
     roll_deg: float = 0.0
     principal_px: tuple[float, float] | None = None
+    origin_m: tuple[float, float] = (0.0, 0.0)
     world_to_image: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -134,6 +138,8 @@ class PinholeCamera:
             raise ConfigError(
                 f"camera.principal_px: must be 2 finite numbers, got {self.principal_px!r}"
             )
+        if np.shape(self.origin_m) != (2,) or not np.all(np.isfinite(self.origin_m)):
+            raise ConfigError(f"camera.origin_m: must be 2 finite numbers, got {self.origin_m!r}")
         object.__setattr__(self, "world_to_image", self._projection())
         try:
             self.plane_to_image(0.0)
@@ -172,7 +178,8 @@ class PinholeCamera:
         t, y = np.deg2rad([self.tilt_deg, self.yaw_deg])
         c = np.array([0.0, -self.height_m * np.tan(t), self.height_m])
         rz = np.array([[np.cos(y), -np.sin(y), 0.0], [np.sin(y), np.cos(y), 0.0], [0.0, 0.0, 1.0]])
-        return np.asarray(rz @ c, dtype=np.float64)
+        x0, y0 = self.origin_m
+        return np.asarray(rz @ c + np.array([x0, y0, 0.0]), dtype=np.float64)
 
     def _projection(self) -> FloatArray:
         r_wc = self.camera_to_world_rotation().T
