@@ -251,6 +251,10 @@ def add_calibrate_parser(sub: Any) -> None:
     common(points)
     points.set_defaults(func=_cmd_points)
 
+    from pixelpath.cli.calibrate_network import add_network_parser
+
+    add_network_parser(kinds)
+
     lens = kinds.add_parser(
         "lens", help="intrinsics and lens distortion from ChArUco views (images, a folder, a video)"
     )

@@ -28,6 +28,8 @@ from pixelpath.io.atomic import atomic_write_text
 __all__ = [
     "MOTION_COLUMNS",
     "POINT_COLUMNS",
+    "csv_number",
+    "csv_rows",
     "read_motion_track",
     "read_point_pairs",
     "write_motion_track",
@@ -124,6 +126,18 @@ def _rows(
             yield line, {name: cell.strip() for name, cell in zip(header, row, strict=True)}
         if header is None:
             raise ConfigError(f"{source}: empty file (expected a header {', '.join(columns)})")
+
+
+def csv_rows(
+    path: str | os.PathLike[str], columns: Sequence[str]
+) -> Iterator[tuple[int, dict[str, str]]]:
+    """The strict CSV reader of every pixelpath CSV input (see :func:`_rows`), for other formats."""
+    return _rows(path, columns)
+
+
+def csv_number(source: str, line: int, column: str, text: str) -> float:
+    """A strict decimal cell (see :func:`_cell`): errors name the file, line and column."""
+    return _cell(source, line, column, text)
 
 
 def _cell(source: str, line: int, column: str, text: str) -> float:
