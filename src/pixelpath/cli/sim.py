@@ -9,12 +9,17 @@ from pathlib import Path
 from typing import Any
 
 from pixelpath.cli._console import EXIT_OK, LazyProgress, metrics_rows, robots_table, summary
+from pixelpath.cli.console import add_console_options
 from pixelpath.errors import ConfigError
 
 __all__ = ["add_demo_parser", "add_sim_parser"]
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
+    if getattr(args, "console", False):
+        from pixelpath.cli.console import run_console
+
+        return run_console(args)
     from pixelpath.io.outputs import check_output_dir, check_output_file
     from pixelpath.report.figures import FigureWorker
 
@@ -76,6 +81,8 @@ def _sim(
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     args.scenario, args.example = None, "demo"
+    if args.console:
+        return _cmd_sim(args)
     started = time.perf_counter()
     code = _cmd_sim(args)
     if not args.quiet:
@@ -105,6 +112,7 @@ def add_sim_parser(sub: Any) -> None:
         help="also write what the camera saw and what was commanded (t_s,u_px,v_px,speed_mps,"
         "turn_radps): the input of 'pixelpath calibrate motion'",
     )
+    add_console_options(sim)
     sim.set_defaults(func=_cmd_sim)
 
 
@@ -117,4 +125,5 @@ def add_demo_parser(sub: Any) -> None:
     demo.add_argument("--out", metavar="DIR", help="output directory (default pixelpath-out/demo)")
     demo.add_argument("--quiet", action="store_true", help="print nothing on success")
     demo.add_argument("--video", metavar="FILE.mp4", help="also write the camera view as an mp4")
+    add_console_options(demo)
     demo.set_defaults(func=_cmd_demo)

@@ -162,6 +162,7 @@ class _Slot:
 @dataclass(slots=True)
 class _Robot:
     heading_rad: float = math.nan
+    task: PathTask | None = None
     path: list[list[float]] | None = None
     waypoints: list[list[float]] | None = None
     last_px: FloatArray = field(default_factory=lambda: np.full(2, np.nan))
@@ -396,6 +397,10 @@ class ConsoleHub:
             "unknown_robot", f"robot: unknown robot {str(name)[:60]!r}; have {known}"
         )
 
+    def task(self, robot: RobotId) -> PathTask | None:
+        """The last path task the console gave ``robot`` (None: none yet)."""
+        return self._robots[self._index[robot]].task
+
     def position(self, robot: RobotId) -> FloatArray:
         """The robot's newest estimated position [px] (NaN before the first step)."""
         last = self.trace[-1] if self.trace else None
@@ -436,6 +441,7 @@ class ConsoleHub:
                 task = self._plan(robot, cmd.waypoints_px)
                 op.set_task(robot, task, start=cmd.start)
                 r = self._robots[self._index[robot]]
+                r.task = task
                 r.path = _sample(task.path)
                 r.waypoints = _round(task.path.waypoints_px)
                 self._paths_version += 1

@@ -346,6 +346,17 @@
   $("undo").onclick = undo;
   $("clear").onclick = () => commit([], null);
   window.addEventListener("resize", fit);
+  // space must always mean Stop: no button keeps the focus (space would press it)
+  for (const b of document.querySelectorAll("button")) {
+    b.addEventListener("click", () => canvas.focus());
+  }
+  // for tests and the benchmark
+  window.ppDraft = () => {
+    const d = st.draft;
+    return { robot: d.robot, accepted: d.accepted, candidate: d.candidate, path: d.path,
+      checking: d.checking };
+  };
+  window.ppClearDraft = () => { st.draft = emptyDraft(st.selected); hideRefusal(); schedule(); };
 
   // ------------------------------------------------------------------ drawing
   let scheduled = false;
