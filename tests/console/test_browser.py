@@ -24,10 +24,10 @@ import pytest
 pytest.importorskip("playwright")
 pytest.importorskip("uvicorn")
 
-from playwright.sync_api import Page, sync_playwright  # noqa: E402
+from playwright.sync_api import Page, sync_playwright
 
-from pixelpath.console.sim import SimConsole  # noqa: E402
-from pixelpath.scenario import load_example  # noqa: E402
+from pixelpath.console.sim import SimConsole
+from pixelpath.scenario import load_example
 
 CHROMIUM = shutil.which("chromium")
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed")
@@ -160,7 +160,7 @@ def test_stop_halts_every_robot_within_one_period(
         pytest.fail("the robot did not start")
     pg.click("#stop")
     pg.wait_for_selector("#banner:not([hidden])", timeout=5000)
-    _, t_cmd, kind = next(c for c in reversed(console.hub.commands) if c[2] == "emergency_stop")
+    _, t_cmd, _ = next(c for c in reversed(console.hub.commands) if c[2] == "emergency_stop")
     after = [o for o in list(console.hub.trace) if o.t_s > t_cmd]
     first = after[0]
     dt = console.loop.dt_s
