@@ -29,6 +29,9 @@ class Listener:
     def push_events(self, events: Any) -> None:
         self.events.extend(events)
 
+    def wants_frame(self) -> bool:
+        return True
+
 
 def _output(t: float, events: tuple[SupervisorEvent, ...] = ()) -> LoopOutput:
     values = np.full((1, 11), np.nan)

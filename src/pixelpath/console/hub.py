@@ -3,7 +3,7 @@
 
 A process feeds the hub from the driver's ``on_step`` with every
 :class:`~pixelpath.records.LoopOutput` and the frame of that step, if any (an image, or a function
-that makes one — the simulator's renderer, called only when a browser is watching)::
+that makes one — the simulator's renderer, called only when a browser is ready for a frame)::
 
     hub = ConsoleHub(Scene.from_scenario(scenario), operator=loop, planner=ScenarioPlanner(scenario))
     hub.start()
@@ -83,6 +83,10 @@ class Listener(Protocol):
 
     def push_events(self, events: Sequence[dict[str, Any]]) -> None:
         """Events to deliver (none may be lost, even when frames are dropped; thread-safe)."""
+        ...
+
+    def wants_frame(self) -> bool:
+        """Whether it would send a frame now (it is not waiting for the last one to be drawn)."""
         ...
 
 
@@ -309,7 +313,7 @@ class ConsoleHub:
         with self._lock:
             listeners = list(self._listeners)
         jpeg = None
-        if slot.frame is not None and listeners:
+        if slot.frame is not None and any(x.wants_frame() for x in listeners):
             image = slot.frame() if callable(slot.frame) else slot.frame
             jpeg = self._encode(image)
         self._seq += 1

@@ -167,6 +167,9 @@ class _Connection:
         with self.events_lock:
             self.events.extend(events)
 
+    def wants_frame(self) -> bool:
+        return self.awaiting is None
+
     def take_events(self) -> list[dict[str, Any]]:
         with self.events_lock:
             out = list(self.events)
