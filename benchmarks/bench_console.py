@@ -14,7 +14,7 @@ each with the robot driving the demo's path, each ``--seconds`` long:
 
 For each: the loop's per-step time on its thread (source read, loop step, actuator, the hub's
 ``on_step``; target: <= 10 % growth with a browser), the clock's lateness (how late each tick ran;
-control timing), and the hub's time per packet on its own thread (render + JPEG + state). The
+control timing), and the hub's time per frame on its own thread (render + JPEG). The
 machine is shared by several engineers: quote medians, and the load.
 """
 
@@ -88,6 +88,7 @@ def _reset(con: Any) -> None:
     con.clock.lateness_s.clear()
     con.clock.late_ticks = 0
     con.hub.encode_s.clear()
+    con.hub.frame_s.clear()
     con._steps0 = con.steps  # noqa: SLF001
     con._frames0 = con.hub.frames_encoded  # noqa: SLF001
     con._t0 = time.monotonic()  # noqa: SLF001
@@ -96,7 +97,7 @@ def _reset(con: Any) -> None:
 def _loop_stats(con: Any) -> dict[str, Any]:
     step_ms = [1e3 * s for s in con.step_s]
     late_ms = [1e3 * s for s in con.clock.lateness_s]
-    enc_ms = [1e3 * s for s in con.hub.encode_s]
+    enc_ms = [1e3 * s for s in con.hub.frame_s]
     wall = time.monotonic() - con._t0  # noqa: SLF001
     return {
         "steps": con.steps - con._steps0,  # noqa: SLF001
@@ -105,7 +106,7 @@ def _loop_stats(con: Any) -> dict[str, Any]:
         "lateness_ms_median": statistics.median(late_ms),
         "lateness_ms_p99": _pct(late_ms, 99),
         "late_ticks": con.clock.late_ticks,
-        "hub_ms_median": statistics.median(enc_ms) if enc_ms else float("nan"),
+        "frame_ms_median": statistics.median(enc_ms) if enc_ms else float("nan"),
         "frames_encoded_per_s": (con.hub.frames_encoded - con._frames0) / wall,  # noqa: SLF001
     }
 
@@ -158,10 +159,12 @@ def main() -> None:
     args = parser.parse_args()
     results = [_run(mode, args.seconds) for mode in ("none", "browser", "stalled")]
     base = results[0]["step_ms_median"]
-    print(f"console on the demo world, 1280x720 at 30 Hz, {args.seconds:g} s each "
-          f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
+    print(
+        f"console on the demo world, 1280x720 at 30 Hz, {args.seconds:g} s each "
+        f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)"
+    )
     head = f"{'run':<9}{'step ms':>9}{'vs none':>9}{'p90':>7}{'late ms':>9}{'p99':>7}{'late':>6}"
-    head += f"{'hub ms':>8}{'enc/s':>7}{'latency ms':>12}{'p90':>7}{'page fps':>10}"
+    head += f"{'frame ms':>9}{'enc/s':>7}{'latency ms':>12}{'p90':>7}{'page fps':>10}"
     print(head)
     for r in results:
         lat = f"{r.get('latency_ms_median', float('nan')):>12.1f}{r.get('latency_ms_p90', float('nan')):>7.1f}"
@@ -169,7 +172,7 @@ def main() -> None:
         print(
             f"{r['mode']:<9}{r['step_ms_median']:>9.3f}{r['step_ms_median'] / base - 1:>+9.1%}"
             f"{r['step_ms_p90']:>7.3f}{r['lateness_ms_median']:>9.3f}{r['lateness_ms_p99']:>7.2f}"
-            f"{r['late_ticks']:>6d}{r['hub_ms_median']:>8.1f}{r['frames_encoded_per_s']:>7.1f}"
+            f"{r['late_ticks']:>6d}{r['frame_ms_median']:>9.1f}{r['frames_encoded_per_s']:>7.1f}"
             f"{lat}{fps}"
         )
     if args.json:

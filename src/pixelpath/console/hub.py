@@ -20,8 +20,10 @@ an operator (a recording) the hub is read-only. ``docs/console.md`` describes th
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
 import threading
 import time
 from collections import deque
@@ -234,9 +236,11 @@ class ConsoleHub:
         self.trace: deque[LoopOutput] = deque(maxlen=trace_steps)
         #: Commands applied: (wall time [s], loop time of the last step then, command type).
         self.commands: deque[tuple[float, float, str]] = deque(maxlen=1000)
-        #: Frames encoded, and the hub's thread's time per packet [s] (the console's cost).
+        #: Frames encoded; the hub's thread's time per packet, and per frame made (render + JPEG)
+        #: [s] (the console's cost).
         self.frames_encoded = 0
         self.encode_s: deque[float] = deque(maxlen=1000)
+        self.frame_s: deque[float] = deque(maxlen=1000)
         self.last_error: str | None = None
 
     # ------------------------------------------------------------------ the loop's side
@@ -294,6 +298,9 @@ class ConsoleHub:
         return len(self._listeners)
 
     def _work(self) -> None:
+        # below the loop's priority: when the CPU is short, the loop's thread goes first
+        with contextlib.suppress(AttributeError, OSError):
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
         while not self._closed.is_set():
             self._wake.wait(0.5)
             self._wake.clear()
@@ -316,6 +323,7 @@ class ConsoleHub:
         if slot.frame is not None and any(x.wants_frame() for x in listeners):
             image = slot.frame() if callable(slot.frame) else slot.frame
             jpeg = self._encode(image)
+            self.frame_s.append(time.perf_counter() - started)
         self._seq += 1
         state = self._state(slot.output, self._seq)
         packet = Packet(

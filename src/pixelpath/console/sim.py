@@ -12,7 +12,8 @@ through the loop) a robot that leaves the view, enters an obstacle or touches an
 when it happens, so that after a reset the operator can drive it out again. Unlike the batch
 simulator it keeps no per-step log (it runs for hours) and never ends an episode: a robot that
 arrives waits for its next path. The frames shown are the sensor's own in rendered sensing, and
-otherwise rendered by the simulator's renderer on the hub's thread, only when a browser watches.
+otherwise rendered by the simulator's renderer (without the camera effects: noise, blur, its JPEG
+pass) on the hub's thread, only when a browser is ready for one.
 """
 
 from __future__ import annotations
@@ -183,9 +184,16 @@ class ConsoleWorld:
     def _render(self, t_cap: float, poses: FloatArray) -> NDArray[np.uint8]:
         """Render the frame of ``poses`` at ``t_cap`` (on the hub's thread)."""
         if self._renderer is None:
+            from dataclasses import replace
+
+            from pixelpath.sim.render import Renderer
             from pixelpath.sim.vision_sensing import make_renderer
 
-            self._renderer = make_renderer(self.scenario)
+            # a view for a person, not a detector's input: without the camera effects (sensor
+            # noise, blur, the renderer's own JPEG pass), which cost ~70 % of the rendering
+            cfg = make_renderer(self.scenario).config
+            clean = replace(cfg, noise_sigma=0.0, blur_px=0.0, jpeg_quality=100)
+            self._renderer = Renderer.from_config(clean)
         from pixelpath.sim.camera_motion import camera_world_to_image
 
         assert self._camera is not None
