@@ -49,11 +49,11 @@ def _pct(values: list[float], q: float) -> float:
 
 
 def _run(mode: str, seconds: float) -> dict[str, Any]:
+    import tomllib
+
     from pixelpath.console.messages import parse_command
     from pixelpath.console.sim import SimConsole
     from pixelpath.scenario import example_text, load_example
-
-    import tomllib
 
     waypoints = tomllib.loads(example_text("demo"))["reference"]["waypoints_px"]
     con = SimConsole(load_example("demo"), port=0, speed=1.0)
@@ -89,25 +89,25 @@ def _reset(con: Any) -> None:
     con.clock.late_ticks = 0
     con.hub.encode_s.clear()
     con.hub.frame_s.clear()
-    con._steps0 = con.steps  # noqa: SLF001
-    con._frames0 = con.hub.frames_encoded  # noqa: SLF001
-    con._t0 = time.monotonic()  # noqa: SLF001
+    con._steps0 = con.steps
+    con._frames0 = con.hub.frames_encoded
+    con._t0 = time.monotonic()
 
 
 def _loop_stats(con: Any) -> dict[str, Any]:
     step_ms = [1e3 * s for s in con.step_s]
     late_ms = [1e3 * s for s in con.clock.lateness_s]
     enc_ms = [1e3 * s for s in con.hub.frame_s]
-    wall = time.monotonic() - con._t0  # noqa: SLF001
+    wall = time.monotonic() - con._t0
     return {
-        "steps": con.steps - con._steps0,  # noqa: SLF001
+        "steps": con.steps - con._steps0,
         "step_ms_median": statistics.median(step_ms),
         "step_ms_p90": _pct(step_ms, 90),
         "lateness_ms_median": statistics.median(late_ms),
         "lateness_ms_p99": _pct(late_ms, 99),
         "late_ticks": con.clock.late_ticks,
         "frame_ms_median": statistics.median(enc_ms) if enc_ms else float("nan"),
-        "frames_encoded_per_s": (con.hub.frames_encoded - con._frames0) / wall,  # noqa: SLF001
+        "frames_encoded_per_s": (con.hub.frames_encoded - con._frames0) / wall,
     }
 
 
