@@ -132,6 +132,15 @@ def test_click_waypoints_go_arrive(
     for c in got:
         assert np.hypot(*(trail - c).T).min() <= 3.0
     assert np.hypot(*(trail[-1] - got[-1])) <= 3.0
+    # the next path is drawn as a preview; a waypoint behind the table is refused, with the reason
+    for k, (u, v) in enumerate([(560.0, 300.0), (520.0, 140.0), (700.0, 100.0)]):
+        _click(pg, u, v)
+        _wait_preview(pg, k + 1)
+    _click(pg, 900.0, 560.0)
+    pg.wait_for_function(
+        "document.getElementById('refusal').textContent.includes('table')", timeout=5000
+    )
+    assert len(pg.evaluate("window.ppDraft()")["accepted"]) == 3
     shot = tmp_path / "console.png"
     pg.screenshot(path=str(shot))
     extra = os.environ.get("PIXELPATH_CONSOLE_SCREENSHOT")

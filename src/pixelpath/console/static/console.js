@@ -41,7 +41,7 @@
     const sx = canvas.width / canvas.clientWidth, sy = canvas.height / canvas.clientHeight;
     const x = (ev.clientX - r.left - canvas.clientLeft) * sx;
     const y = (ev.clientY - r.top - canvas.clientTop) * sy;
-    return [x - OFF, y - OFF];
+    return [Math.round((x - OFF) * 100) / 100, Math.round((y - OFF) * 100) / 100];
   }
   // image pixel -> position relative to the canvas element [CSS px] (tests click there)
   window.ppImageToClient = function (u, v) {
@@ -479,9 +479,6 @@
     let top = 5;
     for (const key of st.order) for (const e of st.robots[key].errors) top = Math.max(top, e[1]);
     top = Math.ceil(top);
-    pctx.fillStyle = "#9aa3ad"; pctx.font = "11px system-ui, sans-serif";
-    pctx.fillText(top + " px", 4, 12); pctx.fillText("0", 4, h - 4);
-    pctx.fillText("-30 s", 30, h - 4); pctx.fillText("now", w - 26, h - 4);
     const t1 = st.t || 0, t0 = t1 - PLOT_S;
     for (const key of st.order) {
       const es = st.robots[key].errors;
@@ -493,6 +490,9 @@
       });
       pctx.strokeStyle = st.robots[key].color; pctx.lineWidth = 1.5; pctx.stroke();
     }
+    pctx.fillStyle = "#9aa3ad"; pctx.font = "11px system-ui, sans-serif";
+    pctx.fillText(top + " px", 4, 12);
+    pctx.fillText("-30 s", 4, h - 4); pctx.fillText("now", w - 26, h - 4);
   }
 
   connect();
