@@ -70,9 +70,7 @@ def run_console(args: argparse.Namespace) -> int:
             print("  the token was generated for this run; open the address above", flush=True)
         console.run()
     except KeyboardInterrupt as exc:
-        from pixelpath.cli import Terminated
-
-        if isinstance(exc, Terminated):
+        if type(exc) is not KeyboardInterrupt:  # SIGTERM (the CLI's Terminated): exit 143
             raise
         if not args.quiet:
             print(f"console stopped after {console.steps} steps", file=sys.stderr)
