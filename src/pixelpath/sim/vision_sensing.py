@@ -65,6 +65,7 @@ from pixelpath.sim.sensing import AnalyticCamera
 
 if TYPE_CHECKING:
     from pixelpath.scenario import Scenario
+    from pixelpath.scenario.schema import DetectorOptionsConfig
     from pixelpath.vision.detect import MarkerDetector
     from pixelpath.vision.stabilize import Stabilizer
     from pixelpath.vision.track import MarkerTracker
@@ -77,6 +78,7 @@ __all__ = [
     "RenderedSensor",
     "Sensor",
     "SensorStats",
+    "detector_from_options",
     "dlt_homography",
     "make_renderer",
 ]
@@ -334,27 +336,39 @@ def make_renderer(scenario: Scenario) -> Renderer:
 
 def _detector(scenario: Scenario, ids: list[int]) -> MarkerDetector | WindowedDetector:
     """The scenario's marker detector (``[detector]``): only ``ids`` allowed, windowed if asked."""
-    from pixelpath.vision.detect import DetectorConfig, MarkerDetector
-    from pixelpath.vision.windowed import WindowedDetector
-
-    opts = scenario.config.detector
     try:
-        config = DetectorConfig(
-            dictionary=scenario.config.markers.dictionary,
-            allowed_ids=frozenset(ids),
-            refine=opts.refine,
-            refine_window_px=opts.refine_window_px,
-            adaptive_window_min_px=opts.adaptive_window_min_px,
-            adaptive_window_max_px=opts.adaptive_window_max_px,
-            adaptive_window_step_px=opts.adaptive_window_step_px,
-            min_marker_perimeter_rate=opts.min_marker_perimeter_rate,
-            max_marker_perimeter_rate=opts.max_marker_perimeter_rate,
-            error_correction_rate=opts.error_correction_rate,
+        return detector_from_options(
+            scenario.config.detector,
+            scenario.config.markers.dictionary,
+            ids,
+            windowed_default=not scenario.camera_moves,
         )
     except ConfigError as exc:
         raise ConfigError(f"{scenario.source}: detector.{exc}") from None
+
+
+def detector_from_options(
+    opts: DetectorOptionsConfig, dictionary: str, ids: list[int], *, windowed_default: bool
+) -> MarkerDetector | WindowedDetector:
+    """The marker detector of a ``[detector]`` table (scenarios and live configs): only ``ids``
+    allowed, windowed when ``opts.windowed`` says so (``windowed_default`` when it is unset)."""
+    from pixelpath.vision.detect import DetectorConfig, MarkerDetector
+    from pixelpath.vision.windowed import WindowedDetector
+
+    config = DetectorConfig(
+        dictionary=dictionary,
+        allowed_ids=frozenset(ids),
+        refine=opts.refine,
+        refine_window_px=opts.refine_window_px,
+        adaptive_window_min_px=opts.adaptive_window_min_px,
+        adaptive_window_max_px=opts.adaptive_window_max_px,
+        adaptive_window_step_px=opts.adaptive_window_step_px,
+        min_marker_perimeter_rate=opts.min_marker_perimeter_rate,
+        max_marker_perimeter_rate=opts.max_marker_perimeter_rate,
+        error_correction_rate=opts.error_correction_rate,
+    )
     detector = MarkerDetector.from_config(config)
-    windowed = opts.windowed if opts.windowed is not None else not scenario.camera_moves
+    windowed = opts.windowed if opts.windowed is not None else windowed_default
     if not windowed:
         return detector
     return WindowedDetector(detector, full_every=opts.full_every, expected=ids)
