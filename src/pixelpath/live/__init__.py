@@ -1,1 +1,4 @@
-"""The live system: camera, measurements, recordings around the one loop (``docs/live.md``)."""
+"""The live system: ``pixelpath run`` on real cameras and robot links (``docs/live.md``).
+
+:mod:`pixelpath.live.config` is the config file's schema.
+"""
