@@ -18,6 +18,9 @@ from collections.abc import Callable, Sequence
 from pixelpath import __version__
 from pixelpath.cli._console import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OK
 from pixelpath.cli.calibrate import add_calibrate_parser
+from pixelpath.cli.export import add_export_parser
+from pixelpath.cli.replay import add_replay_parser
+from pixelpath.cli.run import add_run_parser
 from pixelpath.cli.sim import add_demo_parser, add_sim_parser
 from pixelpath.cli.track import add_track_parser
 from pixelpath.errors import PixelpathError
@@ -43,6 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_demo_parser(sub)
     add_track_parser(sub)
     add_calibrate_parser(sub)
+    add_run_parser(sub)
+    add_replay_parser(sub)
+    add_export_parser(sub)
     return parser
 
 

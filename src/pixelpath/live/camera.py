@@ -123,6 +123,7 @@ class CameraStream:
         self.description = f"camera {source}" if self.kind == "device" else str(source)
         self.stats = CameraStats()
         self.ended = False
+        self.first_shape: tuple[int, ...] = ()
         self._cond = threading.Condition()
         self._latest: CameraFrame | None = None
         self._taken = -1
@@ -197,6 +198,7 @@ class CameraStream:
         except VisionError:
             self._release()
             raise
+        self.first_shape = tuple(image.shape)
         self._publish(image, time.monotonic())
         self._thread = threading.Thread(target=self._run, name="pixelpath-camera", daemon=True)
         self._thread.start()

@@ -79,6 +79,7 @@ _SCHEMAS: dict[str, dict[str, Any]] = {
             "config_path": {"type": "string"},
             "config_toml": {"type": "string"},
             "calibration_json": {"type": ["string", "null"]},
+            "image_size_px": {"type": ["array", "null"], "items": {"type": "integer"}},
         },
     },
     "pixelpath.Tick": {
@@ -223,6 +224,8 @@ class Recorder:
         Also start the Foxglove WebSocket server on 127.0.0.1 (``port``) with the same channels.
     port : int
         Port of that server (8765: what the Foxglove app expects).
+    image_size_px : (int, int), optional
+        The camera's frame size (recorded with the config: the loop's tasks depend on it).
     """
 
     def __init__(
@@ -234,10 +237,11 @@ class Recorder:
         config_path: str = "",
         image_every: int = 1,
         jpeg_quality: int = 80,
-        paths_px: Mapping[RobotId, FloatArray] | None = None,
+        paths_px: Mapping[str, FloatArray] | Mapping[RobotId, FloatArray] | None = None,
         trail_length: int = 60,
         foxglove_server: bool = False,
         port: int = 8765,
+        image_size_px: tuple[int, int] | None = None,
     ) -> None:
         fg = _foxglove()
         if image_every < 0:
@@ -285,6 +289,7 @@ class Recorder:
                 "config_path": config_path,
                 "config_toml": config_toml,
                 "calibration_json": calibration_json,
+                "image_size_px": None if image_size_px is None else list(image_size_px),
             },
         )
 

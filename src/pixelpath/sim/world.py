@@ -48,6 +48,7 @@ from pixelpath.runtime import (
     run,
 )
 from pixelpath.scenario import RobotSetup, Scenario, WaypointsConfig
+from pixelpath.scenario.schema import ControllerConfig, ObserverConfig
 from pixelpath.sim.calibration_run import ExcitationRun, calibrate_in_sim, calibration_metrics
 from pixelpath.sim.dynamics import step_unicycle
 from pixelpath.sim.result import TRACE_COLUMNS, RunResult, Trace, overall_status
@@ -68,6 +69,8 @@ __all__ = [
     "SimSetup",
     "SimWorld",
     "Trace",
+    "build_loop",
+    "controller_spec",
     "loop_from_scenario",
     "prepare",
     "simulate",
@@ -302,11 +305,9 @@ def _task(robot: RobotSetup) -> Task:
     return CurveTask(robot.reference)
 
 
-def loop_from_scenario(scenario: Scenario, model: ImageModel) -> Loop:
-    """The loop that drives the scenario's robots with ``model`` (the scenario's own settings)."""
-    cfg = scenario.config
-    c, sens = cfg.controller, cfg.sensing
-    cspec = ControllerSpec(
+def controller_spec(c: ControllerConfig) -> ControllerSpec:
+    """The runtime controller of a ``[controller]`` table (scenarios and live configs)."""
+    return ControllerSpec(
         kind=c.kind,
         natural_freq_radps=c.natural_freq_radps,
         damping=c.damping,
@@ -316,23 +317,45 @@ def loop_from_scenario(scenario: Scenario, model: ImageModel) -> Loop:
         heading_gain_radps=c.heading_gain_radps,
         softening_px_s=c.softening_px_s,
     )
-    specs = []
+
+
+def build_loop(
+    robots: Sequence[tuple[RobotId, RobotLimits, ControllerSpec, Task | None]],
+    model: ImageModel,
+    *,
+    rate_hz: float,
+    observer: ObserverConfig,
+    noise_px: float,
+    latency_s: float,
+    supervisor: SupervisorConfig,
+) -> Loop:
+    """The loop of a scenario or a live config: each robot's ``(name, limits, controller,
+    task)``, the camera rate, the observer's noise and latency and the supervisor's watchdogs.
+    The one place that turns configuration into a :class:`~pixelpath.runtime.Loop`."""
+    specs = [RobotSpec(name, limits, cspec, task) for name, limits, cspec, task in robots]
+    obs = ObserverSpec(observer.accel_noise_px_s2, max(noise_px, observer.min_noise_px), latency_s)
+    return Loop(specs, model, dt_s=1.0 / rate_hz, observer=obs, supervisor=supervisor)
+
+
+def loop_from_scenario(scenario: Scenario, model: ImageModel) -> Loop:
+    """The loop that drives the scenario's robots with ``model`` (the scenario's own settings)."""
+    cfg = scenario.config
+    c, sens = cfg.controller, cfg.sensing
+    cspec = controller_spec(c)
+    robots = []
     for r in scenario.robots:
         rc = r.config
         limits = RobotLimits(
             rc.max_speed_mps, rc.max_turn_radps, rc.max_accel_mps2, c.min_speed_mps
         )
-        specs.append(RobotSpec(r.name, limits, cspec, _task(r)))
-    observer = ObserverSpec(
-        cfg.observer.accel_noise_px_s2,
-        max(sens.noise_px, cfg.observer.min_noise_px),
-        sens.latency_s,
-    )
-    return Loop(
-        specs,
+        robots.append((r.name, limits, cspec, _task(r)))
+    return build_loop(
+        robots,
         model,
-        dt_s=1.0 / sens.rate_hz,
-        observer=observer,
+        rate_hz=sens.rate_hz,
+        observer=cfg.observer,
+        noise_px=sens.noise_px,
+        latency_s=sens.latency_s,
         supervisor=SupervisorConfig(lost_after_s=sens.lost_after_s),
     )
 
