@@ -21,6 +21,7 @@ from pixelpath.links.base import (
     SentCommand,
     scalar_command,
 )
+from pixelpath.live.config import DdsLinkConfig
 
 if TYPE_CHECKING:
     from pixelpath.live.config import LinkConfig, LiveConfig
@@ -65,6 +66,10 @@ def make_link(name: str, config: LinkConfig) -> Link:
         return NullLink()
     if kind == "log":
         return LogLink(name)
+    if isinstance(config, DdsLinkConfig):
+        from pixelpath.links.dds import DdsLink
+
+        return DdsLink.from_config(config, name)
     raise ConfigError(f"link.kind: {kind!r} links are not available in this build")
 
 
