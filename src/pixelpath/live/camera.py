@@ -28,6 +28,7 @@ anything is sent.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Iterator
@@ -137,6 +138,9 @@ class CameraStream:
     # ------------------------------------------------------------------ opening
     def _open_capture(self) -> Any:
         cv2 = require_cv2()
+        # OpenCV's own warnings would add lines to the one-line error of an unreachable camera
+        with contextlib.suppress(AttributeError):
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
         if self.kind == "device":
             cap = cv2.VideoCapture(int(self.source))
             if cap.isOpened():

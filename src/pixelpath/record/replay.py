@@ -13,6 +13,7 @@ compares the float64 bytes).
 from __future__ import annotations
 
 import json
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -118,7 +119,7 @@ def read_recording(path: str | Path) -> Recording:
                     outputs.append(doc)
                 else:
                     events.append(doc)
-        except (McapError, ValueError, EOFError) as exc:
+        except (McapError, ValueError, EOFError, struct.error) as exc:
             raise ConfigError(f"{p}: not a readable MCAP recording ({exc})"[:300]) from None
     if config is None:
         raise ConfigError(f"{p}: no /pixelpath/config channel: not a recording of pixelpath run")
