@@ -8,18 +8,23 @@ while the loop runs (the operator console) through :meth:`pixelpath.runtime.Loop
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._types import FloatArray
 from pixelpath.control.gains import RobotLimits
 from pixelpath.errors import ConfigError
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.path.follow import PathFollower, Timing
 from pixelpath.path.quadratic import QuadraticPath
 from pixelpath.path.references import TimedReference
+from pixelpath.records import Command
 
-__all__ = ["CurveTask", "PathTask", "Task", "make_follower"]
+__all__ = ["CommandSchedule", "CurveTask", "PathTask", "Task", "TickTimes", "make_follower"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,3 +95,118 @@ def make_follower(
         decel_px_s2=task.decel_px_s2,
         end_speed_px_s=min(end_speed, task.speed_px_s),
     )
+
+
+@dataclass(frozen=True, slots=True)
+class _Scheduled:
+    command: Command
+    intervened: NDArray[np.bool_]
+    infeasible: NDArray[np.bool_]
+
+
+class CommandSchedule:
+    """Open-loop commands for one robot of a loop: the calibration's excitation manoeuvre.
+
+    A :class:`~pixelpath.runtime.CommandFilter` (the loop's filter slot, between the controllers
+    and the supervisor): while the robot is moving it replaces that robot's controller command by
+    the scheduled one, chosen by the loop time since the schedule's first step (so a dropped frame
+    does not stretch the manoeuvre). The supervisor still acts after it: the limits, the watchdogs,
+    the stops and the link failures hold as for any task. Give the robot a task (any: it only puts
+    the robot in ``running``) and drive the loop with :func:`pixelpath.runtime.run`, stopping when
+    :meth:`done`.
+
+    Parameters
+    ----------
+    robot_index : int
+        The robot's row in the loop.
+    t_s, speed_mps, turn_radps : array_like, shape (K,)
+        Row times from 0 [s] and the commands held from row k to row k + 1 (a
+        :class:`~pixelpath.calibration.Manoeuvre`'s).
+    now : callable
+        The loop time of the step being computed (e.g. a :class:`TickTimes` wrapped around the
+        clock).
+
+    Examples
+    --------
+    >>> sched = CommandSchedule(0, [0.0, 0.1, 0.2], [0.1, 0.2, 0.0], [0.0, 0.5, 0.0], now=lambda: 5.0)
+    >>> out = sched.filter(None, None, None, Command(np.zeros(1), np.zeros(1)), active=np.ones(1, bool))
+    >>> out.command.speed_mps.tolist(), sched.t0_s, sched.row(5.15), sched.done()
+    ([0.1], 5.0, 1, False)
+    """
+
+    def __init__(
+        self,
+        robot_index: int,
+        t_s: ArrayLike,
+        speed_mps: ArrayLike,
+        turn_radps: ArrayLike,
+        *,
+        now: Callable[[], float],
+    ) -> None:
+        self.robot_index = int(robot_index)
+        self.t_s = np.asarray(t_s, dtype=np.float64)
+        self.speed_mps = np.asarray(speed_mps, dtype=np.float64)
+        self.turn_radps = np.asarray(turn_radps, dtype=np.float64)
+        if not (self.t_s.ndim == 1 and self.t_s.shape == self.speed_mps.shape):
+            raise ConfigError("schedule: t_s, speed_mps and turn_radps must have one shape (K,)")
+        if self.t_s.size == 0 or not np.all(np.diff(self.t_s) > 0):
+            raise ConfigError("schedule: t_s must be non-empty and strictly increasing")
+        self.now = now
+        self.t0_s: float | None = None
+        self.last_row = -1
+
+    def row(self, t_s: float) -> int:
+        """The schedule row in force at loop time ``t_s`` (K when the schedule is over)."""
+        if self.t0_s is None:
+            return 0
+        k = int(np.searchsorted(self.t_s, t_s - self.t0_s + 1e-9, side="right")) - 1
+        if t_s - self.t0_s > self.t_s[-1]:
+            return int(self.t_s.size)
+        return max(k, 0)
+
+    def done(self, *_: object) -> bool:
+        """The whole schedule has been commanded (its last row is the stop)."""
+        return self.last_row >= self.t_s.size - 1
+
+    def filter(
+        self,
+        position_px: FloatArray,
+        velocity_px_s: FloatArray,
+        prev_speed_mps: FloatArray,
+        nominal: Command,
+        *,
+        active: NDArray[np.bool_],
+    ) -> _Scheduled:
+        i = self.robot_index
+        speed = np.array(nominal.speed_mps, dtype=np.float64, copy=True)
+        turn = np.array(nominal.turn_radps, dtype=np.float64, copy=True)
+        if bool(active[i]):
+            t = float(self.now())
+            if self.t0_s is None:
+                self.t0_s = t
+            k = self.row(t)
+            if k >= self.t_s.size - 1:
+                speed[i], turn[i] = 0.0, 0.0
+                self.last_row = self.t_s.size - 1
+            else:
+                speed[i], turn[i] = self.speed_mps[k], self.turn_radps[k]
+                self.last_row = k
+        changed = np.zeros(speed.shape, dtype=bool)
+        changed[i] = True
+        return _Scheduled(Command(speed, turn), changed, np.zeros(speed.shape, dtype=bool))
+
+
+class TickTimes:
+    """A clock that remembers the time it yielded last (for :class:`CommandSchedule`'s ``now``)."""
+
+    def __init__(self, clock: Any) -> None:
+        self.clock = clock
+        self.t_s = math.nan
+
+    def ticks(self) -> Iterator[float]:
+        for t in self.clock.ticks():
+            self.t_s = t
+            yield t
+
+    def __call__(self) -> float:
+        return self.t_s

@@ -23,6 +23,7 @@ import numpy as np
 from pixelpath._types import FloatArray
 from pixelpath.calibration import (
     Calibration,
+    Manoeuvre,
     MotionTrack,
     SpeedMapError,
     calibrate_motion,
@@ -30,16 +31,22 @@ from pixelpath.calibration import (
     free_radius_m,
     speed_map_error,
 )
+from pixelpath.control import RobotLimits
 from pixelpath.errors import CalibrationError
 from pixelpath.geometry.camera import in_image
 from pixelpath.geometry.image_model import ImageModel
+from pixelpath.path.references import CircleReference
+from pixelpath.records import LoopOutput, Measurement, RobotId
+from pixelpath.runtime import ControllerSpec, CurveTask, Loop, RobotSpec, SupervisorConfig, run
+from pixelpath.runtime.clocks import ReplayClock
+from pixelpath.runtime.tasks import CommandSchedule, TickTimes
 from pixelpath.scenario import Scenario
 from pixelpath.sim.dynamics import step_unicycle
 
 if TYPE_CHECKING:
     from pixelpath.sim.vision_sensing import Sensor
 
-__all__ = ["ExcitationRun", "calibrate_in_sim", "calibration_metrics"]
+__all__ = ["ExcitationRun", "calibrate_in_sim", "calibration_metrics", "excitation_loop"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,22 +95,92 @@ def calibrate_in_sim(scenario: Scenario, sensor: Sensor, rng: np.random.Generato
     start_xy = to_image.inverse.apply(start_px)
     pose = np.array([start_xy[0], start_xy[1], math.radians(rob.heading_deg)])
     n = man.t_s.shape[0]
-    poses = np.empty((n, 3))
-    measured = np.full((n, 2), np.nan)
     noise = 1.0 + cal_cfg.speed_noise * np.asarray(rng.standard_normal(n), dtype=np.float64)
-    for k in range(n):
-        poses[k] = pose
-        true_px = to_image.apply(pose[:2])
-        if not bool(in_image(true_px, *size)):
-            raise CalibrationError(
-                f"calibration: the excitation manoeuvre left the image at t = {man.t_s[k]:.1f} s; "
-                "set calibration.free_radius_m smaller"
-            )
-        measured[k] = sensor.measure(float(man.t_s[k]), pose, rng)
-        pose = step_unicycle(pose, float(man.speed_mps[k] * noise[k]), float(man.turn_radps[k]), dt)
-    track = MotionTrack(man.t_s, measured, man.speed_mps, man.turn_radps)
+    world = _ExcitationWorld(sensor, to_image, size, pose, dt, noise, rng)
+    loop = excitation_loop(man, exact, rob, dt, start_px)
+    assert loop.safety is not None  # the schedule
+    times = TickTimes(ReplayClock(man.t_s.tolist()))
+    loop.safety.now = times  # type: ignore[attr-defined]  # the schedule reads the tick time
+    run(loop, world, world, times)
+    poses = np.array(world.poses)
+    measured = np.array(world.measured)
+    speeds = np.array(world.speeds)
+    turns = np.array(world.turns)
+    track = MotionTrack(man.t_s, measured, speeds, turns)
     cal = calibrate_motion(track, center_px=scenario.image_center_px, image_size_px=size)
     return ExcitationRun(track, poses, cal)
+
+
+def excitation_loop(
+    man: Manoeuvre, model: ImageModel, rob: Any, dt_s: float, start_px: FloatArray
+) -> Loop:
+    """The loop that drives the excitation manoeuvre: one robot ``"robot"`` with a placeholder
+    task (it only makes the robot ``running``) whose commands the manoeuvre's
+    :class:`~pixelpath.runtime.tasks.CommandSchedule` replaces; the supervisor's limits still act,
+    its watchdogs are relaxed (the simulator's dropouts do not stop a calibration drive)."""
+    limits = RobotLimits(rob.max_speed_mps, rob.max_turn_radps, rob.max_accel_mps2)
+    hold = CurveTask(CircleReference((float(start_px[0]), float(start_px[1])), 60.0, radius_px=1.0))
+    schedule = CommandSchedule(0, man.t_s, man.speed_mps, man.turn_radps, now=lambda: math.nan)
+    return Loop(
+        [RobotSpec("robot", limits, ControllerSpec(), hold)],
+        model,
+        dt_s=dt_s,
+        supervisor=SupervisorConfig(lost_after_s=60.0, frame_timeout_s=60.0),
+        safety=schedule,
+        batched=True,
+    )
+
+
+class _ExcitationWorld:
+    """The simulated robot and camera of a calibration drive (the loop's source and actuator):
+    measured as the camera sees it, moved by each command with the odometry's relative noise."""
+
+    def __init__(
+        self,
+        sensor: Sensor,
+        to_image: Any,
+        size: tuple[int, int],
+        pose: FloatArray,
+        dt_s: float,
+        noise: FloatArray,
+        rng: np.random.Generator,
+    ) -> None:
+        self.sensor = sensor
+        self.to_image = to_image
+        self.size = size
+        self.pose = pose
+        self.dt_s = dt_s
+        self.noise = noise
+        self.rng = rng
+        self.poses: list[FloatArray] = []
+        self.measured: list[FloatArray] = []
+        self.speeds: list[float] = []
+        self.turns: list[float] = []
+
+    def read(self, t_s: float, predicted_px: FloatArray) -> list[Measurement]:
+        pose = self.pose
+        self.poses.append(pose)
+        if not bool(in_image(self.to_image.apply(pose[:2]), *self.size)):
+            raise CalibrationError(
+                f"calibration: the excitation manoeuvre left the image at t = {t_s:.1f} s; "
+                "set calibration.free_radius_m smaller"
+            )
+        m = np.asarray(self.sensor.measure(t_s, pose, self.rng), dtype=np.float64)
+        self.measured.append(m)
+        return [Measurement(t_s, "robot", m)] if bool(np.all(np.isfinite(m))) else []
+
+    def send(self, output: LoopOutput) -> None:
+        k = len(self.speeds)
+        speed, turn = float(output.values[0, 0]), float(output.values[0, 1])
+        self.speeds.append(speed)
+        self.turns.append(turn)
+        self.pose = step_unicycle(self.pose, speed * float(self.noise[k]), turn, self.dt_s)
+
+    def stop_all(self) -> None:
+        """A simulated robot stops when the drive stops."""
+
+    def failures(self) -> list[tuple[RobotId, str]]:
+        return []
 
 
 def calibration_metrics(
