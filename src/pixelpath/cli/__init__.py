@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from pixelpath import __version__
 from pixelpath.cli._console import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OK
 from pixelpath.cli.calibrate import add_calibrate_parser
+from pixelpath.cli.lab import add_lab_parser
 from pixelpath.cli.sim import add_demo_parser, add_sim_parser
 from pixelpath.cli.track import add_track_parser
 from pixelpath.errors import PixelpathError
@@ -43,6 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_demo_parser(sub)
     add_track_parser(sub)
     add_calibrate_parser(sub)
+    add_lab_parser(sub)
     return parser
 
 

@@ -21,7 +21,7 @@ from pixelpath.links.base import (
     SentCommand,
     scalar_command,
 )
-from pixelpath.live.config import DdsLinkConfig
+from pixelpath.live.config import DdsLinkConfig, SerialLinkConfig, ZenohLinkConfig
 
 if TYPE_CHECKING:
     from pixelpath.live.config import LinkConfig, LiveConfig
@@ -70,7 +70,15 @@ def make_link(name: str, config: LinkConfig) -> Link:
         from pixelpath.links.dds import DdsLink
 
         return DdsLink.from_config(config, name)
-    raise ConfigError(f"link.kind: {kind!r} links are not available in this build")
+    if isinstance(config, ZenohLinkConfig):
+        from pixelpath.links.zenoh import ZenohLink
+
+        return ZenohLink.from_config(config, name)
+    if isinstance(config, SerialLinkConfig):
+        from pixelpath.links.serial import SerialLink
+
+        return SerialLink.from_config(config, name)
+    raise ConfigError(f"link.kind: must be one of dds, zenoh, serial, none, log, got {kind!r}")
 
 
 def actuator_from_config(config: LiveConfig) -> LinkActuator:
