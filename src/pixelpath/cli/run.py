@@ -90,9 +90,14 @@ class _Status:
         self.frame_times: deque[float] = deque(maxlen=300)
         self.next_s = time.monotonic() + every_s
         self.last: Any = None
+        self.dropped0: int | None = None  # frames dropped before the first step (start-up)
+        self.dropped = 0  # frames dropped between the first and the last step
 
     def on_step(self, out: Any) -> None:
         now = time.monotonic()
+        if self.dropped0 is None:
+            self.dropped0 = self.camera.stats.dropped
+        self.dropped = self.camera.stats.dropped - self.dropped0
         frame = self.clock.frame
         if frame is not None:
             lat = now - frame.t_capture_s
@@ -113,7 +118,7 @@ class _Status:
         lat = np.median(self.latency_s) * 1e3 if self.latency_s else math.nan
         parts = [
             f"t {out.t_s:7.2f} s  {self.rate_hz():5.1f} Hz  latency {lat:5.1f} ms  "
-            f"dropped {self.camera.stats.dropped}"
+            f"dropped {self.dropped}"
         ]
         v = out.values
         for i, r in enumerate(out.robots):
@@ -235,8 +240,8 @@ def _summary(camera: Any, clock: Any, status: _Status, record: Path | None, quie
     lat = np.asarray(status.all_latency_s) * 1e3
     st = camera.stats
     text = (
-        f"frames {clock.frame_ticks}, frame-less ticks {clock.empty_ticks}, dropped {st.dropped}, "
-        f"reconnects {st.reconnects}"
+        f"frames {clock.frame_ticks}, frame-less ticks {clock.empty_ticks}, "
+        f"dropped {status.dropped} (while running), reconnects {st.reconnects}"
     )
     if lat.size:
         text += (
