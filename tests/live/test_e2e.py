@@ -228,20 +228,13 @@ def test_the_robot_arrives_over_each_link_as_accurately_as_in_simulation(
         assert rep.returncode == 0 and "every command identical" in rep.stdout, rep.stderr
 
 
-def _wait_moving(run: subprocess.Popen[str], timeout_s: float = 20.0) -> None:
-    """Wait for a status line of the run that shows the robot driving."""
-    assert run.stdout is not None
+def _wait_moving(lab: Any, timeout_s: float = 20.0) -> None:
+    """Wait until the lab robot drives at 0.2 m/s or more (past the start-up probe)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        line = run.stdout.readline()
-        if not line:
-            break
-        if (
-            "running" in line
-            and "v +0.0" not in line
-            and "v +0.1" not in line.split("ada:")[1][:40]
-        ):
+        if lab.world.state("ada").speed_mps >= 0.2:
             return
+        time.sleep(0.01)
     raise AssertionError("the run never drove the robot")
 
 
@@ -249,33 +242,6 @@ def _first_zero_after(truth: dict[str, np.ndarray], t0: float) -> float:
     after = np.flatnonzero((truth["t_s"] >= t0) & (truth["speed_mps"] == 0.0))
     assert after.size, "the robot never stopped"
     return float(truth["t_s"][after[0]])
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_signal_to_run_stops_the_lab_robot_within_a_camera_period(
-    tmp_path: Path, sig: signal.Signals, code: int
-) -> None:
-    port = _free_port()
-    config = _config(tmp_path, "dds", port=port)
-    with _lab(config, port) as truth_path:
-        run = _run(config, "--status-every", "0.2", "--no-record")
-        try:
-            _wait_moving(run)
-            t_sig = time.monotonic()
-            run.send_signal(sig)
-            _, err = run.communicate(timeout=20)
-        finally:
-            _stop(run)
-        time.sleep(0.3)
-    assert run.returncode == code, err
-    truth = _truth(truth_path)
-    assert truth["speed_mps"][truth["t_s"] < t_sig][-1] > 0.05  # it was driving
-    delay = _first_zero_after(truth, t_sig) - t_sig
-    print(f"{sig.name}: the lab robot had zero {1000 * delay:.0f} ms after the signal")
-    # one camera period plus the link's latency, plus one lab frame (the truth is logged per frame)
-    assert delay <= 2.0 / FPS + 0.05
-    assert _zero_heard(truth)
 
 
 @contextmanager
@@ -298,13 +264,40 @@ def _lab_here(config: Path, port: int) -> Iterator[Any]:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_to_run_stops_the_lab_robot_within_a_camera_period(
+    tmp_path: Path, sig: signal.Signals, code: int
+) -> None:
+    port = _free_port()
+    config = _config(tmp_path, "dds", port=port)
+    with _lab_here(config, port) as lab:
+        run = _run(config, "--quiet", "--no-record")
+        try:
+            _wait_moving(lab)
+            t_sig = time.monotonic()
+            run.send_signal(sig)
+            _, err = run.communicate(timeout=20)
+        finally:
+            _stop(run)
+        time.sleep(0.1)
+    assert run.returncode == code, err
+    truth = _truth(tmp_path / "truth.csv")
+    assert truth["speed_mps"][truth["t_s"] < t_sig][-1] > 0.05  # it was driving
+    delay = _first_zero_after(truth, t_sig) - t_sig
+    print(f"{sig.name}: the lab robot had zero {1000 * delay:.0f} ms after the signal")
+    # one camera period plus the link's latency, plus one lab frame (the truth is logged per frame)
+    assert delay <= 2.0 / FPS + 0.05
+    assert _zero_heard(truth)
+
+
+@pytest.mark.slow
 def test_a_stopped_camera_stream_stops_the_robot(tmp_path: Path) -> None:
     port = _free_port()
     config = _config(tmp_path, "dds", port=port)
     with _lab_here(config, port) as lab:
-        run = _run(config, "--status-every", "0.2", "--no-record")
+        run = _run(config, "--quiet", "--no-record")
         try:
-            _wait_moving(run)
+            _wait_moving(lab)
             lab._server.publish = lambda *a, **k: None  # the stream stalls: no more frames
             t_stop = time.monotonic()
             time.sleep(1.5)
@@ -330,9 +323,9 @@ def test_a_dropped_serial_link_stops_the_robot_by_its_own_timeout(tmp_path: Path
     port = _free_port()
     config = _config(tmp_path, "serial", port=port)
     with _lab_here(config, port) as lab:
-        run = _run(config, "--status-every", "0.2", "--no-record")
+        run = _run(config, "--quiet", "--no-record")
         try:
-            _wait_moving(run)
+            _wait_moving(lab)
             for listener in lab._listeners:  # the robot's end of the serial line goes away
                 listener.close()
             t_drop = time.monotonic()
