@@ -1,5 +1,6 @@
-"""``pixelpath calibrate motion|points|lens``: write calibration.json from a track, from floor points,
-or (the lens) from ChArUco views.
+"""``pixelpath calibrate motion|points|lens|drive``: write calibration.json from a track, from floor
+points, (the lens) from ChArUco views, or by driving a live robot (``drive``,
+:mod:`pixelpath.live.calibrate`).
 
 ``calibrate motion`` and ``calibrate points`` keep a lens already in ``--out``; ``calibrate lens``
 keeps the ground calibration already there (run it first: the tracks and points the ground
@@ -251,6 +252,7 @@ def add_calibrate_parser(sub: Any) -> None:
     common(points)
     points.set_defaults(func=_cmd_points)
 
+    add_drive_parser(kinds)
     lens = kinds.add_parser(
         "lens", help="intrinsics and lens distortion from ChArUco views (images, a folder, a video)"
     )
@@ -289,3 +291,113 @@ def add_calibrate_parser(sub: Any) -> None:
     )
     lens.add_argument("--quiet", action="store_true", help="print nothing on success")
     lens.set_defaults(func=_cmd_lens)
+
+
+def add_drive_parser(kinds: Any) -> None:
+    """``calibrate drive LIVE.toml --robot NAME``: drive the excitation manoeuvre and calibrate."""
+    p = kinds.add_parser(
+        "drive",
+        help="drive a live (or lab) robot through the excitation manoeuvre and calibrate",
+        description="Drive the robot NAME of LIVE.toml through the excitation manoeuvre around "
+        "where it stands, record the camera's track joined with the commands, and write "
+        "calibration.json (docs/live.md). Exit codes as pixelpath run.",
+    )
+    p.add_argument("config", metavar="LIVE.toml")
+    p.add_argument("--robot", required=True, metavar="NAME", help="the [[robots]] entry to drive")
+    p.add_argument("--out", metavar="FILE", default="calibration.json")
+    p.add_argument("--track-out", metavar="FILE", help="also write the track (track.csv format)")
+    p.add_argument(
+        "--radius-m",
+        type=bounded_float(0.05, 100.0),
+        default=0.5,
+        help="free floor around the robot [m] (default 0.5): the manoeuvre stays inside it",
+    )
+    p.add_argument(
+        "--duration",
+        type=bounded_float(1.0, 3600.0),
+        default=30.0,
+        metavar="S",
+        help="manoeuvre duration [s] (default 30; lengthened if too short to excite everything)",
+    )
+    p.add_argument(
+        "--px-per-m",
+        type=bounded_float(1.0, 1e6),
+        default=300.0,
+        help="rough image scale for the observer while no calibration exists (default 300)",
+    )
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_drive)
+
+
+def _cmd_drive(args: argparse.Namespace) -> int:
+    from pixelpath.cli.run import open_camera
+    from pixelpath.io import write_calibration
+    from pixelpath.io.live_config import load_live_config, read_live_config
+    from pixelpath.links import actuator_from_config
+    from pixelpath.live.build import live_rate_hz
+    from pixelpath.live.calibrate import drive_excitation, nominal_model
+    from pixelpath.live.sensing import LiveSource
+
+    out = Path(args.out)
+    _check_out(out)
+    track_out = Path(args.track_out) if args.track_out else None
+    if track_out is not None:
+        _check_out(track_out)
+    config = read_live_config(args.config)
+    robot = config.robot(args.robot)
+    model: Any = None
+    lens: Any = None
+    try:  # the config's calibration, if it has one yet: only the observer uses it
+        setup = load_live_config(args.config)
+        model, lens = setup.image_model, setup.lens
+    except ConfigError:  # no calibration yet (the usual case)
+        if config.camera.lens_path is not None:
+            from pixelpath.io.calibration_json import read_lens
+
+            lens_path = Path(config.camera.lens_path).expanduser()
+            if not lens_path.is_absolute():
+                lens_path = Path(args.config).parent / lens_path
+            lens = read_lens(lens_path)
+    camera = open_camera(config, Path(args.config).parent)
+    try:
+        h, w = camera.first_shape[:2]
+        size = (int(w), int(h))
+        if model is None:
+            model = nominal_model(size, args.px_per_m)
+        one = config.model_copy(update={"robots": [robot]})
+
+        def source(clock: Any) -> LiveSource:
+            return LiveSource.build(
+                clock,
+                marker_ids={robot.name: robot.marker_id},
+                detector_options=config.detector,
+                dictionary=config.markers.dictionary,
+                image_size_px=size,
+                lens=lens,
+            )
+
+        actuator = actuator_from_config(one)
+        try:
+            result = drive_excitation(
+                robot=robot,
+                camera=camera,
+                source_factory=source,
+                actuator=actuator,
+                model=model,
+                image_size_px=size,
+                rate_hz=live_rate_hz(config),
+                free_radius_m=args.radius_m,
+                duration_s=args.duration,
+                supervisor=config.supervisor,
+            )
+        finally:
+            actuator.close()
+    finally:
+        camera.close()
+    if track_out is not None:
+        from pixelpath.io import write_motion_track
+
+        write_motion_track(track_out, result.track)
+    write_calibration(out, result.calibration)
+    _print(result.calibration, out, args.quiet, assumed_size=False)
+    return EXIT_OK

@@ -59,22 +59,23 @@ def add_run_parser(sub: Any) -> None:
     p.set_defaults(func=_cmd_run)
 
 
-def camera_source(setup: Any) -> str | int:
+def camera_source(config: Any, base_dir: Path) -> str | int:
     """``[camera] source`` with a relative file path resolved against the config's folder."""
-    src = setup.config.camera.source
+    src = config.camera.source
     if isinstance(src, int) or src.isdigit() or "://" in src:
         return src  # type: ignore[no-any-return]
-    return str(setup.resolve(src))
+    p = Path(src).expanduser()
+    return str(p if p.is_absolute() else base_dir / p)
 
 
-def open_camera(setup: Any) -> Any:
+def open_camera(config: Any, base_dir: Path) -> Any:
     """The config's camera, opened (first frame read); :class:`VisionError` in one line if not."""
     os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # FFmpeg's own chatter: one line only
     from pixelpath.live.camera import CameraStream
 
-    cam_cfg = setup.config.camera
+    cam_cfg = config.camera
     size = None if cam_cfg.width_px is None else (cam_cfg.width_px, cam_cfg.height_px)
-    return CameraStream(camera_source(setup), size_px=size, rate_hz=cam_cfg.fps).start()
+    return CameraStream(camera_source(config, base_dir), size_px=size, rate_hz=cam_cfg.fps).start()
 
 
 class _Status:
@@ -144,7 +145,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         record_path = Path(args.record) if args.record else setup.resolve(cfg.recording.path)
         if record_path.is_dir() or not record_path.parent.is_dir():
             raise ConfigError(f"--record: {record_path}: not a file in an existing folder")
-    camera = open_camera(setup)  # before any link: an unreachable camera sends nothing
+    camera = open_camera(
+        cfg, setup.base_dir
+    )  # before any link: an unreachable camera sends nothing
     try:
         h, w = camera.first_shape[:2]
         size = (int(w), int(h))

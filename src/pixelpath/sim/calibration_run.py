@@ -112,20 +112,30 @@ def calibrate_in_sim(scenario: Scenario, sensor: Sensor, rng: np.random.Generato
 
 
 def excitation_loop(
-    man: Manoeuvre, model: ImageModel, rob: Any, dt_s: float, start_px: FloatArray
+    man: Manoeuvre,
+    model: ImageModel,
+    rob: Any,
+    dt_s: float,
+    start_px: FloatArray,
+    *,
+    name: RobotId = "robot",
+    lost_after_s: float = 60.0,
+    frame_timeout_s: float = 60.0,
 ) -> Loop:
     """The loop that drives the excitation manoeuvre: one robot ``"robot"`` with a placeholder
     task (it only makes the robot ``running``) whose commands the manoeuvre's
-    :class:`~pixelpath.runtime.tasks.CommandSchedule` replaces; the supervisor's limits still act,
-    its watchdogs are relaxed (the simulator's dropouts do not stop a calibration drive)."""
+    :class:`~pixelpath.runtime.tasks.CommandSchedule` replaces; the supervisor's limits still act.
+    Its watchdogs are relaxed by default (the simulator's dropouts do not stop a calibration
+    drive); a live drive passes the config's. ``rob`` has ``max_speed_mps``, ``max_turn_radps``
+    and ``max_accel_mps2``; set ``loop.safety.now`` to the tick time before running it."""
     limits = RobotLimits(rob.max_speed_mps, rob.max_turn_radps, rob.max_accel_mps2)
     hold = CurveTask(CircleReference((float(start_px[0]), float(start_px[1])), 60.0, radius_px=1.0))
     schedule = CommandSchedule(0, man.t_s, man.speed_mps, man.turn_radps, now=lambda: math.nan)
     return Loop(
-        [RobotSpec("robot", limits, ControllerSpec(), hold)],
+        [RobotSpec(name, limits, ControllerSpec(), hold)],
         model,
         dt_s=dt_s,
-        supervisor=SupervisorConfig(lost_after_s=60.0, frame_timeout_s=60.0),
+        supervisor=SupervisorConfig(lost_after_s=lost_after_s, frame_timeout_s=frame_timeout_s),
         safety=schedule,
         batched=True,
     )
