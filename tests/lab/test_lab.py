@@ -238,3 +238,19 @@ def test_cli_lab_bad_config_is_one_line(tmp_path: Path) -> None:
         proc.stderr.strip()
         == "pixelpath: error: lab: the config has no [lab] table (the virtual world)"
     )
+
+
+def test_read_ready_file(tmp_path: Path) -> None:
+    from pixelpath.errors import TransportError
+    from pixelpath.lab import read_ready_file
+
+    d = random.randint(1, 200)
+    cfg = parse_live_config(lab_config([dds(d)], ready_file=str(tmp_path / "ready.json")))
+    with Lab(cfg) as lab:
+        ready = read_ready_file(tmp_path / "ready.json", timeout_s=1.0)
+        assert ready == lab.ready
+    with pytest.raises(TransportError, match="no ready file"):
+        read_ready_file(tmp_path / "ready.json", timeout_s=0.05)
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(TransportError, match="not a lab ready file"):
+        read_ready_file(tmp_path / "bad.json")

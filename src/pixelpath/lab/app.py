@@ -44,7 +44,7 @@ from pixelpath.live.config import (
     lab_camera,
 )
 
-__all__ = ["TRUTH_COLUMNS", "Lab", "LabReady", "lab_start_poses"]
+__all__ = ["TRUTH_COLUMNS", "Lab", "LabReady", "lab_start_poses", "read_ready_file"]
 
 #: Columns of the truth CSV.
 TRUTH_COLUMNS = (
@@ -86,6 +86,36 @@ class LabReady:
             },
             indent=2,
         )
+
+
+def read_ready_file(path: str | os.PathLike[str], *, timeout_s: float = 30.0) -> LabReady:
+    """Wait for a lab's ready file (written atomically once everything listens) and read it.
+
+    Raises
+    ------
+    TransportError
+        No ready file within ``timeout_s`` (the lab did not start), or one that is not the lab's.
+    """
+    from pixelpath.errors import TransportError
+
+    p = Path(path)
+    deadline = time.monotonic() + timeout_s
+    while not p.exists():
+        if time.monotonic() > deadline:
+            raise TransportError(f"lab: no ready file {p} after {timeout_s:g} s (is the lab running?)")
+        time.sleep(0.02)
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+        return LabReady(
+            stream_url=str(doc["stream_url"]),
+            frame_url=str(doc["frame_url"]),
+            pid=int(doc["pid"]),
+            robots=dict(doc["robots"]),
+            truth_path=doc["truth_path"],
+            started_s=float(doc["started_s"]),
+        )
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise TransportError(f"lab: {p}: not a lab ready file ({exc})"[:300]) from None
 
 
 def lab_start_poses(config: LiveConfig, camera: PinholeCamera) -> FloatArray:

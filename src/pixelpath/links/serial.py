@@ -74,6 +74,21 @@ def require_pyserial() -> Any:
     return serial
 
 
+def _reason(exc: BaseException) -> str:
+    """A short reason for a port that does not open (pyserial nests the OS error in its text)."""
+    code = getattr(exc, "errno", None)
+    if isinstance(code, int):
+        import errno as errnos
+        import os
+
+        hint = " (add the user to the 'dialout' group)" if code == errnos.EACCES else ""
+        return f"{os.strerror(code)}{hint}"
+    text = str(exc)
+    if "Inappropriate ioctl" in text:
+        return "not a serial device"
+    return text
+
+
 def checksum(body: str) -> str:
     """XOR of the bytes of ``body``, as two upper-case hex digits."""
     x = 0
@@ -196,8 +211,7 @@ class SerialLink:
                 port, baudrate=baud, timeout=0.1, write_timeout=0.5, exclusive=None
             )
         except (serial.SerialException, OSError, ValueError) as exc:
-            reason = getattr(exc, "strerror", None) or str(exc)
-            raise TransportError(f"serial port {port}: cannot open: {reason}"[:300]) from None
+            raise TransportError(f"serial port {port}: cannot open: {_reason(exc)}"[:300]) from None
         self._seq = 0
         self._lock = threading.Lock()
         self._failure: str | None = None
