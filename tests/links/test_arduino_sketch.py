@@ -16,9 +16,9 @@ import pytest
 
 pytest.importorskip("serial")
 
-from pixelpath.links import LinkActuator, LinkTiming  # noqa: E402
-from pixelpath.links.serial import SerialLink, checksum  # noqa: E402
-from pixelpath.records import LoopOutput  # noqa: E402
+from pixelpath.links import LinkActuator, LinkTiming
+from pixelpath.links.serial import SerialLink, checksum
+from pixelpath.records import LoopOutput
 
 ROOT = Path(__file__).resolve().parents[2]
 SKETCH = ROOT / "examples" / "arduino" / "pixelpath_robot" / "pixelpath_robot.ino"
@@ -31,8 +31,24 @@ def robot_binary(tmp_path_factory: pytest.TempPathFactory) -> Path:
     if gxx is None:
         pytest.skip("no g++ to compile the sketch for the host")
     out = tmp_path_factory.mktemp("sketch") / "robot"
-    cmd = [gxx, "-std=c++17", "-Wall", "-Wextra", "-Werror", f"-I{SHIM}", "-include", "Arduino.h",
-           "-x", "c++", str(SKETCH), "-x", "none", str(SHIM / "main.cpp"), "-o", str(out)]
+    cmd = [
+        gxx,
+        "-std=c++17",
+        "-Wall",
+        "-Wextra",
+        "-Werror",
+        f"-I{SHIM}",
+        "-include",
+        "Arduino.h",
+        "-x",
+        "c++",
+        str(SKETCH),
+        "-x",
+        "none",
+        str(SHIM / "main.cpp"),
+        "-o",
+        str(out),
+    ]
     subprocess.run(cmd, check=True, capture_output=True, timeout=120)
     return out
 
@@ -101,7 +117,9 @@ def test_sketch_acks_drives_and_times_out(robot_binary: Path) -> None:
     stops = [p for p in robot.pwm if p[0] > link_closed and p[2] == 0]
     assert {pin for _, pin, _ in stops} == {5, 6}
     delay = stops[0][0] - t_last
-    assert 0.35 < delay < 0.8  # TIMEOUT_MS = 500 after the last line it heard (sent <= 50 ms before)
+    assert (
+        0.35 < delay < 0.8
+    )  # TIMEOUT_MS = 500 after the last line it heard (sent <= 50 ms before)
     assert link.acked > 5
 
 

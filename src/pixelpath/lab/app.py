@@ -102,7 +102,9 @@ def read_ready_file(path: str | os.PathLike[str], *, timeout_s: float = 30.0) ->
     deadline = time.monotonic() + timeout_s
     while not p.exists():
         if time.monotonic() > deadline:
-            raise TransportError(f"lab: no ready file {p} after {timeout_s:g} s (is the lab running?)")
+            raise TransportError(
+                f"lab: no ready file {p} after {timeout_s:g} s (is the lab running?)"
+            )
         time.sleep(0.02)
     try:
         doc = json.loads(p.read_text(encoding="utf-8"))
