@@ -204,6 +204,10 @@ def test_cli_lab_writes_ready_file_and_stops_cleanly_on_signals(tmp_path: Path, 
         ready = json.loads(ready_file.read_text())
         assert ready["pid"] == proc.pid and ready["stream_url"].startswith("http://127.0.0.1:")
         time.sleep(0.5)
+        proc.send_signal(signal.SIGUSR1)  # cut the links, and restore them
+        time.sleep(0.2)
+        proc.send_signal(signal.SIGUSR1)
+        time.sleep(0.2)
         proc.send_signal(sig)
         out, err = proc.communicate(timeout=10)
     finally:
@@ -213,6 +217,7 @@ def test_cli_lab_writes_ready_file_and_stops_cleanly_on_signals(tmp_path: Path, 
     assert proc.returncode == 0, err
     assert "camera stream http://127.0.0.1:" in out and "frames" in out
     assert "Traceback" not in err
+    assert "links cut: the robots hear nothing" in err and "links restored" in err
     assert not ready_file.exists()
     rows = (tmp_path / "truth.csv").read_text().splitlines()
     assert rows[0].startswith("t_s,frame,robot,x_m") and len(rows) >= 3
@@ -254,3 +259,20 @@ def test_read_ready_file(tmp_path: Path) -> None:
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(TransportError, match="not a lab ready file"):
         read_ready_file(tmp_path / "bad.json")
+
+
+def test_a_deaf_lab_drops_commands_and_the_robot_times_out() -> None:
+    d = random.randint(1, 200)
+    cfg = parse_live_config(lab_config([dds(d)]))
+    with Lab(cfg) as lab:
+        link = make_link("r0", cfg.robots[0].link)
+        try:
+            wait_for(lambda: link.matched_subscribers() > 0)  # type: ignore[attr-defined]
+            drive(link, 0.2, 0.3)
+            assert lab.world.state("r0").speed_mps == 0.2
+            lab.world.deaf = True
+            drive(link, 0.2, 0.8)  # still sending, but nothing arrives
+            state = lab.world.state("r0")
+        finally:
+            link.close()
+    assert state.timed_out and state.speed_mps == 0.0 and lab.world.dropped >= 10

@@ -208,3 +208,25 @@ def test_state_bytes_match_cyclone() -> None:
         Header(Time(1, 500_000_000), "image"), "ada", 10.0, 20.0, 0.5, "running", 0.2, 0.1
     )
     assert msg.serialize() == robot_state_cdr(1.5, "ada", (10.0, 20.0), 0.5, "running", 0.2, 0.1)
+
+
+def test_require_subscriber_fails_the_link_when_the_robot_goes_away() -> None:
+    d = domain_id()
+    cfg = DdsLinkConfig.model_validate(
+        {"kind": "dds", "domain_id": d, "require_subscriber": True, "robot_timeout_s": 0.2}
+    )
+    link = DdsLink.from_config(cfg)
+    listener = DdsCommandListener("rt/cmd_vel", lambda v, w: None, domain_id=d, config=LOOPBACK)
+    try:
+        assert link.healthy() == (True, "")  # nothing matched yet: the robot may come later
+        wait_matched(link)
+        assert link.healthy() == (True, "")
+        listener.close()
+        deadline = time.monotonic() + 3.0
+        while link.healthy()[0] and time.monotonic() < deadline:
+            time.sleep(0.02)
+        ok, reason = link.healthy()
+    finally:
+        listener.close()
+        link.close()
+    assert not ok and reason.startswith("rt/cmd_vel: no subscriber for 0.2")

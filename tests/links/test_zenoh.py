@@ -141,3 +141,22 @@ def test_lab_listener_hears_the_keep_alive() -> None:
         listener.close()
     assert len(heard) >= 10 and set(heard) == {(0.0, 0.0)}
     assert listener.rejected == 0
+
+
+def test_require_subscriber_fails_the_link_when_the_robot_goes_away() -> None:
+    port = free_port()
+    cfg = config(port, require_subscriber=True, robot_timeout_s=0.2)
+    listener = ZenohCommandListener(cfg, lambda v, w: None)
+    link = ZenohLink(cfg)
+    try:
+        wait_matched(link)
+        assert link.healthy() == (True, "")
+        listener.close()
+        deadline = time.monotonic() + 5.0
+        while link.healthy()[0] and time.monotonic() < deadline:
+            time.sleep(0.02)
+        ok, reason = link.healthy()
+    finally:
+        listener.close()
+        link.close()
+    assert not ok and "cmd_vel: no subscriber for" in reason

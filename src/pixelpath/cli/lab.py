@@ -2,12 +2,16 @@
 
 The work is :class:`pixelpath.lab.app.Lab`; this module parses the arguments, prints where the
 stream and the robots are, and runs until Ctrl-C, SIGTERM or ``--duration``. Both signals are the
-lab's normal way to end: it closes every listener and the stream and exits 0.
+lab's normal way to end: it closes every listener and the stream and exits 0. SIGUSR1 cuts every
+link (the robots hear nothing, so they stop on their own timeout) and restores them on the next
+SIGUSR1: the "link dropped" case of the kill tests.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -27,6 +31,12 @@ def _port(text: str) -> int:
     if not 0 <= value <= 65535:
         raise ConfigError(f"--port must be an integer in [0, 65535], got {text!r}")
     return value
+
+
+def _toggle(lab: Any) -> None:
+    lab.world.deaf = not lab.world.deaf
+    state = "cut: the robots hear nothing" if lab.world.deaf else "restored"
+    print(f"pixelpath lab: links {state}", file=sys.stderr, flush=True)
 
 
 def add_lab_parser(sub: Any) -> None:
@@ -59,8 +69,11 @@ def _run_lab(args: argparse.Namespace) -> int:
         ready_file=args.ready_file,
         truth_path=args.truth,
     )
+    previous = None
     try:
         ready = lab.start()
+        with contextlib.suppress(ValueError, AttributeError):  # not the main thread; no SIGUSR1
+            previous = signal.signal(signal.SIGUSR1, lambda signum, frame: _toggle(lab))
         print(f"pixelpath lab: camera stream {ready.stream_url}", flush=True)
         for name, info in ready.robots.items():
             where = info.get("topic") or info.get("key") or info.get("port") or "-"
@@ -69,6 +82,8 @@ def _run_lab(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:  # Ctrl-C and SIGTERM (cli.Terminated) end the lab normally
         print("pixelpath lab: stopped", file=sys.stderr)
     finally:
+        if previous is not None:
+            signal.signal(signal.SIGUSR1, previous)
         lab.close()
     print(
         f"pixelpath lab: {lab.frames_rendered} frames ({lab.frames_late} late), "

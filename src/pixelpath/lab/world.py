@@ -103,6 +103,9 @@ class LabWorld:
         self._received = np.zeros(n, dtype=np.int64)
         self._timed_out = np.ones(n, dtype=bool)
         self.timeouts = 0  # times a moving robot was stopped by its own timeout
+        #: While true every command is dropped on arrival, as if the links were cut (kill tests).
+        self.deaf = False
+        self.dropped = 0
 
     def command(self, name: str, speed_mps: float, turn_radps: float) -> None:
         """A command arrived for ``name`` (from any thread); non-finite values count as zero."""
@@ -111,6 +114,9 @@ class LabWorld:
         if not (math.isfinite(v) and math.isfinite(w)):
             v, w = 0.0, 0.0
         with self._lock:
+            if self.deaf:
+                self.dropped += 1
+                return
             self._cmd[i] = (v, w)
             self._heard[i] = self._clock()
             self._received[i] += 1
@@ -119,6 +125,9 @@ class LabWorld:
         """A keep-alive without a command (the serial ``H`` line): refreshes the timeout."""
         i = self._index[name]
         with self._lock:
+            if self.deaf:
+                self.dropped += 1
+                return
             self._heard[i] = self._clock()
 
     def step(self, dt_s: float) -> None:

@@ -85,6 +85,7 @@ class _Channel:
     lock: threading.Lock = field(default_factory=threading.Lock)
     stats: LinkStats = field(default_factory=LinkStats)
     reported: bool = False
+    status: RobotStatus | None = None  # the latest state, published by the sender thread
 
 
 class LinkActuator:
@@ -146,12 +147,13 @@ class LinkActuator:
             v, w = float(values[i, 0]), float(values[i, 1])
             if not (math.isfinite(v) and math.isfinite(w)) or ch.stats.failed is not None:
                 v, w = 0.0, 0.0
+            status = _status(output, i)
             with self._wake:
                 if (v, w) != ch.command:
                     ch.dirty = True
                 ch.command = (v, w)
                 ch.set_s = now
-            self._publish(ch, output, i)
+                ch.status = status
         if self._thread is None:
             self._start()
         with self._wake:
@@ -225,20 +227,12 @@ class LinkActuator:
         self._thread = threading.Thread(target=self._sender, name="pixelpath-links", daemon=True)
         self._thread.start()
 
-    def _publish(self, ch: _Channel, output: LoopOutput, i: int) -> None:
-        vals = output.values[i]
-        du, dv = float(vals[4]), float(vals[5])
-        heading = math.atan2(dv, du) if math.hypot(du, dv) > 1e-6 else math.nan
-        status = RobotStatus(
-            t_s=output.t_s,
-            position_px=(float(vals[2]), float(vals[3])),
-            heading_img_rad=heading,
-            state=output.state[i],
-            speed_mps=float(vals[0]),
-            turn_radps=float(vals[1]),
-        )
-        with contextlib.suppress(Exception):  # informative; the command path reports failures
-            ch.link.publish_state(status)
+    def _publish(self, ch: _Channel) -> None:
+        with self._wake:
+            status, ch.status = ch.status, None
+        if status is not None:
+            with ch.lock, contextlib.suppress(Exception):  # informative only
+                ch.link.publish_state(status)
 
     def _transmit(
         self, robot: RobotId, ch: _Channel, value: tuple[float, float], now: float
@@ -291,12 +285,28 @@ class LinkActuator:
                         ch.next_s = now + 1.0 / ch.timing.rate_hz
             for robot, ch, value in todo:
                 self._transmit(robot, ch, value, now)
+            for ch in self._channels.values():  # state after commands: commands go first
+                self._publish(ch)
             if now >= next_health:
                 self._check_health()
                 next_health = now + 0.05
             with self._wake:
                 if self._closing:
                     return
-                if not any(ch.dirty for ch in self._channels.values()):
+                if not any(ch.dirty or ch.status is not None for ch in self._channels.values()):
                     nxt = min((ch.next_s for ch in self._channels.values()), default=now + 0.05)
                     self._wake.wait(timeout=max(0.0, min(nxt, next_health) - self._clock()))
+
+
+def _status(output: LoopOutput, i: int) -> RobotStatus:
+    vals = output.values[i]
+    du, dv = float(vals[4]), float(vals[5])
+    heading = math.atan2(dv, du) if math.hypot(du, dv) > 1e-6 else math.nan
+    return RobotStatus(
+        t_s=output.t_s,
+        position_px=(float(vals[2]), float(vals[3])),
+        heading_img_rad=heading,
+        state=output.state[i],
+        speed_mps=float(vals[0]),
+        turn_radps=float(vals[1]),
+    )

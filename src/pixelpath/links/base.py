@@ -26,6 +26,7 @@ __all__ = [
     "NullLink",
     "RobotStatus",
     "SentCommand",
+    "SubscriberWatch",
     "scalar_command",
 ]
 
@@ -203,3 +204,38 @@ class FakeLink:
 
     def close(self) -> None:
         self.closed = True
+
+
+class SubscriberWatch:
+    """Turns "is a subscriber matched now?" into a failure once the robot went away.
+
+    Nothing is wrong before the first subscriber matched (the robot may start later); after that,
+    no subscriber for longer than ``grace_s`` is a failure (``require_subscriber``).
+
+    Examples
+    --------
+    >>> watch = SubscriberWatch(0.5, "rt/cmd_vel")
+    >>> watch.check(False, 0.0), watch.check(True, 1.0), watch.check(False, 1.2)
+    (None, None, None)
+    >>> watch.check(False, 1.8)
+    'rt/cmd_vel: no subscriber for 0.60 s (the robot went away)'
+    """
+
+    def __init__(self, grace_s: float, what: str) -> None:
+        self.grace_s = grace_s
+        self.what = what
+        self._seen = False
+        self._lost_s: float | None = None
+
+    def check(self, matched: bool, now_s: float) -> str | None:
+        if matched:
+            self._seen, self._lost_s = True, None
+            return None
+        if not self._seen:
+            return None
+        if self._lost_s is None:
+            self._lost_s = now_s
+        gone = now_s - self._lost_s
+        if gone > self.grace_s:
+            return f"{self.what}: no subscriber for {gone:.2f} s (the robot went away)"
+        return None

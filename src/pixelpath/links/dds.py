@@ -18,6 +18,7 @@ non-loopback interface with multicast. Links of one process share one participan
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Callable
@@ -26,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 from xml.sax.saxutils import quoteattr
 
 from pixelpath.errors import ConfigError, TransportError
-from pixelpath.links.base import RobotStatus
+from pixelpath.links.base import RobotStatus, SubscriberWatch
 from pixelpath.records import Command
 
 if TYPE_CHECKING:
@@ -152,6 +153,14 @@ def _acquire(domain_id: int, config: str) -> Any:
         return entry.participant
 
 
+def _delete(entity: Any) -> None:
+    """Delete a Cyclone DDS entity now (not whenever the garbage collector gets to it), so that
+    its peers see it go at once."""
+    if entity is not None:
+        with contextlib.suppress(Exception):
+            entity.__del__()
+
+
 def _release(domain_id: int) -> None:
     with _PLOCK:
         entry = _PARTICIPANTS.get(domain_id)
@@ -160,6 +169,7 @@ def _release(domain_id: int) -> None:
         entry.users -= 1
         if entry.users <= 0:
             del _PARTICIPANTS[domain_id]
+            _delete(entry.participant)
 
 
 def _ros_qos() -> Any:
@@ -203,6 +213,7 @@ class DdsLink:
         frame_id: str = "",
         state_topic: str | None = None,
         name: str = "",
+        require_subscriber_s: float | None = None,
     ) -> None:
         types = _types()
         from cyclonedds.pub import DataWriter
@@ -216,6 +227,9 @@ class DdsLink:
         self._failure: str | None = None
         self._closed = False
         self._lock = threading.Lock()
+        self._watch = (
+            None if require_subscriber_s is None else SubscriberWatch(require_subscriber_s, topic)
+        )
         participant = _acquire(domain_id, config)
         try:
             qos = _ros_qos()
@@ -244,6 +258,7 @@ class DdsLink:
             frame_id=cfg.frame_id,
             state_topic=dds_topic(cfg, "pixelpath/state") if cfg.publish_state else None,
             name=name,
+            require_subscriber_s=cfg.robot_timeout_s if cfg.require_subscriber else None,
         )
 
     def message(self, speed_mps: float, turn_radps: float) -> Any:
@@ -274,6 +289,8 @@ class DdsLink:
             return int(status().current_count)
 
     def healthy(self) -> tuple[bool, str]:
+        if self._failure is None and self._watch is not None:
+            self._failure = self._watch.check(self.matched_subscribers() > 0, time.monotonic())
         return (False, self._failure) if self._failure is not None else (True, "")
 
     def publish_state(self, status: RobotStatus) -> None:
@@ -299,6 +316,8 @@ class DdsLink:
             if self._closed:
                 return
             self._closed = True
+            _delete(self._writer)
+            _delete(self._state_writer)
             self._writer = None
             self._state_writer = None
         _release(self.domain_id)
@@ -371,6 +390,8 @@ class DdsCommandListener:
         if self._closed:
             return
         self._closed = True
-        self._reader.set_listener(None)
+        with contextlib.suppress(Exception):
+            self._reader.set_listener(None)
+        _delete(self._reader)
         self._reader = None
         _release(self.domain_id)

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from pixelpath.errors import ConfigError, TransportError
-from pixelpath.links.base import RobotStatus
+from pixelpath.links.base import RobotStatus, SubscriberWatch
 from pixelpath.links.cdr import (
     parse_twist_cdr,
     parse_twist_stamped_cdr,
@@ -190,6 +190,9 @@ class ZenohLink:
         self._failure: str | None = None
         self._lock = threading.Lock()
         self._closed = False
+        self._watch = (
+            SubscriberWatch(cfg.robot_timeout_s, self.key) if cfg.require_subscriber else None
+        )
         self._session_key, session = _acquire(cfg.mode, cfg.connect, cfg.listen, cfg.scouting)
         try:
             self._pub: Any = session.declare_publisher(self.key)
@@ -234,6 +237,8 @@ class ZenohLink:
             return (not self._closed) and bool(self._pub.matching_status.matching)
 
     def healthy(self) -> tuple[bool, str]:
+        if self._failure is None and self._watch is not None:
+            self._failure = self._watch.check(self.matched(), time.monotonic())
         return (False, self._failure) if self._failure is not None else (True, "")
 
     def publish_state(self, status: RobotStatus) -> None:

@@ -140,6 +140,8 @@ class DdsLinkConfig(_LinkBase):
     frame_id: SStr = Field("", max_length=200)
     #: Publish the robot's state on ``rt/<namespace>/pixelpath/state``.
     publish_state: SBool = True
+    #: Fail the link when, after a subscriber matched, none has for ``robot_timeout_s``.
+    require_subscriber: SBool = False
     #: Address of the network interface Cyclone DDS uses (unicast; loopback by default).
     interface: SStr = Field("127.0.0.1", min_length=1, max_length=200)
     #: Unicast discovery peers (default: the interface itself).
@@ -171,6 +173,7 @@ class ZenohLinkConfig(_LinkBase):
     twist_stamped: SBool = False
     frame_id: SStr = Field("", max_length=200)
     publish_state: SBool = True
+    require_subscriber: SBool = False
     mode: Literal["peer", "client"] = "peer"
     connect: list[Endpoint] = Field(default_factory=list, max_length=100)
     listen: list[Endpoint] = Field(default_factory=list, max_length=100)
