@@ -20,6 +20,7 @@ import contextlib
 import json
 import math
 import os
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -86,6 +87,24 @@ class LabReady:
             },
             indent=2,
         )
+
+
+#: Pre-drawn sensor-noise fields, and the margin by which each frame's window is shifted [px].
+NOISE_FIELDS, NOISE_MARGIN = 8, 32
+
+
+def _noise_pool(width: int, height: int, sigma: float, seed: int) -> Any:
+    """``NOISE_FIELDS`` fields of Gaussian sensor noise [grey levels], shape (K, H + m, W + m).
+
+    Drawing a fresh 1280x720 field per frame is a third of a frame's rendering; the lab adds a
+    window of one of these at a random offset instead (white noise of the same level in every
+    frame; the fields repeat, at offsets no tracker can predict).
+    """
+    if sigma <= 0.0:
+        return None
+    rng = np.random.default_rng([seed, 0x6E6F697365])
+    shape = (NOISE_FIELDS, height + NOISE_MARGIN, width + NOISE_MARGIN)
+    return sigma * rng.standard_normal(shape, dtype=np.float32)
 
 
 def read_ready_file(path: str | os.PathLike[str], *, timeout_s: float = 30.0) -> LabReady:
@@ -207,6 +226,7 @@ class Lab:
         self._truth = _Truth(None)
         self.frames_rendered = 0
         self.frames_late = 0
+        self.render_errors = 0
         self.endpoints: dict[str, dict[str, Any]] = {}
         self.ready: LabReady | None = None
 
@@ -238,8 +258,11 @@ class Lab:
             marker_height_m=mk.height_m,
             body_radius_m=mk.body_radius_m,
             blur_px=self.lab.blur_px,
-            noise_sigma=self.lab.image_noise_grey,
+            noise_sigma=0.0,  # added from the pool below
             jpeg_quality=100,  # the stream's own JPEG is the only compression
+        )
+        self._noise = _noise_pool(
+            self.camera.width_px, self.camera.height_px, self.lab.image_noise_grey, self.lab.seed
         )
         for r in self.config.robots:
             self._listen(r.name, r.link)
@@ -368,7 +391,14 @@ class Lab:
             now = time.monotonic()
             if now - next_t > period:
                 self.frames_late += 1
-            self._render_once(now)
+            try:
+                self._render_once(now)
+            except Exception as exc:  # a frame that fails is skipped; the stream goes on
+                self.render_errors += 1
+                if self.render_errors == 1:
+                    print(
+                        f"pixelpath lab: a frame failed: {exc}"[:300], file=sys.stderr, flush=True
+                    )
             next_t = max(next_t + period, time.monotonic() - period)
 
     def _render_once(self, t_s: float) -> None:
@@ -378,9 +408,14 @@ class Lab:
         poses = np.array([s.pose for s in states])
         rng = np.random.default_rng([self.lab.seed, self.frames_rendered])
         frame = self._renderer.render(self.camera.world_to_image, poses, self.marker_ids, rng)
-        ok, buf = cv2.imencode(
-            ".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.lab.jpeg_quality]
-        )
+        image: Any = frame.image
+        if self._noise is not None:
+            h, w = image.shape
+            k, dy, dx = (
+                int(x) for x in rng.integers(0, [len(self._noise), NOISE_MARGIN, NOISE_MARGIN])
+            )
+            image = cv2.add(image, self._noise[k, dy : dy + h, dx : dx + w], dtype=cv2.CV_8U)
+        ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.lab.jpeg_quality])
         if not ok:  # pragma: no cover - OpenCV's JPEG encoder does not fail on a grey image
             return
         n = self.frames_rendered
