@@ -131,7 +131,13 @@ def test_zenoh_and_serial_robots(tmp_path: Path) -> None:
         {"kind": "zenoh", "namespace": "r0", "connect": [f"tcp/127.0.0.1:{port}"]},
         {"kind": "serial", "port": str(tmp_path / "r1.tty")},
     ]
-    cfg = parse_live_config(lab_config(links, ready_file=str(tmp_path / "ready.json")))
+    cfg = parse_live_config(
+        lab_config(
+            links,
+            ready_file=str(tmp_path / "ready.json"),
+            commands_path=str(tmp_path / "commands.csv"),
+        )
+    )
     with Lab(cfg) as lab:
         ready = json.loads((tmp_path / "ready.json").read_text())
         assert ready["robots"]["r0"] == {"kind": "zenoh", "key": "r0/cmd_vel"}
@@ -158,6 +164,15 @@ def test_zenoh_and_serial_robots(tmp_path: Path) -> None:
     for s in stopped:
         assert (s.speed_mps, s.turn_radps) == (0.0, 0.0) and not s.timed_out
     assert not (tmp_path / "ready.json").exists()  # removed when the lab closed
+    rows = [r.split(",") for r in (tmp_path / "commands.csv").read_text().splitlines()]
+    assert rows[0] == ["t_s", "robot", "speed_mps", "turn_radps"]
+    for name in ("r0", "r1"):
+        mine = [r for r in rows[1:] if r[1] == name]
+        assert len(mine) == lab.world.state(name).received
+        assert sum((float(r[2]), float(r[3])) == (0.1, 0.5) for r in mine) >= 15
+        assert (float(mine[-1][2]), float(mine[-1][3])) == (0.0, 0.0)
+        times = [float(r[0]) for r in mine]
+        assert times == sorted(times)
 
 
 def _output(robots: tuple[str, ...], v: float, w: float) -> Any:

@@ -53,6 +53,9 @@ def add_lab_parser(sub: Any) -> None:
     p.add_argument("--port", type=_port, help="the stream's TCP port (0: a free one)")
     p.add_argument("--ready-file", help="write the ready JSON here (default [lab] ready_file)")
     p.add_argument("--truth", help="write the ground-truth CSV here (default [lab] truth_path)")
+    p.add_argument(
+        "--commands", help="write every received command to this CSV (default [lab] commands_path)"
+    )
     p.add_argument("--duration", type=positive_float, help="stop after this many seconds")
     p.set_defaults(func=_run_lab)
 
@@ -68,6 +71,7 @@ def _run_lab(args: argparse.Namespace) -> int:
         port=args.port,
         ready_file=args.ready_file,
         truth_path=args.truth,
+        commands_path=args.commands,
     )
     previous = None
     try:

@@ -45,7 +45,14 @@ from pixelpath.live.config import (
     lab_camera,
 )
 
-__all__ = ["TRUTH_COLUMNS", "Lab", "LabReady", "lab_start_poses", "read_ready_file"]
+__all__ = [
+    "COMMAND_COLUMNS",
+    "TRUTH_COLUMNS",
+    "Lab",
+    "LabReady",
+    "lab_start_poses",
+    "read_ready_file",
+]
 
 #: Columns of the truth CSV.
 TRUTH_COLUMNS = (
@@ -64,6 +71,10 @@ TRUTH_COLUMNS = (
 )
 
 
+#: Columns of the command log (one row per command received, at its arrival).
+COMMAND_COLUMNS = ("t_s", "robot", "speed_mps", "turn_radps")
+
+
 @dataclass(frozen=True, slots=True)
 class LabReady:
     """What the ready file says (``docs/live.md``)."""
@@ -74,6 +85,7 @@ class LabReady:
     robots: dict[str, dict[str, Any]]
     truth_path: str | None
     started_s: float
+    commands_path: str | None = None
 
     def to_json(self) -> str:
         return json.dumps(
@@ -83,6 +95,7 @@ class LabReady:
                 "pid": self.pid,
                 "robots": self.robots,
                 "truth_path": self.truth_path,
+                "commands_path": self.commands_path,
                 "started_s": self.started_s,
             },
             indent=2,
@@ -134,6 +147,7 @@ def read_ready_file(path: str | os.PathLike[str], *, timeout_s: float = 30.0) ->
             robots=dict(doc["robots"]),
             truth_path=doc["truth_path"],
             started_s=float(doc["started_s"]),
+            commands_path=doc.get("commands_path"),
         )
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise TransportError(f"lab: {p}: not a lab ready file ({exc})"[:300]) from None
@@ -203,6 +217,7 @@ class Lab:
         port: int | None = None,
         ready_file: str | None = None,
         truth_path: str | None = None,
+        commands_path: str | None = None,
     ) -> None:
         if config.lab is None:
             raise ConfigError("lab: the config has no [lab] table (the virtual world)")
@@ -212,13 +227,20 @@ class Lab:
         self.port = self.lab.port if port is None else port
         self.ready_file = self._path(ready_file if ready_file is not None else self.lab.ready_file)
         self.truth_path = self._path(truth_path if truth_path is not None else self.lab.truth_path)
+        self.commands_path = self._path(
+            commands_path if commands_path is not None else self.lab.commands_path
+        )
         self.camera = lab_camera(self.lab)
         self.marker_plane = self.camera.plane_to_image(config.markers.height_m)
         self.names = [r.name for r in config.robots]
         self.marker_ids = [r.marker_id for r in config.robots]
         self.world = LabWorld(
-            self.names, lab_start_poses(config, self.camera), timeout_s=self.lab.robot_timeout_s
+            self.names,
+            lab_start_poses(config, self.camera),
+            timeout_s=self.lab.robot_timeout_s,
+            on_command=self._log_command,
         )
+        self._commands = _Truth(None)
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._listeners: list[Any] = []
@@ -271,6 +293,11 @@ class Lab:
             stream = self.truth_path.open("w", encoding="utf-8", newline="")
             stream.write(",".join(TRUTH_COLUMNS) + "\n")
             self._truth = _Truth(stream)
+        if self.commands_path is not None:
+            self.commands_path.parent.mkdir(parents=True, exist_ok=True)
+            stream = self.commands_path.open("w", encoding="utf-8", newline="")
+            stream.write(",".join(COMMAND_COLUMNS) + "\n")
+            self._commands = _Truth(stream)
         self._server = MjpegServer(self.lab.host, self.port)
         self._render_once(time.monotonic())  # a frame is there before anyone is told to look
         for target, name in ((self._physics, "lab-physics"), (self._render_loop, "lab-render")):
@@ -283,6 +310,7 @@ class Lab:
             pid=os.getpid(),
             robots=self.endpoints,
             truth_path=None if self.truth_path is None else str(self.truth_path),
+            commands_path=None if self.commands_path is None else str(self.commands_path),
             started_s=time.monotonic(),
         )
         if self.ready_file is not None:
@@ -350,10 +378,11 @@ class Lab:
         if self._server is not None:
             self._server.close()
             self._server = None
-        with self._truth.lock:
-            if self._truth.stream is not None:
-                self._truth.stream.close()
-                self._truth.stream = None
+        for log in (self._truth, self._commands):
+            with log.lock:
+                if log.stream is not None:
+                    log.stream.close()
+                    log.stream = None
         if self.ready_file is not None and self.ready is not None:
             with contextlib.suppress(OSError):
                 self.ready_file.unlink()
@@ -423,6 +452,16 @@ class Lab:
         if self._server is not None:
             self._server.publish(buf.tobytes(), t_s)
         self._log_truth(t_s, n, states)
+
+    def _log_command(self, t_s: float, name: str, speed_mps: float, turn_radps: float) -> None:
+        log = self._commands
+        with log.lock:
+            if log.stream is None:
+                return
+            log.stream.write(f"{t_s:.6f},{name},{speed_mps:.9g},{turn_radps:.9g}\n")
+            log.rows += 1
+            if log.rows % 20 == 0:
+                log.stream.flush()
 
     def _log_truth(self, t_s: float, frame: int, states: list[Any]) -> None:
         with self._truth.lock:

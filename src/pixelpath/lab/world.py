@@ -1,7 +1,7 @@
 """The lab's simulated robots: unicycles that integrate the commands they hear, and stop on silence.
 
 Each robot keeps the last command it received and when; :meth:`LabWorld.step` integrates every
-robot exactly over the step (:func:`pixelpath.kinematics.step_unicycle`, as the simulator does),
+robot exactly over the step (:func:`pixelpath.sim.dynamics.step_unicycle`, as the simulator does),
 except that a robot that has heard nothing for ``timeout_s`` holds zero, as a real robot's own
 command timeout would (diff_drive_controller's ``cmd_vel_timeout``, the Arduino sketch's). Commands
 arrive from the listeners' threads; a lock keeps a step and a command apart.
@@ -19,7 +19,7 @@ import numpy as np
 
 from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
-from pixelpath.kinematics import step_unicycle
+from pixelpath.sim.dynamics import step_unicycle
 
 __all__ = ["LabRobotState", "LabWorld"]
 
@@ -64,6 +64,9 @@ class LabWorld:
         A robot that hears nothing for this long stops [s].
     clock : callable
         Monotonic time [s].
+    on_command : callable, optional
+        ``on_command(t_s, name, speed_mps, turn_radps)`` for every command accepted (the lab's
+        command log).
 
     Examples
     --------
@@ -85,6 +88,7 @@ class LabWorld:
         *,
         timeout_s: float = 0.5,
         clock: Callable[[], float] = time.monotonic,
+        on_command: Callable[[float, str, float, float], None] | None = None,
     ) -> None:
         poses = np.array(start_poses, dtype=np.float64).reshape(-1, 3)
         if poses.shape[0] != len(names):
@@ -95,6 +99,7 @@ class LabWorld:
         self.timeout_s = float(timeout_s)
         self._index = {n: i for i, n in enumerate(self.names)}
         self._clock = clock
+        self._on_command = on_command
         self._lock = threading.Lock()
         self._pose = poses
         n = len(self.names)
@@ -117,9 +122,12 @@ class LabWorld:
             if self.deaf:
                 self.dropped += 1
                 return
+            now = self._clock()
             self._cmd[i] = (v, w)
-            self._heard[i] = self._clock()
+            self._heard[i] = now
             self._received[i] += 1
+        if self._on_command is not None:
+            self._on_command(now, name, v, w)
 
     def heartbeat(self, name: str) -> None:
         """A keep-alive without a command (the serial ``H`` line): refreshes the timeout."""

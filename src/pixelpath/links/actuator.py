@@ -244,11 +244,13 @@ class LinkActuator:
                 ch.link.send(scalar_command(*value))
             except Exception as exc:  # any failure of a link is that link's failure
                 ch.stats.errors += 1
-                self._fail(robot, ch, f"send failed: {type(exc).__name__}: {exc}"[:200])
+                failure = f"send failed: {type(exc).__name__}: {exc}"[:200]
+            else:
+                ch.stats.sent += 1
+                ch.stats.last_sent_s = self._clock()
+                ch.stats.last_command = value
                 return
-        ch.stats.sent += 1
-        ch.stats.last_sent_s = now
-        ch.stats.last_command = value
+        self._fail(robot, ch, failure)
 
     def _fail(self, robot: RobotId, ch: _Channel, reason: str) -> None:
         with self._wake:

@@ -350,6 +350,8 @@ class LabConfig(_Strict):
     ready_file: SStr | None = Field(None, min_length=1, max_length=4096)
     #: CSV of the ground truth (time, each robot's pose and received command); None: not written.
     truth_path: SStr | None = Field(None, min_length=1, max_length=4096)
+    #: CSV of every command received (arrival time, robot, values); None: not written.
+    commands_path: SStr | None = Field(None, min_length=1, max_length=4096)
     #: Rendering (as the scenario's rendered sensing).
     blur_px: SFloat = Field(0.6, ge=0, le=10)
     image_noise_grey: SFloat = Field(2.0, ge=0, le=50)
