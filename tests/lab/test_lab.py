@@ -131,7 +131,13 @@ def test_zenoh_and_serial_robots(tmp_path: Path) -> None:
         {"kind": "zenoh", "namespace": "r0", "connect": [f"tcp/127.0.0.1:{port}"]},
         {"kind": "serial", "port": str(tmp_path / "r1.tty")},
     ]
-    cfg = parse_live_config(lab_config(links, ready_file=str(tmp_path / "ready.json")))
+    cfg = parse_live_config(
+        lab_config(
+            links,
+            ready_file=str(tmp_path / "ready.json"),
+            commands_path=str(tmp_path / "commands.csv"),
+        )
+    )
     with Lab(cfg) as lab:
         ready = json.loads((tmp_path / "ready.json").read_text())
         assert ready["robots"]["r0"] == {"kind": "zenoh", "key": "r0/cmd_vel"}
@@ -158,6 +164,15 @@ def test_zenoh_and_serial_robots(tmp_path: Path) -> None:
     for s in stopped:
         assert (s.speed_mps, s.turn_radps) == (0.0, 0.0) and not s.timed_out
     assert not (tmp_path / "ready.json").exists()  # removed when the lab closed
+    rows = [r.split(",") for r in (tmp_path / "commands.csv").read_text().splitlines()]
+    assert rows[0] == ["t_s", "robot", "speed_mps", "turn_radps"]
+    for name in ("r0", "r1"):
+        mine = [r for r in rows[1:] if r[1] == name]
+        assert len(mine) == lab.world.state(name).received
+        assert sum((float(r[2]), float(r[3])) == (0.1, 0.5) for r in mine) >= 15
+        assert (float(mine[-1][2]), float(mine[-1][3])) == (0.0, 0.0)
+        times = [float(r[0]) for r in mine]
+        assert times == sorted(times)
 
 
 def _output(robots: tuple[str, ...], v: float, w: float) -> Any:
@@ -204,6 +219,10 @@ def test_cli_lab_writes_ready_file_and_stops_cleanly_on_signals(tmp_path: Path, 
         ready = json.loads(ready_file.read_text())
         assert ready["pid"] == proc.pid and ready["stream_url"].startswith("http://127.0.0.1:")
         time.sleep(0.5)
+        proc.send_signal(signal.SIGUSR1)  # cut the links, and restore them
+        time.sleep(0.2)
+        proc.send_signal(signal.SIGUSR1)
+        time.sleep(0.2)
         proc.send_signal(sig)
         out, err = proc.communicate(timeout=10)
     finally:
@@ -213,6 +232,7 @@ def test_cli_lab_writes_ready_file_and_stops_cleanly_on_signals(tmp_path: Path, 
     assert proc.returncode == 0, err
     assert "camera stream http://127.0.0.1:" in out and "frames" in out
     assert "Traceback" not in err
+    assert "links cut: the robots hear nothing" in err and "links restored" in err
     assert not ready_file.exists()
     rows = (tmp_path / "truth.csv").read_text().splitlines()
     assert rows[0].startswith("t_s,frame,robot,x_m") and len(rows) >= 3
@@ -238,3 +258,36 @@ def test_cli_lab_bad_config_is_one_line(tmp_path: Path) -> None:
         proc.stderr.strip()
         == "pixelpath: error: lab: the config has no [lab] table (the virtual world)"
     )
+
+
+def test_read_ready_file(tmp_path: Path) -> None:
+    from pixelpath.errors import TransportError
+    from pixelpath.lab import read_ready_file
+
+    d = random.randint(1, 200)
+    cfg = parse_live_config(lab_config([dds(d)], ready_file=str(tmp_path / "ready.json")))
+    with Lab(cfg) as lab:
+        ready = read_ready_file(tmp_path / "ready.json", timeout_s=1.0)
+        assert ready == lab.ready
+    with pytest.raises(TransportError, match="no ready file"):
+        read_ready_file(tmp_path / "ready.json", timeout_s=0.05)
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(TransportError, match="not a lab ready file"):
+        read_ready_file(tmp_path / "bad.json")
+
+
+def test_a_deaf_lab_drops_commands_and_the_robot_times_out() -> None:
+    d = random.randint(1, 200)
+    cfg = parse_live_config(lab_config([dds(d)]))
+    with Lab(cfg) as lab:
+        link = make_link("r0", cfg.robots[0].link)
+        try:
+            wait_for(lambda: link.matched_subscribers() > 0)  # type: ignore[attr-defined]
+            drive(link, 0.2, 0.3)
+            assert lab.world.state("r0").speed_mps == 0.2
+            lab.world.deaf = True
+            drive(link, 0.2, 0.8)  # still sending, but nothing arrives
+            state = lab.world.state("r0")
+        finally:
+            link.close()
+    assert state.timed_out and state.speed_mps == 0.0 and lab.world.dropped >= 10

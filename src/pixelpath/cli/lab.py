@@ -2,12 +2,16 @@
 
 The work is :class:`pixelpath.lab.app.Lab`; this module parses the arguments, prints where the
 stream and the robots are, and runs until Ctrl-C, SIGTERM or ``--duration``. Both signals are the
-lab's normal way to end: it closes every listener and the stream and exits 0.
+lab's normal way to end: it closes every listener and the stream and exits 0. SIGUSR1 cuts every
+link (the robots hear nothing, so they stop on their own timeout) and restores them on the next
+SIGUSR1: the "link dropped" case of the kill tests.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -29,6 +33,12 @@ def _port(text: str) -> int:
     return value
 
 
+def _toggle(lab: Any) -> None:
+    lab.world.deaf = not lab.world.deaf
+    state = "cut: the robots hear nothing" if lab.world.deaf else "restored"
+    print(f"pixelpath lab: links {state}", file=sys.stderr, flush=True)
+
+
 def add_lab_parser(sub: Any) -> None:
     p = sub.add_parser(
         "lab",
@@ -43,6 +53,9 @@ def add_lab_parser(sub: Any) -> None:
     p.add_argument("--port", type=_port, help="the stream's TCP port (0: a free one)")
     p.add_argument("--ready-file", help="write the ready JSON here (default [lab] ready_file)")
     p.add_argument("--truth", help="write the ground-truth CSV here (default [lab] truth_path)")
+    p.add_argument(
+        "--commands", help="write every received command to this CSV (default [lab] commands_path)"
+    )
     p.add_argument("--duration", type=positive_float, help="stop after this many seconds")
     p.set_defaults(func=_run_lab)
 
@@ -58,9 +71,13 @@ def _run_lab(args: argparse.Namespace) -> int:
         port=args.port,
         ready_file=args.ready_file,
         truth_path=args.truth,
+        commands_path=args.commands,
     )
+    previous = None
     try:
         ready = lab.start()
+        with contextlib.suppress(ValueError, AttributeError):  # not the main thread; no SIGUSR1
+            previous = signal.signal(signal.SIGUSR1, lambda signum, frame: _toggle(lab))
         print(f"pixelpath lab: camera stream {ready.stream_url}", flush=True)
         for name, info in ready.robots.items():
             where = info.get("topic") or info.get("key") or info.get("port") or "-"
@@ -69,6 +86,8 @@ def _run_lab(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:  # Ctrl-C and SIGTERM (cli.Terminated) end the lab normally
         print("pixelpath lab: stopped", file=sys.stderr)
     finally:
+        if previous is not None:
+            signal.signal(signal.SIGUSR1, previous)
         lab.close()
     print(
         f"pixelpath lab: {lab.frames_rendered} frames ({lab.frames_late} late), "

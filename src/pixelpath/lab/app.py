@@ -20,6 +20,7 @@ import contextlib
 import json
 import math
 import os
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -44,7 +45,14 @@ from pixelpath.live.config import (
     lab_camera,
 )
 
-__all__ = ["TRUTH_COLUMNS", "Lab", "LabReady", "lab_start_poses"]
+__all__ = [
+    "COMMAND_COLUMNS",
+    "TRUTH_COLUMNS",
+    "Lab",
+    "LabReady",
+    "lab_start_poses",
+    "read_ready_file",
+]
 
 #: Columns of the truth CSV.
 TRUTH_COLUMNS = (
@@ -63,6 +71,10 @@ TRUTH_COLUMNS = (
 )
 
 
+#: Columns of the command log (one row per command received, at its arrival).
+COMMAND_COLUMNS = ("t_s", "robot", "speed_mps", "turn_radps")
+
+
 @dataclass(frozen=True, slots=True)
 class LabReady:
     """What the ready file says (``docs/live.md``)."""
@@ -73,6 +85,7 @@ class LabReady:
     robots: dict[str, dict[str, Any]]
     truth_path: str | None
     started_s: float
+    commands_path: str | None = None
 
     def to_json(self) -> str:
         return json.dumps(
@@ -82,10 +95,62 @@ class LabReady:
                 "pid": self.pid,
                 "robots": self.robots,
                 "truth_path": self.truth_path,
+                "commands_path": self.commands_path,
                 "started_s": self.started_s,
             },
             indent=2,
         )
+
+
+#: Pre-drawn sensor-noise fields, and the margin by which each frame's window is shifted [px].
+NOISE_FIELDS, NOISE_MARGIN = 8, 32
+
+
+def _noise_pool(width: int, height: int, sigma: float, seed: int) -> Any:
+    """``NOISE_FIELDS`` fields of Gaussian sensor noise [grey levels], shape (K, H + m, W + m).
+
+    Drawing a fresh 1280x720 field per frame is a third of a frame's rendering; the lab adds a
+    window of one of these at a random offset instead (white noise of the same level in every
+    frame; the fields repeat, at offsets no tracker can predict).
+    """
+    if sigma <= 0.0:
+        return None
+    rng = np.random.default_rng([seed, 0x6E6F697365])
+    shape = (NOISE_FIELDS, height + NOISE_MARGIN, width + NOISE_MARGIN)
+    return sigma * rng.standard_normal(shape, dtype=np.float32)
+
+
+def read_ready_file(path: str | os.PathLike[str], *, timeout_s: float = 30.0) -> LabReady:
+    """Wait for a lab's ready file (written atomically once everything listens) and read it.
+
+    Raises
+    ------
+    TransportError
+        No ready file within ``timeout_s`` (the lab did not start), or one that is not the lab's.
+    """
+    from pixelpath.errors import TransportError
+
+    p = Path(path)
+    deadline = time.monotonic() + timeout_s
+    while not p.exists():
+        if time.monotonic() > deadline:
+            raise TransportError(
+                f"lab: no ready file {p} after {timeout_s:g} s (is the lab running?)"
+            )
+        time.sleep(0.02)
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+        return LabReady(
+            stream_url=str(doc["stream_url"]),
+            frame_url=str(doc["frame_url"]),
+            pid=int(doc["pid"]),
+            robots=dict(doc["robots"]),
+            truth_path=doc["truth_path"],
+            started_s=float(doc["started_s"]),
+            commands_path=doc.get("commands_path"),
+        )
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise TransportError(f"lab: {p}: not a lab ready file ({exc})"[:300]) from None
 
 
 def lab_start_poses(config: LiveConfig, camera: PinholeCamera) -> FloatArray:
@@ -152,6 +217,7 @@ class Lab:
         port: int | None = None,
         ready_file: str | None = None,
         truth_path: str | None = None,
+        commands_path: str | None = None,
     ) -> None:
         if config.lab is None:
             raise ConfigError("lab: the config has no [lab] table (the virtual world)")
@@ -161,13 +227,20 @@ class Lab:
         self.port = self.lab.port if port is None else port
         self.ready_file = self._path(ready_file if ready_file is not None else self.lab.ready_file)
         self.truth_path = self._path(truth_path if truth_path is not None else self.lab.truth_path)
+        self.commands_path = self._path(
+            commands_path if commands_path is not None else self.lab.commands_path
+        )
         self.camera = lab_camera(self.lab)
         self.marker_plane = self.camera.plane_to_image(config.markers.height_m)
         self.names = [r.name for r in config.robots]
         self.marker_ids = [r.marker_id for r in config.robots]
         self.world = LabWorld(
-            self.names, lab_start_poses(config, self.camera), timeout_s=self.lab.robot_timeout_s
+            self.names,
+            lab_start_poses(config, self.camera),
+            timeout_s=self.lab.robot_timeout_s,
+            on_command=self._log_command,
         )
+        self._commands = _Truth(None)
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._listeners: list[Any] = []
@@ -175,6 +248,7 @@ class Lab:
         self._truth = _Truth(None)
         self.frames_rendered = 0
         self.frames_late = 0
+        self.render_errors = 0
         self.endpoints: dict[str, dict[str, Any]] = {}
         self.ready: LabReady | None = None
 
@@ -206,8 +280,11 @@ class Lab:
             marker_height_m=mk.height_m,
             body_radius_m=mk.body_radius_m,
             blur_px=self.lab.blur_px,
-            noise_sigma=self.lab.image_noise_grey,
+            noise_sigma=0.0,  # added from the pool below
             jpeg_quality=100,  # the stream's own JPEG is the only compression
+        )
+        self._noise = _noise_pool(
+            self.camera.width_px, self.camera.height_px, self.lab.image_noise_grey, self.lab.seed
         )
         for r in self.config.robots:
             self._listen(r.name, r.link)
@@ -216,6 +293,11 @@ class Lab:
             stream = self.truth_path.open("w", encoding="utf-8", newline="")
             stream.write(",".join(TRUTH_COLUMNS) + "\n")
             self._truth = _Truth(stream)
+        if self.commands_path is not None:
+            self.commands_path.parent.mkdir(parents=True, exist_ok=True)
+            stream = self.commands_path.open("w", encoding="utf-8", newline="")
+            stream.write(",".join(COMMAND_COLUMNS) + "\n")
+            self._commands = _Truth(stream)
         self._server = MjpegServer(self.lab.host, self.port)
         self._render_once(time.monotonic())  # a frame is there before anyone is told to look
         for target, name in ((self._physics, "lab-physics"), (self._render_loop, "lab-render")):
@@ -228,6 +310,7 @@ class Lab:
             pid=os.getpid(),
             robots=self.endpoints,
             truth_path=None if self.truth_path is None else str(self.truth_path),
+            commands_path=None if self.commands_path is None else str(self.commands_path),
             started_s=time.monotonic(),
         )
         if self.ready_file is not None:
@@ -295,10 +378,11 @@ class Lab:
         if self._server is not None:
             self._server.close()
             self._server = None
-        with self._truth.lock:
-            if self._truth.stream is not None:
-                self._truth.stream.close()
-                self._truth.stream = None
+        for log in (self._truth, self._commands):
+            with log.lock:
+                if log.stream is not None:
+                    log.stream.close()
+                    log.stream = None
         if self.ready_file is not None and self.ready is not None:
             with contextlib.suppress(OSError):
                 self.ready_file.unlink()
@@ -336,7 +420,14 @@ class Lab:
             now = time.monotonic()
             if now - next_t > period:
                 self.frames_late += 1
-            self._render_once(now)
+            try:
+                self._render_once(now)
+            except Exception as exc:  # a frame that fails is skipped; the stream goes on
+                self.render_errors += 1
+                if self.render_errors == 1:
+                    print(
+                        f"pixelpath lab: a frame failed: {exc}"[:300], file=sys.stderr, flush=True
+                    )
             next_t = max(next_t + period, time.monotonic() - period)
 
     def _render_once(self, t_s: float) -> None:
@@ -346,9 +437,14 @@ class Lab:
         poses = np.array([s.pose for s in states])
         rng = np.random.default_rng([self.lab.seed, self.frames_rendered])
         frame = self._renderer.render(self.camera.world_to_image, poses, self.marker_ids, rng)
-        ok, buf = cv2.imencode(
-            ".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.lab.jpeg_quality]
-        )
+        image: Any = frame.image
+        if self._noise is not None:
+            h, w = image.shape
+            k, dy, dx = (
+                int(x) for x in rng.integers(0, [len(self._noise), NOISE_MARGIN, NOISE_MARGIN])
+            )
+            image = cv2.add(image, self._noise[k, dy : dy + h, dx : dx + w], dtype=cv2.CV_8U)
+        ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.lab.jpeg_quality])
         if not ok:  # pragma: no cover - OpenCV's JPEG encoder does not fail on a grey image
             return
         n = self.frames_rendered
@@ -356,6 +452,16 @@ class Lab:
         if self._server is not None:
             self._server.publish(buf.tobytes(), t_s)
         self._log_truth(t_s, n, states)
+
+    def _log_command(self, t_s: float, name: str, speed_mps: float, turn_radps: float) -> None:
+        log = self._commands
+        with log.lock:
+            if log.stream is None:
+                return
+            log.stream.write(f"{t_s:.6f},{name},{speed_mps:.9g},{turn_radps:.9g}\n")
+            log.rows += 1
+            if log.rows % 20 == 0:
+                log.stream.flush()
 
     def _log_truth(self, t_s: float, frame: int, states: list[Any]) -> None:
         with self._truth.lock:

@@ -140,6 +140,8 @@ class DdsLinkConfig(_LinkBase):
     frame_id: SStr = Field("", max_length=200)
     #: Publish the robot's state on ``rt/<namespace>/pixelpath/state``.
     publish_state: SBool = True
+    #: Fail the link when, after a subscriber matched, none has for ``robot_timeout_s``.
+    require_subscriber: SBool = False
     #: Address of the network interface Cyclone DDS uses (unicast; loopback by default).
     interface: SStr = Field("127.0.0.1", min_length=1, max_length=200)
     #: Unicast discovery peers (default: the interface itself).
@@ -171,6 +173,7 @@ class ZenohLinkConfig(_LinkBase):
     twist_stamped: SBool = False
     frame_id: SStr = Field("", max_length=200)
     publish_state: SBool = True
+    require_subscriber: SBool = False
     mode: Literal["peer", "client"] = "peer"
     connect: list[Endpoint] = Field(default_factory=list, max_length=100)
     listen: list[Endpoint] = Field(default_factory=list, max_length=100)
@@ -347,6 +350,8 @@ class LabConfig(_Strict):
     ready_file: SStr | None = Field(None, min_length=1, max_length=4096)
     #: CSV of the ground truth (time, each robot's pose and received command); None: not written.
     truth_path: SStr | None = Field(None, min_length=1, max_length=4096)
+    #: CSV of every command received (arrival time, robot, values); None: not written.
+    commands_path: SStr | None = Field(None, min_length=1, max_length=4096)
     #: Rendering (as the scenario's rendered sensing).
     blur_px: SFloat = Field(0.6, ge=0, le=10)
     image_noise_grey: SFloat = Field(2.0, ge=0, le=50)
