@@ -97,9 +97,9 @@ def capture_to_command(n_robots: int, frames: int) -> dict[str, float]:
     pose = np.array(poses)
     rng = np.random.default_rng(0)
     images = []
-    for k in range(frames):  # the robots drive along +u at 40 px/s (about the task's speed)
+    for k in range(frames):  # the robots sway +-0.12 m along x, 40 px/s at most (in view)
         p = pose.copy()
-        p[:, 0] += k / 30.0 * 40.0 / 333.0
+        p[:, 0] += 0.12 * np.sin(k / 30.0 * 0.4 / 0.12 / 1.2)
         images.append(renderer.render(cam.world_to_image, p, ids, rng).image)
     from pixelpath.vision._cv import require_cv2
 
@@ -185,7 +185,7 @@ def lab_drops(seconds: float) -> dict[str, Any]:
                 time.sleep(0.05)
             run = subprocess.run(
                 [sys.executable, "-m", "pixelpath.cli", "run", str(tmp / "lab.toml"),
-                 "--duration", str(seconds), "--quiet"],
+                 "--duration", str(seconds), "--status-every", "100000"],
                 capture_output=True, text=True, env=env, timeout=seconds + 60,
             )  # fmt: skip
         finally:

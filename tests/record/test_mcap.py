@@ -128,3 +128,17 @@ def test_a_file_that_is_not_a_recording_is_one_line(tmp_path: Path) -> None:
     with pytest.raises(Exception, match="not a readable MCAP recording") as info:
         read_recording(bad)
     assert "\n" not in str(info.value)
+
+
+def test_the_live_view_serves_on_loopback(tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = int(s.getsockname()[1])
+    rec = Recorder(None, config_toml="", calibration_json=None, foxglove_server=True, port=port)
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=5):
+            pass  # the Foxglove WebSocket server accepts connections on 127.0.0.1
+    finally:
+        rec.close()
