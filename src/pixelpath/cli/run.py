@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from pixelpath.cli._console import EXIT_OK, fmt, positive_float
-from pixelpath.errors import ConfigError
+from pixelpath.errors import ConfigError, VisionError
 
 __all__ = ["add_run_parser", "camera_source", "open_camera"]
 
@@ -212,6 +212,8 @@ def _drive(
             return True
         if args.until_arrived and with_task and all(out.state[i] == "arrived" for i in with_task):
             return True
+        if camera.error is not None:
+            raise VisionError(f"{camera.description}: the camera reader stopped: {camera.error}")
         return bool(camera.ended and camera.kind == "file" and clock.frame is None)
 
     if recorder is None:

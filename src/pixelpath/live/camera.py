@@ -19,7 +19,8 @@ frame.
 A device or URL that stops delivering (a read fails or times out) is released and reopened every
 ``reconnect_after_s`` until it delivers again (:attr:`CameraStats.reconnects`); meanwhile the loop
 gets no frames, and the supervisor's ``frame_timeout_s`` stops every robot. A file or folder that
-ends stays ended (:attr:`CameraStream.ended`).
+ends stays ended (:attr:`CameraStream.ended`); a reader that fails (an exception) ends too, with
+:attr:`CameraStream.error` saying why.
 
 Opening fails with one line (:class:`~pixelpath.errors.VisionError`) when the source cannot be
 opened or delivers no first frame, or delivers another size than asked for: the run stops before
@@ -124,6 +125,7 @@ class CameraStream:
         self.description = f"camera {source}" if self.kind == "device" else str(source)
         self.stats = CameraStats()
         self.ended = False
+        self.error: str | None = None
         self.first_shape: tuple[int, ...] = ()
         self._cond = threading.Condition()
         self._latest: CameraFrame | None = None
@@ -230,6 +232,8 @@ class CameraStream:
                 self._run_files()
             else:
                 self._run_capture()
+        except Exception as exc:  # the reader died: say why (the run stops on it)
+            self.error = f"{type(exc).__name__}: {exc}"[:200]
         finally:
             with self._cond:
                 self.ended = True
