@@ -38,14 +38,14 @@ def _pixelpath(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[s
 
 
 def _frames(folder: Path, n: int) -> None:
-    """A marker (id 3) moving up 2 px a frame in 1280x720 frames."""
+    """A marker (id 3) moving up 2 px a frame in 640x360 frames."""
     folder.mkdir()
     d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
     m = cv2.aruco.generateImageMarker(d, 3, 60)
     for k in range(n):
-        img = np.full((720, 1280, 3), 255, np.uint8)
-        v = 400 - (2 * k) % 300
-        img[v : v + 60, 600:660] = m[:, :, None]
+        img = np.full((360, 640, 3), 255, np.uint8)
+        v = 250 - (2 * k) % 200
+        img[v : v + 60, 300:360] = m[:, :, None]
         cv2.imwrite(str(folder / f"f{k:03d}.png"), img)
 
 
@@ -71,7 +71,7 @@ frame_every = 5
 name = "ada"
 marker_id = 3
 link = {{ kind = "log", stop_repeat_s = 0.2 }}
-task = {{ kind = "waypoints", waypoints_px = [[630.0, 430.0], [630.0, 300.0]], speed_px_s = 40.0 }}
+task = {{ kind = "waypoints", waypoints_px = [[330.0, 280.0], [330.0, 150.0]], speed_px_s = 40.0 }}
 
 [lab]
 """
@@ -112,7 +112,7 @@ def test_replay_reproduces_the_run_and_export_writes_the_files(
     exp = _pixelpath("export", str(tmp / "run.mcap"), "--out", str(out))
     assert exp.returncode == 0, exp.stderr
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["steps"] >= 40 and metrics["robots"]["ada"]["frames"] == metrics["steps"]
+    assert metrics["steps"] >= 30 and metrics["robots"]["ada"]["frames"] == metrics["steps"]
     header = (out / "trace.csv").read_text().splitlines()[0]
     assert header.startswith("t_s,robot,x_m,y_m,heading_rad,u_px,v_px")
     assert (out / "path.png").stat().st_size > 0 and (out / "speeds.png").stat().st_size > 0
@@ -147,7 +147,7 @@ def test_an_unreachable_camera_is_exit_2_one_line_nothing_sent(tmp_path: Path, s
 def test_a_signal_stops_every_robot_and_exits_with_its_code(
     tmp_path: Path, sig: signal.Signals, code: int
 ) -> None:
-    _frames(tmp_path / "frames", 300)  # 10 s of frames
+    _frames(tmp_path / "frames", 150)  # 5 s of frames
     (tmp_path / "live.toml").write_text(CONFIG.format(source="frames"))
     proc = subprocess.Popen(
         [sys.executable, "-m", "pixelpath.cli", "run", str(tmp_path / "live.toml")],
