@@ -139,6 +139,9 @@ def bench_lab(seconds: float) -> dict[str, Any]:
         lab.close()
     one = Lab(cfg)
     one.start()
+    one.stop()  # its threads idle: time the frame alone
+    for t in one._threads:
+        t.join()
     try:
         costs = []
         for _ in range(20):
