@@ -218,7 +218,10 @@ def test_cli_lab_writes_ready_file_and_stops_cleanly_on_signals(tmp_path: Path, 
             time.sleep(0.05)
         ready = json.loads(ready_file.read_text())
         assert ready["pid"] == proc.pid and ready["stream_url"].startswith("http://127.0.0.1:")
-        time.sleep(0.5)
+        assert proc.stdout is not None
+        first = proc.stdout.readline()  # printed once the lab runs (blocks until then)
+        assert first.startswith("pixelpath lab: camera stream http://127.0.0.1:"), first
+        time.sleep(0.3)
         proc.send_signal(signal.SIGUSR1)  # cut the links, and restore them
         time.sleep(0.2)
         proc.send_signal(signal.SIGUSR1)
@@ -230,7 +233,7 @@ def test_cli_lab_writes_ready_file_and_stops_cleanly_on_signals(tmp_path: Path, 
             proc.kill()
             proc.communicate()
     assert proc.returncode == 0, err
-    assert "camera stream http://127.0.0.1:" in out and "frames" in out
+    assert "frames" in out
     assert "Traceback" not in err
     assert "links cut: the robots hear nothing" in err and "links restored" in err
     assert not ready_file.exists()

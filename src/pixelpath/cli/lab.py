@@ -75,9 +75,10 @@ def _run_lab(args: argparse.Namespace) -> int:
     )
     previous = None
     try:
-        ready = lab.start()
+        # before the ready file exists: whoever reads it may signal at once
         with contextlib.suppress(ValueError, AttributeError):  # not the main thread; no SIGUSR1
             previous = signal.signal(signal.SIGUSR1, lambda signum, frame: _toggle(lab))
+        ready = lab.start()
         print(f"pixelpath lab: camera stream {ready.stream_url}", flush=True)
         for name, info in ready.robots.items():
             where = info.get("topic") or info.get("key") or info.get("port") or "-"
