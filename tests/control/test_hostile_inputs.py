@@ -26,7 +26,7 @@ from pixelpath.control import (
     StanleyController,
     saturate,
 )
-from pixelpath.control._kernel import ARRAY, SCALAR
+from pixelpath.control._kernel import ARRAY, SCALAR, flatness_update, flatness_update1
 from pixelpath.control.base import ControllerBase, ControlOutput
 from pixelpath.errors import ConfigError
 from pixelpath.geometry import ImageModel, PinholeCamera
@@ -319,3 +319,33 @@ def test_extreme_accepted_configurations_stay_safe(
 def test_limits_too_small_to_move_are_refused(kwargs: dict[str, float], field: str) -> None:
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
         RobotLimits(**kwargs)
+
+
+def _same(a: object, b: object) -> bool:
+    """Equal floats, or both NaN (bit for bit up to the sign of zero and the NaN payload)."""
+    if isinstance(a, float) and isinstance(b, float) and a != a:
+        return b != b
+    return a == b and type(a) is type(b)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    state=st.lists(hostile, min_size=4, max_size=4),
+    ref=st.lists(hostile, min_size=6, max_size=6),
+    prev=st.one_of(st.floats(0.0, 0.6), st.sampled_from(SPECIAL)),
+    probing=st.booleans(),
+    tracked=st.booleans(),
+)
+def test_inline_scalar_kernel_equals_the_ops_kernel(
+    state: list[float], ref: list[float], prev: float, probing: bool, tracked: bool
+) -> None:
+    ctl = _make("flatness", 1)
+    assert isinstance(ctl, FlatnessController)
+    args = (ctl._theta, ctl._gains, ctl._limits, DT, tuple(state), tuple(ref), prev, probing)
+    want = flatness_update(SCALAR, *args, tracked)
+    got = flatness_update1(*args, tracked)  # type: ignore[arg-type]
+    assert all(_same(a, b) for a, b in zip(got, want, strict=True)), (got, want)
+    assert all(
+        math.copysign(1.0, a) == math.copysign(1.0, b)
+        for a, b in zip(got[:4], want[:4], strict=True)
+    )

@@ -2,7 +2,8 @@
 
 The same code runs on Python floats (one robot: no numpy call overhead, ~10x faster on tiny inputs)
 and on numpy arrays (many robots, vectorised): the few non-arithmetic operations go through an ``ops``
-namespace, :data:`SCALAR` or :data:`ARRAY`. It composes exactly the published maps —
+namespace, :data:`SCALAR` or :data:`ARRAY`. :func:`flatness_update1` is the ``SCALAR`` form with the
+ops written inline (half the time on one robot); a test checks that it gives the same floats. It composes exactly the published maps —
 :func:`pixelpath.control.flatness.flat_pd`, :func:`pixelpath.flatness.flat_input_to_controls`,
 :func:`pixelpath.control.saturate` and :func:`pixelpath.flatness.controls_to_flat_input` — and a test
 checks it against them.
@@ -30,6 +31,7 @@ __all__ = [
     "MAX_VELOCITY_PX_S",
     "SCALAR",
     "flatness_update",
+    "flatness_update1",
 ]
 
 #: Bounds on the sum of the absolute values of one robot's inputs: the estimated and desired
@@ -212,4 +214,113 @@ def flatness_update(
     live_a = ops.logical_and(live, ops.isfinite(au + av))
     au = ops.where(live_a, au, 0.0)
     av = ops.where(live_a, av, 0.0)
+    return speed, turn, au, av, sat, invalid
+
+
+def flatness_update1(
+    theta: tuple[float, float, float, float, float, float, float, float],
+    gains: tuple[float, float],
+    limits: tuple[float, float, float, float, float],
+    dt: float,
+    state: tuple[float, float, float, float],
+    ref: tuple[float, ...],
+    prev: float,
+    probing: bool,
+    tracked: bool,
+) -> tuple[float, float, float, float, bool, bool]:
+    """:func:`flatness_update` with ``ops=SCALAR`` and the ops written inline (one robot, floats).
+
+    The same operations in the same order, so the same floats bit for bit (a test checks it on
+    arbitrary floats, NaN and inf included); it only saves the ~40 Python calls of the ``ops``
+    namespace, which cost about half of the update on one robot. ``ref`` may be longer than six
+    (a path follower's frame tuple): only its first six fields are read.
+    """
+    l11, l12, l22, p1, p2, cu, cv, s = theta
+    k0, k1 = gains
+    vmax, wmax, amax, vmin, vprobe = limits
+    u, v, du, dv = state
+    ru, rv, rdu, rdv, rau, rav = ref[0], ref[1], ref[2], ref[3], ref[4], ref[5]
+    if prev != prev:  # clip(prev, 0, vmax)
+        prev = 0.0
+    prev = 0.0 if prev < 0.0 else (vmax if prev > vmax else prev)
+    usable = (
+        abs(u) + abs(v) + abs(ru) + abs(rv) <= MAX_POSITION_PX
+        and abs(du) + abs(dv) + abs(rdu) + abs(rdv) <= MAX_VELOCITY_PX_S
+        and abs(rau) + abs(rav) <= MAX_ACCEL_PX_S2
+    )
+
+    fu = rau + k1 * (rdu - du) + k0 * (ru - u)
+    fv = rav + k1 * (rdv - dv) + k0 * (rv - v)
+
+    un = (u - cu) / s
+    vn = (v - cv) / s
+    d0 = 1.0 + p1 * un + p2 * vn
+    sees = d0 > 0.0
+    usable = usable and sees
+    d = d0 if sees else 1.0
+    dun, dvn = du / s, dv / s
+    kk = (p1 * dun + p2 * dvn) / d
+    y0, y1 = (dun - un * kk) / d, (dvn - vn * kk) / d
+    xi0, xi1 = l11 * y0 + l12 * y1, l22 * y1
+    fun, fvn = fu / s, fv / s
+    kf = (p1 * fun + p2 * fvn) / d
+    g0, g1 = (fun - un * kf) / d, (fvn - vn * kf) / d
+    q0, q1 = l11 * g0 + l12 * g1, l22 * g1
+    r = kk
+
+    vf = prev if prev > vmin else (vmin if vmin == vmin else prev)
+    accel = (xi0 * q0 + xi1 * q1) / vf - 2.0 * r * vf
+    det_q = l11 * l22 / (d * d * d * s * s)
+    turn = det_q * (du * fv - dv * fu) / (vf * vf)
+
+    if probing:
+        accel = (vprobe - prev) / dt
+        turn = 0.0
+        lo = 0.0
+    else:
+        lo = vmin
+    live = tracked and usable and math.isfinite(accel + turn)
+    invalid = tracked and not live
+
+    da = amax * dt
+    step = accel * dt
+    x = step if step == step else 0.0  # clip(step, -da, da)
+    step_c = -da if x < -da else (da if x > da else x)
+    sdes = prev + step_c
+    x = prev + da  # minimum(lo, prev + da)
+    lo = lo if lo < x else (x if x == x else lo)
+    x = sdes if sdes == sdes else 0.0  # clip(sdes, lo, vmax)
+    speed = lo if x < lo else (vmax if x > vmax else x)
+    over = abs(turn) > wmax
+    kappa = turn / (speed if speed > 1e-300 else 1e-300)
+    if over:
+        x = prev - da  # floor = maximum(minimum(prev - da, speed), lo)
+        x = x if x < speed else (speed if speed == speed else x)
+        floor = x if x > lo else (lo if lo == lo else x)
+        x = abs(kappa)
+        x = wmax / (x if x > 1e-12 else 1e-12)
+        speed_turn = x if x > floor else (floor if floor == floor else x)
+        speed = speed if speed < speed_turn else (speed_turn if speed_turn == speed_turn else speed)
+    x = kappa * speed
+    x = x if x == x else 0.0  # clip(kappa * speed, -wmax, wmax)
+    turn = -wmax if x < -wmax else (wmax if x > wmax else x)
+    sat = step != step_c or sdes != speed or over
+    sat = sat and (live and not probing)
+    if not live:
+        x = prev - da
+        speed = (x if x > 0.0 else 0.0) if invalid else 0.0
+        turn = 0.0
+
+    a_app = (speed - prev) / dt
+    vs = speed if speed > vmin else (vmin if vmin == vmin else speed)
+    z1 = xi0 / l22
+    z0 = (-xi1 - l12 * z1) / l11
+    pz = p1 * z0 + p2 * z1
+    rot_u = d * (z0 + un * pz) * s
+    rot_v = d * (z1 + vn * pz) * s
+    gain = a_app / vs + 2.0 * r
+    au = gain * du + turn * rot_u
+    av = gain * dv + turn * rot_v
+    if not (live and math.isfinite(au + av)):
+        au = av = 0.0
     return speed, turn, au, av, sat, invalid

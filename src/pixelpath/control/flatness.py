@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from pixelpath._types import FloatArray
-from pixelpath.control._kernel import ARRAY, SCALAR, flatness_update
+from pixelpath.control._kernel import ARRAY, flatness_update, flatness_update1
 from pixelpath.control.base import ControllerBase, ControlOutput, ProbeConfig
 from pixelpath.control.gains import Gains, RobotLimits
 from pixelpath.errors import ConfigError
@@ -128,8 +128,7 @@ class FlatnessController(ControllerBase):
             ru, rv = np.reshape(reference.position_px, 2).tolist()
             rdu, rdv = np.reshape(reference.velocity_px_s, 2).tolist()
             rau, rav = np.reshape(reference.accel_px_s2, 2).tolist()
-            out = flatness_update(
-                SCALAR,
+            out = flatness_update1(
                 self._theta,
                 self._gains,
                 self._limits,
@@ -185,14 +184,13 @@ class FlatnessController(ControllerBase):
         if tracked and left != left:  # NaN: not started, start the probe
             left = self.probe.duration_s
         probing = tracked and left > 0.5 * dt
-        out = flatness_update(
-            SCALAR,
+        out = flatness_update1(
             self._theta,
             self._gains,
             self._limits,
             dt,
             state,
-            reference[:6],  # type: ignore[arg-type]
+            reference,
             float(self.speed_mps[0]),
             probing,
             tracked,
