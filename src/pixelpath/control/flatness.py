@@ -128,7 +128,7 @@ class FlatnessController(ControllerBase):
             ru, rv = np.reshape(reference.position_px, 2).tolist()
             rdu, rdv = np.reshape(reference.velocity_px_s, 2).tolist()
             rau, rav = np.reshape(reference.accel_px_s2, 2).tolist()
-            out = flatness_update1(
+            one = flatness_update1(
                 self._theta,
                 self._gains,
                 self._limits,
@@ -139,11 +139,11 @@ class FlatnessController(ControllerBase):
                 bool(probing[0]),
                 bool(ok[0]),
             )
-            speed = np.array([out[0]])
-            turn = np.array([out[1]])
-            flat_accel = np.array([[out[2], out[3]]])
-            saturated = np.array([out[4]])
-            invalid = np.array([out[5]])
+            speed = np.array([one[0]])
+            turn = np.array([one[1]])
+            flat_accel = np.array([[one[2], one[3]]])
+            saturated = np.array([one[4]])
+            invalid = np.array([one[5]])
         else:
             rp = np.broadcast_to(reference.position_px, c.shape)
             rd = np.broadcast_to(reference.velocity_px_s, c.shape)
