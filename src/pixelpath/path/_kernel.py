@@ -214,8 +214,9 @@ def _arc_constants(path: QuadraticPath) -> FloatArray:
 class FloatPath:
     """A :class:`QuadraticPath` unpacked into per-segment tuples of Python floats.
 
-    ``closest_rows[j] = (s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb)`` (the scaled closest-point
-    coefficients of ``QuadraticPath._scaled``) and ``frame_rows[j] = (s0, a2u, a2v, a1u, a1v, a0u,
+    ``closest_rows[j] = (s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb, ...)`` (the scaled
+    closest-point coefficients of ``QuadraticPath._scaled``, then the cubic's query-independent
+    intermediates of :func:`_cubic_constants`) and ``frame_rows[j] = (s0, a2u, a2v, a1u, a1v, a0u,
     a0v, arc_start, closed, t0, e, e², safe_e, has_e, ½|w|, F(t0))``; ``s0``/``s_end`` the segment
     bounds; ``s_max``, ``length_px`` and ``n`` (segments).
     """
@@ -232,7 +233,22 @@ class FloatPath:
     def __post_init__(self) -> None:
         p = self.path
         au, av, bu, bv, k3, k2, bb, s_end = p._scaled
-        closest = np.stack([p.s0, p.h, p.a0[:, 0], p.a0[:, 1], au, av, bu, bv, k3, k2, bb])
+        closest = np.stack(
+            [
+                p.s0,
+                p.h,
+                p.a0[:, 0],
+                p.a0[:, 1],
+                au,
+                av,
+                bu,
+                bv,
+                k3,
+                k2,
+                bb,
+                *_cubic_constants(k3, k2),
+            ]
+        )
         t0, e, e_sq, safe_e, has_e, half, f0 = _arc_constants(p)
         arc_start = p._arc_start[:-1]
         frame = []
@@ -286,22 +302,33 @@ class FloatPath:
         return j
 
 
-def _roots1(k3: float, k2: float, k1: float, k0: float) -> list[float]:
+def _roots1(
+    k3: float,
+    k2: float,
+    k1: float,
+    k0: float,
+    k32: float,
+    inv_k3: float,
+    shift: float,
+    shift2: float,
+    shift3: float,
+    k3_3: float,
+    k2_2: float,
+) -> list[float]:
     """The distinct values ``_real_stationary_points`` returns for one cubic, in its slot order.
 
     One value where the cubic is linear or has one real root (the last two slots then hold the same
     value), three otherwise; non-finite values become 0 before the two guarded Newton steps.
+    ``k32 .. k2_2`` are the segment's query-independent intermediates (:func:`_cubic_constants`).
     """
-    if abs(k3) + abs(k2) <= _LINEAR_RTOL * (abs(k1) + abs(k0)):
+    if k32 <= _LINEAR_RTOL * (abs(k1) + abs(k0)):
         xs = [-k0 / k1 if k1 != 0.0 else 0.0]
     elif k3 == 0.0:  # only by underflow; numpy's inf/NaN lanes become 0 there
         xs = [0.0]
     else:
-        inv_k3 = 1.0 / k3
-        shift = k2 * inv_k3 / 3.0
         c = k1 * inv_k3
-        p3 = c / 3.0 - shift * shift
-        q2 = shift * shift * shift + 0.5 * (k0 * inv_k3 - shift * c)
+        p3 = c / 3.0 - shift2
+        q2 = shift3 + 0.5 * (k0 * inv_k3 - shift * c)
         disc = q2 * q2 + p3 * p3 * p3
         if disc <= 0.0:  # three real roots: t = 2 sqrt(-p/3) cos(theta - 2 pi k / 3)
             neg_p3 = -p3 if -p3 > 0.0 else 0.0
@@ -312,11 +339,8 @@ def _roots1(k3: float, k2: float, k1: float, k0: float) -> list[float]:
             theta = math.acos(cos3) / 3.0
             r_cos = 2.0 * root_p * math.cos(theta)
             r_sin = 2.0 * root_p * math.sin(theta)
-            xs = [
-                r_cos - shift,
-                -0.5 * r_cos + _HALF_SQRT3 * r_sin - shift,
-                -0.5 * r_cos - _HALF_SQRT3 * r_sin - shift,
-            ]
+            half_cos, half_sin = -0.5 * r_cos, _HALF_SQRT3 * r_sin
+            xs = [r_cos - shift, half_cos + half_sin - shift, half_cos - half_sin - shift]
         else:  # one real root (Cardano without cancellation) and the real part of the pair
             u = math.cbrt(-q2 - math.copysign(math.sqrt(disc), q2))
             if u == 0.0:
@@ -327,18 +351,24 @@ def _roots1(k3: float, k2: float, k1: float, k0: float) -> list[float]:
     for i, x in enumerate(xs):
         if x - x != 0.0:  # inf or NaN
             x = 0.0
+        # Newton polish, each step kept only where it reduces |g| (numpy's step is inf or NaN
+        # where g' = 0, never kept). A first step not kept leaves the second the same step, not
+        # kept either, so it is skipped.
         g = ((k3 * x + k2) * x + k1) * x + k0
-        for step in range(2):  # Newton polish, kept only where it reduces |g|
-            dg = (3.0 * k3 * x + 2.0 * k2) * x + k1
-            if dg == 0.0:  # numpy's step is inf or NaN there, never kept
-                continue
+        dg = (k3_3 * x + k2_2) * x + k1
+        if dg != 0.0:
             x_new = x - g / dg
             g_new = ((k3 * x_new + k2) * x_new + k1) * x_new + k0
             if abs(g_new) < abs(g):
                 x = x_new
-                if step == 0:
-                    g = g_new
-        xs[i] = x
+                dg = (k3_3 * x + k2_2) * x + k1
+                if dg != 0.0:
+                    x_new = x - g_new / dg
+                    if abs(((k3 * x_new + k2) * x_new + k1) * x_new + k0) < abs(g_new):
+                        x = x_new
+            xs[i] = x
+        else:
+            xs[i] = x
     return xs
 
 
@@ -357,7 +387,7 @@ def closest1(
     best_j, best_x = first, 0.0
     j = first
     while j < n and s0s[j] <= hi:
-        s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb = rows[j]
+        s0, h, a0u, a0v, au, av, bu, bv, k3, k2, bb, *cubic = rows[j]
         cu = a0u - qu
         cv = a0v - qv
         x0 = (lo - s0) / h
@@ -372,7 +402,7 @@ def closest1(
         d2 = du * du + dv * dv
         if d2 < seg_best:
             seg_best, seg_x = d2, x1
-        for r in _roots1(k3, k2, bb + 2.0 * (au * cu + av * cv), bu * cu + bv * cv):
+        for r in _roots1(k3, k2, bb + 2.0 * (au * cu + av * cv), bu * cu + bv * cv, *cubic):
             x = x0 if r < x0 else (x1 if r > x1 else r)
             du = (au * x + bu) * x + cu
             dv = (av * x + bv) * x + cv
