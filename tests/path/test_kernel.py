@@ -423,3 +423,22 @@ def test_a_subset_of_robots_steps_alone_and_a_reset_robot_searches_again() -> No
         batch.advance([1.0], [1.0], [4])
     with pytest.raises(ConfigError, match="robots"):
         batch.advance([1.0], [1.0], [[0]])
+
+
+@pytest.mark.parametrize("timing", ["arc_length", "parameter"])
+def test_frame1_inlines_the_scalar_chain_rule_exactly(timing: str) -> None:
+    """frame1 writes chain_rule(SCALAR, ...) out inline: the same floats, bit for bit."""
+    path = QuadraticPath.from_waypoints(DEMO)
+    follower = _follower(path, timing=timing)
+    fp = _kernel.FloatPath(path)
+    opt = follower._opt
+    for s in np.linspace(-5.0, path.s_max + 5.0, 997).tolist():
+        j = fp.locate(min(max(s, 0.0), path.s_max), 0)
+        got = _kernel.frame1(fp, opt, s, j)
+        row = fp.frame_rows[j]
+        sigma = min(max(s, 0.0), path.s_max) - row[0]
+        d1u, d1v = 2.0 * row[1] * sigma + row[3], 2.0 * row[2] * sigma + row[4]
+        want = _kernel.chain_rule(
+            _kernel.SCALAR, opt, s, fp.s_max, got[8], d1u, d1v, 2.0 * row[1], 2.0 * row[2]
+        )
+        assert got[2:6] == want[:4] and got[9:11] == want[4:6] and got[11] == want[6]

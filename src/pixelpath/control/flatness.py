@@ -180,7 +180,7 @@ class FlatnessController(ControllerBase):
         :meth:`step` (the one fused kernel, on floats).
         """
         dt = self.dt_s
-        left = float(self.probe_left_s[0])
+        left = self.probe_left_s.item(0)
         if tracked and left != left:  # NaN: not started, start the probe
             left = self.probe.duration_s
         probing = tracked and left > 0.5 * dt
@@ -191,7 +191,7 @@ class FlatnessController(ControllerBase):
             dt,
             state,
             reference,
-            float(self.speed_mps[0]),
+            self.speed_mps.item(0),
             probing,
             tracked,
         )

@@ -445,22 +445,37 @@ def frame1(
             total += math.hypot(wu * node + a1u, wv * node + a1v) * w
         arc = arc0 + sigma * total
     remaining = fp.length_px - arc
-    du, dv, ddu, ddv, tu, tv, done = chain_rule(
-        SCALAR, opt, s, fp.s_max, remaining, d1u, d1v, 2.0 * a2u, 2.0 * a2v
-    )
+    # chain_rule(SCALAR, ...) with the ops written inline (the same operations in its order)
+    d2u, d2v = 2.0 * a2u, 2.0 * a2v
+    norm2 = d1u * d1u + d1v * d1v
+    norm = math.sqrt(norm2)
+    ramp = math.sqrt(opt.end_sq + opt.two_decel * (remaining if remaining > 0.0 else 0.0))
+    if ramp < opt.speed_px_s:
+        speed, dspeed = ramp, -opt.decel_px_s2
+    else:
+        speed, dspeed = opt.speed_px_s, 0.0
+    if opt.arc_timing:
+        s_dot = speed / norm
+        s_ddot = dspeed / norm - speed * speed * (d1u * d2u + d1v * d2v) / (norm2 * norm2)
+        travel = speed * opt.dt_s
+    else:
+        s_dot = speed
+        s_ddot = dspeed * norm
+        travel = speed * norm * opt.dt_s
+    sd2 = s_dot * s_dot
     return (
         (a2u * sigma + a1u) * sigma + a0u,
         (a2v * sigma + a1v) * sigma + a0v,
-        du,
-        dv,
-        ddu,
-        ddv,
+        d1u * s_dot,
+        d1v * s_dot,
+        d2u * sd2 + d1u * s_ddot,
+        d2v * sd2 + d1v * s_ddot,
         s,
         arc,
         remaining,
-        tu,
-        tv,
-        done,
+        d1u / norm,
+        d1v / norm,
+        remaining <= travel or s >= fp.s_max,
     )
 
 

@@ -24,6 +24,7 @@ agree to ~1e-12 px, and a test runs both (``docs/architecture.md``).
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
@@ -31,6 +32,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
 from pixelpath._types import BoolArray, FloatArray, IntArray
 from pixelpath.control.base import ControllerBase, ControlOutput
@@ -64,6 +66,12 @@ STATES: tuple[RobotState, ...] = ("idle", "ready", "running", "braking", "arrive
 _IDLE, _READY, _RUNNING, _BRAKING, _ARRIVED, _PAUSED = range(6)
 _NAMES = np.array(STATES, dtype=object)
 _NAN2 = (math.nan, math.nan)
+#: The one-robot step's flag rows, one read-only (1, 4) array per combination (shared, not built)
+_FLAGS1: dict[tuple[bool, ...], NDArray[np.bool_]] = {}
+for _key in itertools.product((False, True), repeat=4):
+    _FLAGS1[_key] = np.array([_key], dtype=bool)
+    _FLAGS1[_key].setflags(write=False)
+del _key
 
 
 class FilterResult(Protocol):
@@ -731,9 +739,9 @@ class Loop:
             sup.latch(t, 0, "nonfinite_state", "observer state is not finite")
         tracked, last_t, *_ = self.observer.state1()
         since_frame = math.inf if self._last_frame_t is None else t - self._last_frame_t
-        t0 = float(self._task_t0[0])
+        t0 = self._task_t0.item(0)
         since = t - (last_t if last_t > t0 else t0)
-        code = int(self._code[0])
+        code = self._code.item(0)
         blocked = sup.watch1(t, since, since_frame, code in (_RUNNING, _BRAKING)) or bad_state
         task = self.tasks[0]
         ref: tuple[Any, ...] = (pu, pv, 0.0, 0.0, 0.0, 0.0)
@@ -770,7 +778,7 @@ class Loop:
             speed, turn = float(out.command.speed_mps[0]), float(out.command.turn_radps[0])
             au, av = out.flat_accel_px_s2[0].tolist()
             sat, probe = bool(out.saturated[0]), bool(out.probing[0])
-        prev = float(sup.applied_speed_mps[0])
+        prev = sup.applied_speed_mps.item(0)
         s, w, clamped, halted = sup.check1(t, speed, turn)
         if s != speed or w != turn:
             est1 = FlatState(np.array([[pu, pv]]), np.array([[vu, vv]]))
@@ -787,7 +795,7 @@ class Loop:
         if code == _BRAKING and s == 0.0 and not blocked:
             self._code[0] = _ARRIVED
             sup.record(t, self.robots[0], "arrived", "stopped at the goal")
-        flags = np.array([[sat and not halted, probe and not halted, clamped, halted]])
+        flags = _FLAGS1[(sat and not halted, probe and not halted, clamped, halted)]
         ru, rv = ref[:2] if has_ref else _NAN2
         values = np.array([[s, w, pu, pv, vu, vv, ru, rv, yu, yv, progress]])
         events = tuple(sup.take_events()) if sup.events else ()

@@ -257,7 +257,7 @@ class Supervisor:
                 self.record(t_s, None, "resumed", "camera frames are back")
             self.stalled = stalled
         lost = expected and not (since_measurement_s <= cfg.lost_after_s)
-        if lost != bool(self.lost[0]):
+        if lost != self.lost.item(0):
             if lost:
                 gap = since_measurement_s
                 what = "never seen" if not math.isfinite(gap) else f"not seen for {gap:.2f} s"
@@ -280,9 +280,9 @@ class Supervisor:
                 "nonfinite_command",
                 f"command ({float(speed_mps)!r:.24}, {float(turn_radps)!r:.24}) m/s, rad/s",
             )
-        halted = bad or self.fault[0] is not None or bool(self.lost[0]) or self.stalled
+        halted = bad or self.fault[0] is not None or self.lost.item(0) or self.stalled
         halted = halted or self.emergency
-        prev = float(self.applied_speed_mps[0])
+        prev = self.applied_speed_mps.item(0)
         step, vmax, wmax = self._one
         lo = prev - step
         lo = lo if lo > 0.0 else 0.0
