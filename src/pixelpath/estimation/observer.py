@@ -147,6 +147,13 @@ def _advance(pu: Any, pv: Any, vu: Any, vv: Any, au: Any, av: Any, tau: float) -
     )
 
 
+def _l1(a: FloatArray) -> FloatArray:
+    """``|a_u| + |a_v|`` of each row of ``a`` (n, 2): ``np.abs(a).sum(axis=-1)`` bit for bit (a sum
+    of two is one addition) without numpy's reduction over a length-2 axis, ~15x slower."""
+    b = np.abs(a)
+    return np.asarray(b[:, 0] + b[:, 1])
+
+
 def _fuse(
     gains: tuple[float, float, float, int],
     y: FloatArray,
@@ -163,9 +170,9 @@ def _fuse(
     compute NaNs that are then discarded. :meth:`ImageObserver._step_one` is the same for one robot.
     """
     alpha, beta_dt, gate_px, reacquire = gains
-    have = np.abs(y).sum(axis=-1) <= MAX_MEASUREMENT_PX  # False for NaN and inf
+    have = _l1(y) <= MAX_MEASUREMENT_PX  # False for NaN and inf
     innov = y - p
-    inside = np.abs(innov).sum(axis=-1) <= gate_px + np.abs(v).sum(axis=-1) * since
+    inside = _l1(innov) <= gate_px + _l1(v) * since
     fuse = have & tracked & inside
     if fuse.all():  # the common case: every robot seen, tracked and within the gate
         p = p + alpha * innov
@@ -182,9 +189,7 @@ def _fuse(
         v = np.where(new[:, None], 0.0, v + beta_dt * innov)
         misses = np.where(new, 0, misses)
     # a state beyond the bounds (or non-finite, e.g. after a long prediction) drops the track
-    sane = (np.abs(p).sum(axis=-1) <= MAX_MEASUREMENT_PX) & (
-        np.abs(v).sum(axis=-1) <= MAX_VELOCITY_PX_S
-    )
+    sane = (_l1(p) <= MAX_MEASUREMENT_PX) & (_l1(v) <= MAX_VELOCITY_PX_S)
     tracked = (tracked | have) & sane
     if not tracked.all():
         keep = tracked[:, None]
@@ -332,7 +337,8 @@ class ImageObserver:
             if not (abs(au) <= MAX_FLAT_ACCEL_PX_S2 and abs(av) <= MAX_FLAT_ACCEL_PX_S2):
                 au = av = 0.0
         else:
-            ok = np.abs(au).max(axis=-1) <= MAX_FLAT_ACCEL_PX_S2  # False for NaN
+            a_abs = np.abs(au)
+            ok = np.maximum(a_abs[:, 0], a_abs[:, 1]) <= MAX_FLAT_ACCEL_PX_S2  # False for NaN
             if not ok.all():
                 au = np.where(ok[:, None], au, 0.0)
         self._inputs.append((t, au, av))

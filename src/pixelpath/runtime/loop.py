@@ -239,6 +239,10 @@ class Loop:
         self._one = n == 1 and not batched
         self._index = {name: i for i, name in enumerate(names)}
         self._batch_index: dict[int, IntArray] = {}
+        self._whole_index: IntArray | None = None  # the last index _whole_batch checked ...
+        self._whole = False  # ... and its answer
+        self._names_key = b""  # the robots' state codes of the last step and their names
+        self._names: tuple[RobotState, ...] = ()
         self._code = np.zeros(n, dtype=np.int8)
         self.tasks: list[Task | None] = [None] * n
         self._follower: list[PathFollower | None] = [None] * n
@@ -460,8 +464,11 @@ class Loop:
                 )
                 self._batch_index = {key: index}
             p = measurements.position_px
+            if self._whole_batch(index) and np.isfinite(p).all():  # every robot, in order
+                return np.array(p, dtype=np.float64)
             known = index >= 0
-            bad = known & ~np.isfinite(p).all(axis=-1)
+            finite = np.isfinite(p)
+            bad = known & ~(finite[:, 0] & finite[:, 1])
             for k in np.flatnonzero(bad):
                 self._bad_measurement(t, int(index[k]), p[k])
             ok = known & ~bad
@@ -478,6 +485,15 @@ class Loop:
             y[i] = p
         return y
 
+    def _whole_batch(self, index: IntArray) -> bool:
+        """Whether a batch's robot index is every robot of the loop, in the loop's order."""
+        if index is not self._whole_index:  # checked once per index array (the batches share it)
+            self._whole_index = index
+            self._whole = index.shape == (self._n,) and bool(
+                np.array_equal(index, np.arange(self._n))
+            )
+        return self._whole
+
     def _bad_measurement(self, t: float, i: int, p: FloatArray) -> None:
         text = ", ".join(f"{x!r:.24}" for x in p.tolist())
         self.supervisor.latch(t, i, "nonfinite_measurement", f"measurement ({text}) px")
@@ -488,9 +504,11 @@ class Loop:
         sup = self.supervisor
         y = self._ingest(t, measurements, frame)
         est = self.observer.step(t, y)
-        bad_state = ~np.isfinite(est.position_px + est.velocity_px_s).all(axis=-1)
-        for i in np.flatnonzero(bad_state):
-            sup.latch(t, int(i), "nonfinite_state", "observer state is not finite")
+        finite = np.isfinite(est.position_px + est.velocity_px_s)
+        bad_state = ~(finite[:, 0] & finite[:, 1])  # not .all(axis=-1): ~15x slower on (n, 2)
+        if bad_state.any():
+            for i in np.flatnonzero(bad_state):
+                sup.latch(t, int(i), "nonfinite_state", "observer state is not finite")
         since_frame = math.inf if self._last_frame_t is None else t - self._last_frame_t
         last = self.observer.last_measurement_t_s
         since = t - np.maximum(last, self._task_t0)
@@ -525,9 +543,10 @@ class Loop:
         for group in self._groups:
             group.controller.speed_mps = verdict.speed_mps[group.rows()].copy()
         arrived = (self._code == _BRAKING) & (verdict.speed_mps == 0.0) & ~blocked
-        for i in np.flatnonzero(arrived):
-            self._code[i] = _ARRIVED
-            sup.record(t, self.robots[i], "arrived", "stopped at the goal")
+        if arrived.any():
+            for i in np.flatnonzero(arrived):
+                self._code[i] = _ARRIVED
+                sup.record(t, self.robots[i], "arrived", "stopped at the goal")
         has_ref = ~np.isnan(refs.progress_px) | self._curve_mask(moving | (code == _PAUSED))
         values = np.empty((self._n, 11))
         values[:, 0] = verdict.speed_mps
@@ -543,13 +562,16 @@ class Loop:
         flags[:, 2] = verdict.clamped
         flags[:, 3] = verdict.halted
         return LoopOutput(
-            t,
-            self.robots,
-            tuple(_NAMES[self._code].tolist()),
-            values,
-            flags,
-            tuple(sup.take_events()),
+            t, self.robots, self._state_names(), values, flags, tuple(sup.take_events())
         )
+
+    def _state_names(self) -> tuple[RobotState, ...]:
+        """Every robot's state name (the tuple of the last step while no state changed)."""
+        key = self._code.tobytes()
+        if key != self._names_key:
+            self._names_key = key
+            self._names = tuple(_NAMES[self._code].tolist())
+        return self._names
 
     def _curve_mask(self, active: BoolArray) -> BoolArray:
         mask = np.zeros(self._n, dtype=bool)
@@ -563,6 +585,26 @@ class Loop:
         n = self._n
         code = self._code
         active = (code == _RUNNING) | (code == _BRAKING) | (code == _PAUSED)
+        every = bool(active.all())
+        if every and self._curves is not None and len(self._curve_idx) == n:
+            # every robot on a curve, every one active: the curves' arrays are the references
+            r = self._curves.at(t - self._task_t0)
+            return _References(
+                r.position_px, r.velocity_px_s, r.accel_px_s2, np.full(n, np.nan), None
+            )
+        if every and self._paths is not None and len(self._path_idx) == n:
+            # every robot on a path, every one active: no gathers or scatters
+            pos_px = est.position_px
+            out = self._paths.advance(pos_px[:, 0], pos_px[:, 1])
+            done = out[11]
+            code[done & (code == _RUNNING)] = _BRAKING
+            return _References(
+                np.stack(out[0:2], axis=-1),
+                np.stack(out[2:4], axis=-1),
+                np.stack(out[4:6], axis=-1),
+                out[7],
+                (out[6], out[7], out[8], np.stack(out[9:11], axis=-1), done),
+            )
         pos = est.position_px.copy()
         vel = np.zeros((n, 2))
         acc = np.zeros((n, 2))
@@ -645,6 +687,14 @@ class Loop:
         if brake.any():
             ctrl.speed_mps = prev
             outs.append((brake, ctrl.brake(sub)))
+        if group.whole and len(outs) == 1 and bool(run.all()):  # one output for every robot
+            out = outs[0][1]
+            speed[:] = out.command.speed_mps
+            turn[:] = out.command.turn_radps
+            flat_accel[:] = out.flat_accel_px_s2
+            saturated[:] = out.saturated
+            probing[:] = out.probing
+            return
         for mask, out in outs:
             sel = group.index[mask]
             speed[sel] = out.command.speed_mps[mask]
