@@ -79,9 +79,21 @@ class _ScalarOps:
     def logical_not(a: bool) -> bool:
         return not a
 
+    any = staticmethod(bool)
+    all = staticmethod(bool)
+
 
 def _clip(x: NDArray[np.float64], lo: Any, hi: Any) -> NDArray[np.float64]:
-    return np.asarray(np.clip(np.where(np.isnan(x), 0.0, x), lo, hi))
+    # np.clip is minimum(maximum(x, lo), hi); the ufuncs directly skip its Python wrapper
+    return np.asarray(np.minimum(np.maximum(np.where(np.isnan(x), 0.0, x), lo), hi))
+
+
+def _any(x: Any) -> bool:
+    return bool(np.count_nonzero(x))
+
+
+def _all(x: Any) -> bool:
+    return bool(np.asarray(x).all())
 
 
 class _ArrayOps:
@@ -96,6 +108,8 @@ class _ArrayOps:
     logical_or = staticmethod(np.logical_or)
     logical_and = staticmethod(np.logical_and)
     logical_not = staticmethod(np.logical_not)
+    any = staticmethod(_any)
+    all = staticmethod(_all)
 
 
 SCALAR: Any = _ScalarOps()
@@ -174,10 +188,14 @@ def flatness_update(
     det_q = l11 * l22 / (d * d * d * s * s)
     turn = det_q * (du * fv - dv * fu) / (vf * vf)
 
-    # probe: straight ahead towards the probe speed
-    accel = ops.where(probing, (vprobe - prev) / dt, accel)
-    turn = ops.where(probing, 0.0, turn)
-    lo = ops.where(probing, 0.0, vmin)
+    # probe: straight ahead towards the probe speed (the selections are skipped where no robot
+    # needs them: a where() whose condition is everywhere False gives its second operand)
+    if ops.any(probing):
+        accel = ops.where(probing, (vprobe - prev) / dt, accel)
+        turn = ops.where(probing, 0.0, turn)
+        lo = ops.where(probing, 0.0, vmin)
+    else:
+        lo = vmin
     live = ops.logical_and(ops.logical_and(tracked, usable), ops.isfinite(accel + turn))
     invalid = ops.logical_and(tracked, ops.logical_not(live))
 
@@ -190,15 +208,17 @@ def flatness_update(
     speed = ops.clip(sdes, lo, vmax)
     over = ops.abs(turn) > wmax
     kappa = turn / ops.maximum(speed, 1e-300)  # speed > 0 unless max_accel dt underflows
-    floor = ops.maximum(ops.minimum(prev - da, speed), lo)
-    speed_turn = ops.maximum(wmax / ops.maximum(ops.abs(kappa), 1e-12), floor)
-    speed = ops.where(over, ops.minimum(speed, speed_turn), speed)
+    if ops.any(over):
+        floor = ops.maximum(ops.minimum(prev - da, speed), lo)
+        speed_turn = ops.maximum(wmax / ops.maximum(ops.abs(kappa), 1e-12), floor)
+        speed = ops.where(over, ops.minimum(speed, speed_turn), speed)
     turn = ops.clip(kappa * speed, -wmax, wmax)
     sat = ops.logical_or(ops.logical_or(step != step_c, sdes != speed), over)
     sat = ops.logical_and(sat, ops.logical_and(live, ops.logical_not(probing)))
     # invalid input: brake straight ahead at the acceleration limit; untracked: zero
-    speed = ops.where(live, speed, ops.where(invalid, ops.maximum(prev - da, 0.0), 0.0))
-    turn = ops.where(live, turn, 0.0)
+    if not ops.all(live):
+        speed = ops.where(live, speed, ops.where(invalid, ops.maximum(prev - da, 0.0), 0.0))
+        turn = ops.where(live, turn, 0.0)
 
     # the image acceleration the applied command implies (for the observer): T u + alpha
     a_app = (speed - prev) / dt
@@ -212,8 +232,9 @@ def flatness_update(
     au = gain * du + turn * rot_u
     av = gain * dv + turn * rot_v
     live_a = ops.logical_and(live, ops.isfinite(au + av))
-    au = ops.where(live_a, au, 0.0)
-    av = ops.where(live_a, av, 0.0)
+    if not ops.all(live_a):
+        au = ops.where(live_a, au, 0.0)
+        av = ops.where(live_a, av, 0.0)
     return speed, turn, au, av, sat, invalid
 
 

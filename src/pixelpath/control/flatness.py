@@ -145,9 +145,13 @@ class FlatnessController(ControllerBase):
             saturated = np.array([one[4]])
             invalid = np.array([one[5]])
         else:
-            rp = np.broadcast_to(reference.position_px, c.shape)
-            rd = np.broadcast_to(reference.velocity_px_s, c.shape)
-            ra = np.broadcast_to(reference.accel_px_s2, c.shape)
+            rp, rd, ra = (
+                a if a.shape == c.shape else np.broadcast_to(a, c.shape)
+                for a in map(
+                    np.asarray,
+                    (reference.position_px, reference.velocity_px_s, reference.accel_px_s2),
+                )
+            )
             with np.errstate(all="ignore"):
                 out = flatness_update(
                     ARRAY,
@@ -162,7 +166,9 @@ class FlatnessController(ControllerBase):
                     ok,
                 )
             speed, turn, saturated, invalid = out[0], out[1], out[4], out[5]
-            flat_accel = np.stack([out[2], out[3]], axis=-1)
+            flat_accel = np.empty(c.shape)
+            flat_accel[..., 0] = out[2]
+            flat_accel[..., 1] = out[3]
         self.speed_mps = speed
         self._tick_probes(ok)
         if invalid.any():
