@@ -10,6 +10,7 @@ and their ratio. The runtime issue's target: at least 2x faster than commit ba82
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import statistics
 import subprocess
@@ -32,6 +33,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=7)
     args = ap.parse_args()
     base, new = [], []
+    load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.runs):
             base.append(_time(args.baseline, Path(tmp) / "base"))
@@ -41,6 +43,8 @@ def main() -> None:
     print(f"{'baseline':<10} {b:>7.2f}s {min(base):>7.2f}s {max(base):>7.2f}s")
     print(f"{'current':<10} {n:>7.2f}s {min(new):>7.2f}s {max(new):>7.2f}s")
     print(f"speed-up: {b / n:.2f}x (target >= 2x)")
+    load = max(load, os.getloadavg()[0])
+    print(f"machine load (1 min average, the higher of before and after): {load:.2f}")
 
 
 if __name__ == "__main__":

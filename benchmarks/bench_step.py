@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -170,6 +171,17 @@ def many_curves(repeats: int, n: int = 1000) -> float:
     return statistics.median(out) / n
 
 
+def _old_one_robot(python: str) -> float:
+    """One repeat of the one-robot case on the baseline install [s]."""
+    res = subprocess.run(
+        [python, __file__, "--old-only", "--repeats", "1"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return float(json.loads(res.stdout.strip().splitlines()[-1])["one_robot_old_us"]) * 1e-6
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -180,20 +192,23 @@ def main() -> None:
     if args.old_only:
         print(json.dumps({"one_robot_old_us": 1e6 * one_robot_old(args.repeats)}))
         return
+    load_before = os.getloadavg()[0]
+    # the one-robot case alternates with the baseline, repeat by repeat (a change in the machine's
+    # load hits both)
+    new_one, old_one = [], []
+    for _ in range(args.repeats):
+        new_one.append(one_robot_new(1))
+        if args.baseline_python:
+            old_one.append(_old_one_robot(args.baseline_python))
     rows: dict[str, float] = {}
-    rows["one_robot_us"] = 1e6 * one_robot_new(args.repeats)
+    rows["one_robot_us"] = 1e6 * statistics.median(new_one)
     rows["paths_100_us_per_robot"] = 1e6 * many_paths(args.repeats)
     rows["curves_1000_us_per_robot"] = 1e6 * many_curves(args.repeats)
     old = None
-    if args.baseline_python:
-        res = subprocess.run(
-            [args.baseline_python, __file__, "--old-only", "--repeats", str(args.repeats)],
-            capture_output=True,
-            text=True,
-            check=True,
-        )
-        old = json.loads(res.stdout.strip().splitlines()[-1])["one_robot_old_us"]
+    if old_one:
+        old = 1e6 * statistics.median(old_one)
         rows["one_robot_baseline_us"] = old
+    rows["load_1min"] = max(load_before, os.getloadavg()[0])
     print(f"{'case':<42} {'median':>12} {'target':>10} {'baseline':>12}")
     print(
         f"{'one robot, demo path (per step)':<42} {rows['one_robot_us']:>9.1f} us {'<= 20 us':>10} "
@@ -207,6 +222,7 @@ def main() -> None:
     )
     if old:
         print(f"one robot: {old / rows['one_robot_us']:.1f}x faster than the baseline")
+    print(f"machine load (1 min average, the higher of before and after): {rows['load_1min']:.2f}")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(rows, fh, indent=2)
