@@ -461,7 +461,10 @@ def _serve_figures(conn: Any) -> None:
         os.setpgid(0, 0)
     _SPLIT = True
     try:
-        _warm_up()  # while the parent simulates: the import and the first drawing's setup
+        import matplotlib.figure  # noqa: F401  (the import is most of the first figure)
+
+        with contextlib.suppress(Exception):  # a failure here shows when the real figures are drawn
+            _warm_up()  # while the parent simulates: the first drawing's setup
         message = conn.recv()
         if message is None:
             return
