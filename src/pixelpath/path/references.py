@@ -169,17 +169,25 @@ class CurveSet:
         w = self.omega_radps
         theta = self.phase_rad + w * t
         n = len(self.curves)
-        s0, s1, d0, d1, a0, a1 = (np.empty(n) for _ in range(6))
-        for cls, index, params in self._groups:
-            out = cls._shape(params, theta[index], np)
-            for dst, src in zip((s0, s1, d0, d1, a0, a1), out, strict=True):
-                dst[index] = src
+        if len(self._groups) == 1:  # one kind of curve: its shape is every curve's, in order
+            cls, _, params = self._groups[0]
+            s0, s1, d0, d1, a0, a1 = cls._shape(params, theta, np)
+        else:
+            s0, s1, d0, d1, a0, a1 = (np.empty(n) for _ in range(6))
+            for cls, index, params in self._groups:
+                out = cls._shape(params, theta[index], np)
+                for dst, src in zip((s0, s1, d0, d1, a0, a1), out, strict=True):
+                    dst[index] = src
         r00, r01, r10, r11 = self._rot
         cu, cv = self.center_px[:, 0], self.center_px[:, 1]
         w2 = w * w
-        pos = np.stack([cu + r00 * s0 + r01 * s1, cv + r10 * s0 + r11 * s1], -1)
-        vel = np.stack([(r00 * d0 + r01 * d1) * w, (r10 * d0 + r11 * d1) * w], -1)
-        acc = np.stack([(r00 * a0 + r01 * a1) * w2, (r10 * a0 + r11 * a1) * w2], -1)
+        pos, vel, acc = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+        pos[:, 0] = cu + r00 * s0 + r01 * s1
+        pos[:, 1] = cv + r10 * s0 + r11 * s1
+        vel[:, 0] = (r00 * d0 + r01 * d1) * w
+        vel[:, 1] = (r10 * d0 + r11 * d1) * w
+        acc[:, 0] = (r00 * a0 + r01 * a1) * w2
+        acc[:, 1] = (r10 * a0 + r11 * a1) * w2
         return FlatReference(pos, vel, acc)
 
 

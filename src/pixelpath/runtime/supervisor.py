@@ -128,6 +128,10 @@ class Supervisor:
         self.stalled = False
         self.applied_speed_mps: FloatArray = np.zeros(n)
         self.clamp_count = np.zeros(n, dtype=np.int64)
+        for limit in (self.max_speed_mps, self.max_turn_radps, self.max_accel_mps2):
+            limit.setflags(write=False)  # fixed: the bounds below are derived from them once
+        self._accel_step = self.max_accel_mps2 * self.dt_s  # the largest speed change a step
+        self._min_turn = -self.max_turn_radps
         # the first robot's limits as floats, for the one-robot methods
         self._one = (
             float(self.max_accel_mps2[0]) * self.dt_s,
@@ -216,28 +220,30 @@ class Supervisor:
         speed = np.asarray(speed_mps, dtype=np.float64)
         turn = np.asarray(turn_radps, dtype=np.float64)
         bad = ~(np.isfinite(speed) & np.isfinite(turn))
-        for i in np.flatnonzero(bad):
-            self.latch(
-                t_s,
-                int(i),
-                "nonfinite_command",
-                f"command ({float(speed[i])!r:.24}, {float(turn[i])!r:.24}) m/s, rad/s",
-            )
+        if bad.any():
+            for i in np.flatnonzero(bad):
+                self.latch(
+                    t_s,
+                    int(i),
+                    "nonfinite_command",
+                    f"command ({float(speed[i])!r:.24}, {float(turn[i])!r:.24}) m/s, rad/s",
+                )
         halted = self.blocked() | bad
         prev = self.applied_speed_mps
-        step = self.max_accel_mps2 * self.dt_s
+        step = self._accel_step
         lo = np.maximum(prev - step, 0.0)
         hi = np.minimum(prev + step, self.max_speed_mps)
         # NaN-proof clamps: where() picks the bound whenever the comparison is not True
         s = np.where(speed >= lo, speed, lo)
         s = np.where(s <= hi, s, hi)
-        w = np.where(turn >= -self.max_turn_radps, turn, -self.max_turn_radps)
+        w = np.where(turn >= self._min_turn, turn, self._min_turn)
         w = np.where(w <= self.max_turn_radps, w, self.max_turn_radps)
         stop = (speed == 0.0) & (turn == 0.0)  # a stop is always allowed at once
         s = np.where(stop, 0.0, s)
         clamped = ~halted & ~stop & ((s != speed) | (w != turn))
-        s = np.where(halted, 0.0, s)
-        w = np.where(halted, 0.0, w)
+        if halted.any():
+            s = np.where(halted, 0.0, s)
+            w = np.where(halted, 0.0, w)
         self.clamp_count += clamped
         self.halt_count += halted
         self.applied_speed_mps = s
