@@ -553,7 +553,10 @@ class Loop:
         values[:, 1] = verdict.turn_radps
         values[:, 2:4] = est.position_px
         values[:, 4:6] = est.velocity_px_s
-        values[:, 6:8] = np.where(has_ref[:, None], refs.position_px, np.nan)
+        if has_ref.all():
+            values[:, 6:8] = refs.position_px
+        else:
+            values[:, 6:8] = np.where(has_ref[:, None], refs.position_px, np.nan)
         values[:, 8:10] = y
         values[:, 10] = refs.progress_px
         flags = np.empty((self._n, 4), dtype=bool)
@@ -574,6 +577,8 @@ class Loop:
         return self._names
 
     def _curve_mask(self, active: BoolArray) -> BoolArray:
+        if len(self._curve_idx) == self._n:  # every robot on a curve
+            return active
         mask = np.zeros(self._n, dtype=bool)
         mask[self._curve_idx] = active[self._curve_idx]
         return mask
