@@ -13,8 +13,14 @@ noise) through ``Loop.step`` and takes the median over frames of the wall time o
 the median over repeats. ``--baseline-python`` runs the same one-robot case on an older pixelpath
 (e.g. commit ba8244a installed in a virtualenv), where the loop was written inline in the
 simulator: there the step is the same composition of the observer, ``PathFollower.at`` and
-``FlatnessController.step`` that the old simulator made each frame. The machine is shared: quote
-medians and ratios.
+``FlatnessController.step`` that the old simulator made each frame; it alternates with the current
+one-robot case, repeat by repeat. The machine is shared: quote medians, ratios and the load (the
+table's last line).
+
+Measured (2-core machine shared by several sessions, 1-minute load 13 and 21 in two runs): one
+robot 17.0 and 18.3 us (ba8244a's composition of the same frame: 35.2 and 34.9 us); 100 robots on
+their own paths 6.0 and 7.0 us per robot (target not met: ``docs/architecture.md`` says why and
+what it would take); 1000 robots on curves 0.47 and 0.43 us per robot.
 """
 
 from __future__ import annotations
