@@ -4,13 +4,16 @@
 
 Runs the two commands one after the other, ``--runs`` times each, alternating (so that a change in
 the machine's load hits both), each into a fresh output folder, and prints the median wall times
-and their ratio. The runtime issue's target: at least 2x faster than commit ba8244a.
+and their ratio, and the median CPU time of a run (user + system, the command and its children:
+the current one draws its figures in two more processes, on the second core). The runtime issue's
+target: at least 2x faster than commit ba8244a.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -19,11 +22,16 @@ import time
 from pathlib import Path
 
 
-def _time(command: str, out: Path) -> float:
+def _time(command: str, out: Path) -> tuple[float, float]:
+    """Wall time and CPU time (user + system, the command and its children) of one run [s]."""
     shutil.rmtree(out, ignore_errors=True)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
     subprocess.run([command, "demo", "--out", str(out), "--quiet"], check=True)
-    return time.perf_counter() - started
+    wall = time.perf_counter() - started
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    return wall, cpu
 
 
 def main() -> None:
@@ -32,16 +40,23 @@ def main() -> None:
     ap.add_argument("--current", default="pixelpath", metavar="PIXELPATH")
     ap.add_argument("--runs", type=int, default=7)
     args = ap.parse_args()
-    base, new = [], []
+    base, new, base_cpu, new_cpu = [], [], [], []
     load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.runs):
-            base.append(_time(args.baseline, Path(tmp) / "base"))
-            new.append(_time(args.current, Path(tmp) / "new"))
+            wall, cpu = _time(args.baseline, Path(tmp) / "base")
+            base.append(wall)
+            base_cpu.append(cpu)
+            wall, cpu = _time(args.current, Path(tmp) / "new")
+            new.append(wall)
+            new_cpu.append(cpu)
     b, n = statistics.median(base), statistics.median(new)
-    print(f"{'':<10} {'median':>8} {'min':>8} {'max':>8}")
-    print(f"{'baseline':<10} {b:>7.2f}s {min(base):>7.2f}s {max(base):>7.2f}s")
-    print(f"{'current':<10} {n:>7.2f}s {min(new):>7.2f}s {max(new):>7.2f}s")
+    print(f"{'':<10} {'median':>8} {'min':>8} {'max':>8} {'CPU':>8}")
+    for name, wall, cpu in (("baseline", base, base_cpu), ("current", new, new_cpu)):
+        print(
+            f"{name:<10} {statistics.median(wall):>7.2f}s {min(wall):>7.2f}s {max(wall):>7.2f}s "
+            f"{statistics.median(cpu):>7.2f}s"
+        )
     print(f"speed-up: {b / n:.2f}x (target >= 2x)")
     load = max(load, os.getloadavg()[0])
     print(f"machine load (1 min average, the higher of before and after): {load:.2f}")
