@@ -7,6 +7,11 @@ the machine's load hits both), each into a fresh output folder, and prints the m
 and their ratio, and the median CPU time of a run (user + system, the command and its children:
 the current one draws its figures in two more processes, on the second core). The runtime issue's
 target: at least 2x faster than commit ba8244a.
+
+Measured on the shared 2-core machine: 2.20x at a 1-minute load of 0.6 (1.18 s against 2.60 s,
+5 runs, before the figure process was sent plain FigureData); 1.26x to 1.49x at loads of 17 to 22,
+where the second core is not free: the CPU time of a run is 2.13 s against 2.66 s (1.25x), so the
+rest of the speed-up is the figures drawn beside the simulation.
 """
 
 from __future__ import annotations
