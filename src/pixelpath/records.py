@@ -50,6 +50,9 @@ class Measurement:
     heading_img_rad : float
         ``atan2(dv, du)`` of the robot's forward axis at that point in the image [rad]; NaN when
         the sensor does not measure it (the analytic camera).
+    camera : str or None
+        The camera of a network whose image ``position_px`` is in (``docs/math.md`` §9); None: the
+        loop's only camera (or, in a network, the camera currently controlling the robot).
 
     A measurement is what a sensor claims it saw: the loop's supervisor, not this record, decides
     what a non-finite value means (a broken sensor: that robot is stopped and faulted).
@@ -65,6 +68,7 @@ class Measurement:
     robot: RobotId
     position_px: FloatArray
     heading_img_rad: float = math.nan
+    camera: str | None = None
 
     def __post_init__(self) -> None:
         p = np.array(self.position_px, dtype=np.float64, copy=True)
@@ -159,6 +163,7 @@ EventKind = Literal[
     "reset",
     "link_failed",
     "safety_infeasible",
+    "handoff",
 ]
 #: Every :data:`EventKind`, in the order of the literal.
 EVENT_KINDS: tuple[str, ...] = EventKind.__args__  # type: ignore[attr-defined]
@@ -239,6 +244,9 @@ class LoopOutput:
     saturated, probing, clamped, halted : ndarray of bool, shape (R,)
         A controller limit was active; in the start-up probe; the supervisor clamped the command;
         the supervisor zeroed it (fault, watchdog, stop).
+    cameras : tuple of str, or None
+        With a camera network: the camera controlling each robot in this step, whose image the
+        estimate, reference and measurement are in (``docs/math.md`` §9); None without one.
     """
 
     t_s: float
@@ -247,6 +255,7 @@ class LoopOutput:
     values: FloatArray
     flags: NDArray[np.bool_]
     events: tuple[SupervisorEvent, ...] = ()
+    cameras: tuple[str, ...] | None = None
 
     @property
     def command(self) -> Command:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,6 +42,10 @@ __all__ = ["ImageObserver", "ObserverGains"]
 
 _F64 = np.dtype(np.float64)
 _State = tuple[Any, Any, Any, Any]  # (u, v, u_dot, v_dot): floats (one robot) or (n,) arrays
+#: ``(position, velocity, accel or None) -> the same in another image`` (the camera hand-off).
+StateMap = Callable[
+    [FloatArray, FloatArray, FloatArray | None], tuple[FloatArray, FloatArray, FloatArray | None]
+]
 
 #: Measurements (and states) with ``|u| + |v|`` above this are absurd [px].
 MAX_MEASUREMENT_PX = 1e6
@@ -523,3 +528,57 @@ class ImageObserver:
     def predicted(self) -> FlatState:
         """The current state without a new measurement (for gating detections)."""
         return FlatState(self.position_px, self.velocity_px_s)
+
+    # ------------------------------------------------------------------ camera hand-off
+    def transfer_robot(self, index: int, flat_state: StateMap) -> None:
+        """Carry robot ``index``'s state into another camera's image (``docs/math.md`` §9).
+
+        ``flat_state(position, velocity, accel)`` maps ``(1, 2)`` rows of this image into the new
+        one, as :meth:`pixelpath.geometry.transfer.ImageTransfer.flat_state` does. The delayed
+        state (at the last capture) moves exactly; each remembered flat input, replayed over the
+        latency, is moved at the state it starts from (``J c'' - 2 r c'``). Gains, the track and
+        its timers are unchanged.
+        """
+        i = int(index)
+        if not 0 <= i < self.n_robots:
+            raise ConfigError(
+                f"observer.transfer_robot: index must be in [0, {self.n_robots}), got {i}"
+            )
+        x = self._x
+        if self._scalar:
+            p, v = np.array([[x[0], x[1]]]), np.array([[x[2], x[3]]])
+        else:
+            p, v = np.array(x[0][i : i + 1]), np.array(x[2][i : i + 1])
+        t_d = -math.inf if self._t_delayed is None else self._t_delayed
+        pc, vc, tc = p, v, t_d
+        prev = np.zeros((1, 2))
+        moved: list[tuple[float, Any, Any]] = []
+        for tk, au, av in self._inputs:
+            a = np.array([[au, av]]) if self._scalar else np.array(au[i : i + 1])
+            start = max(tk, t_d)
+            if start > tc and math.isfinite(tc):
+                tau = start - tc
+                pc, vc = pc + vc * tau + 0.5 * prev * tau * tau, vc + prev * tau
+                tc = start
+            a_new = flat_state(pc, vc, a)[2]
+            assert a_new is not None
+            if self._scalar:
+                moved.append((tk, float(a_new[0, 0]), float(a_new[0, 1])))
+            else:
+                au = np.array(au, copy=True)
+                au[i] = a_new[0]
+                moved.append((tk, au, av))
+            prev = a
+        self._inputs = deque(moved)
+        p_new, v_new, _ = flat_state(p, v, None)
+        if self._scalar:
+            self._x = (
+                float(p_new[0, 0]),
+                float(p_new[0, 1]),
+                float(v_new[0, 0]),
+                float(v_new[0, 1]),
+            )
+        else:
+            pos, vel = np.array(x[0], copy=True), np.array(x[2], copy=True)
+            pos[i], vel[i] = p_new[0], v_new[0]
+            self._x = (pos, 0.0, vel, 0.0)

@@ -56,6 +56,7 @@ from pixelpath.records import (
 from pixelpath.runtime.specs import ControllerSpec, ObserverSpec, RobotSpec
 from pixelpath.runtime.supervisor import Supervisor, SupervisorConfig
 from pixelpath.runtime.tasks import CurveTask, PathTask, Task, make_follower
+from pixelpath.runtime.views import LoopViews, ViewsSpec
 
 __all__ = ["STATES", "CommandFilter", "Loop"]
 
@@ -173,6 +174,10 @@ class Loop:
     batched : bool
         Always use the array form, even for one robot (the float form is faster for one robot and
         agrees with it to ~1e-12 px; tests compare them).
+    views : ViewsSpec, optional
+        A network of cameras (``docs/math.md`` §9, :mod:`pixelpath.runtime.views`): each robot is
+        controlled in one camera's image at a time and handed between them; ``model`` is then
+        unused (each camera has its own). Flatness controllers only, no safety filter (yet).
 
     Examples
     --------
@@ -202,6 +207,7 @@ class Loop:
         safety: CommandFilter | None = None,
         start: bool = True,
         batched: bool = False,
+        views: ViewsSpec | None = None,
     ) -> None:
         if not robots:
             raise ConfigError("loop: needs at least one robot")
@@ -228,7 +234,19 @@ class Loop:
             dt_s,
         )
         self.safety = safety
-        self._one = n == 1 and not batched
+        # --- camera network hook (runtime/views.py): None keeps the one-camera loop as it was
+        self.views: LoopViews | None = None
+        if views is not None:
+            self.views = LoopViews(views, names)
+            if safety is not None:
+                raise ConfigError("loop: the safety filter does not support a camera network yet")
+            kinds = {r.controller.kind for r in robots} - {"flatness"}
+            if kinds:
+                raise ConfigError(
+                    f"controller.kind: a camera network needs flatness controllers, got "
+                    f"{', '.join(sorted(kinds))}"
+                )
+        self._one = n == 1 and not batched and self.views is None
         self._index = {name: i for i, name in enumerate(names)}
         self._batch_index: dict[int, IntArray] = {}
         self._code = np.zeros(n, dtype=np.int8)
@@ -255,19 +273,27 @@ class Loop:
     # ------------------------------------------------------------------ construction helpers
     def _build_groups(self) -> None:
         """One batched flatness controller per (spec, limits); one controller per baseline robot."""
-        keyed: dict[tuple[ControllerSpec, RobotLimits], list[int]] = {}
+        keyed: dict[tuple[ControllerSpec, RobotLimits, int], list[int]] = {}
+        view = self.views.current.tolist() if self.views is not None else [-1] * self._n
         for i, spec in enumerate(self.specs):
             if spec.controller.kind == "flatness":
-                keyed.setdefault((spec.controller, spec.limits), []).append(i)
+                keyed.setdefault((spec.controller, spec.limits, view[i]), []).append(i)
             else:
                 self._add_group([i], spec.controller, spec.limits, spec.task)
-        for (cspec, limits), index in keyed.items():
-            self._add_group(index, cspec, limits, None)
+        for (cspec, limits, k), index in keyed.items():
+            model = self.model if self.views is None else self.views.models[k]
+            self._add_group(index, cspec, limits, None, model)
 
     def _add_group(
-        self, index: list[int], spec: ControllerSpec, limits: RobotLimits, task: Task | None
+        self,
+        index: list[int],
+        spec: ControllerSpec,
+        limits: RobotLimits,
+        task: Task | None,
+        model: ImageModel | None = None,
     ) -> None:
-        ctrl = _make_controller(spec, self.model, limits, self.dt_s, len(index), task)
+        model = self.model if model is None else model
+        ctrl = _make_controller(spec, model, limits, self.dt_s, len(index), task)
         g = len(self._groups)
         whole = index == list(range(self._n))
         self._groups.append(_Group(ctrl, np.array(index, dtype=np.intp), spec, limits, whole))
@@ -341,7 +367,8 @@ class Loop:
             self.supervisor.record(t_s, self.robots[i], "task", "no task: holding still")
             return
         if isinstance(task, PathTask):
-            self._follower[i] = make_follower(task, self.model, group.limits, self.dt_s)
+            model = self.model if self.views is None else self.views.home_model(i)
+            self._follower[i] = make_follower(task, model, group.limits, self.dt_s)
             if group.spec.kind != "flatness":  # the baselines hold their path
                 ctrl = _make_controller(group.spec, self.model, group.limits, self.dt_s, 1, task)
                 group.controller = ctrl
@@ -434,7 +461,22 @@ class Loop:
             self._last_frame_t = t
         if self._one:
             return self._step1(t, measurements, frame)
+        if self.views is not None:  # camera network hook: tag the controlling cameras
+            return self.views.tag(self._step_n(t, measurements, frame))
         return self._step_n(t, measurements, frame)
+
+    def _regroup(self) -> None:
+        """Camera network hook: rebuild the controller groups after a hand-off (one model per
+        camera), carrying every robot's speed state ``nu`` and probe timer over unchanged."""
+        speed, probe = np.zeros(self._n), np.full(self._n, np.nan)
+        for group in self._groups:
+            speed[group.index] = group.controller.speed_mps
+            probe[group.index] = group.controller.probe_left_s
+        self._groups = []
+        self._build_groups()
+        for group in self._groups:
+            group.controller.speed_mps = speed[group.index].copy()
+            group.controller.probe_left_s = probe[group.index].copy()
 
     # ------------------------------------------------------------------ many robots: arrays
     def _ingest(
@@ -443,6 +485,8 @@ class Loop:
         y = np.full((self._n, 2), np.nan)
         if not frame:
             return y
+        if self.views is not None:  # camera network hook: measurements into the current images
+            return self.views.ingest(self, t, measurements)
         if isinstance(measurements, MeasurementBatch):
             key = id(measurements.robots)
             index = self._batch_index.get(key)
@@ -483,6 +527,11 @@ class Loop:
         bad_state = ~np.isfinite(est.position_px + est.velocity_px_s).all(axis=-1)
         for i in np.flatnonzero(bad_state):
             sup.latch(t, int(i), "nonfinite_state", "observer state is not finite")
+        if self.views is not None:  # camera network hook: hand-offs (runtime/views.py)
+            est = self.views.handoff(self, t, est, y)
+            if self.views.changed:
+                self.views.changed = False
+                self._regroup()
         since_frame = math.inf if self._last_frame_t is None else t - self._last_frame_t
         last = self.observer.last_measurement_t_s
         since = t - np.maximum(last, self._task_t0)
@@ -490,7 +539,10 @@ class Loop:
         moving = (code == _RUNNING) | (code == _BRAKING)
         sup.watch(t, since, since_frame, moving)
         blocked = sup.blocked() | bad_state
-        refs = self._references(t, est)
+        if self.views is None:
+            refs = self._references(t, est)
+        else:  # camera network hook: references in the home images, moved to the current ones
+            refs = self.views.references(self, t, est)
         n = self._n
         speed = np.zeros(n)
         turn = np.zeros(n)
@@ -687,15 +739,18 @@ class Loop:
         """Replace the observer input of ``which`` robots by the image acceleration that the
         command actually sent implies (a stop: the velocity brought to rest within one period)."""
         p = self.supervisor.applied_speed_mps if prev is None else prev
+        args = (
+            est.position_px,
+            est.velocity_px_s,
+            np.maximum(p, self._floor),
+            (speed - p) / self.dt_s,
+            turn,
+        )
         with np.errstate(all="ignore"):
-            implied = controls_to_flat_input(
-                self.model,
-                est.position_px,
-                est.velocity_px_s,
-                np.maximum(p, self._floor),
-                (speed - p) / self.dt_s,
-                turn,
-            )
+            if self.views is None:
+                implied = controls_to_flat_input(self.model, *args)
+            else:  # camera network hook: each robot's current camera model
+                implied = self.views.flat_input(*args)
         stop = (speed == 0.0) & (turn == 0.0)
         implied = np.where(stop[:, None], -est.velocity_px_s / self.dt_s, implied)
         implied = np.where(np.isfinite(implied), implied, 0.0)
