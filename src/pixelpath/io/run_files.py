@@ -48,11 +48,14 @@ def trace_csv(result: RunResult) -> str:
     names = list(cols)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow([names[0], "robot", *names[1:]])
+    cameras = result.trace.camera.tolist()
+    tail = ["camera"] if cameras else []  # with a camera network: the controlling camera
+    writer.writerow([names[0], "robot", *names[1:], *tail])
     arrays = [cols[n].tolist() for n in names]
     robots = result.trace.robot.tolist()
-    for robot, row in zip(robots, zip(*arrays, strict=True), strict=True):
-        writer.writerow([_cell(row[0]), robot, *(_cell(x) for x in row[1:])])
+    for k, (robot, row) in enumerate(zip(robots, zip(*arrays, strict=True), strict=True)):
+        extra = [cameras[k]] if cameras else []
+        writer.writerow([_cell(row[0]), robot, *(_cell(x) for x in row[1:]), *extra])
     return buf.getvalue()
 
 

@@ -34,6 +34,7 @@ from pixelpath.scenario.schema import (
 
 if TYPE_CHECKING:
     from pixelpath.calibration import Calibration
+    from pixelpath.scenario.cameras import NetworkSetup
 
 __all__ = ["LandmarkSpec", "RobotSetup", "Scenario"]
 
@@ -87,6 +88,7 @@ class RobotSetup:
     reference: TimedReference | None
     path: QuadraticPath | None
     where: str = "robot"
+    camera: str | None = None  # with [[cameras]]: the home camera (its image holds the task)
 
     @property
     def arrive_px(self) -> float:
@@ -120,6 +122,8 @@ class Scenario:
     # a calibration loaded from [calibration] path (source = "file")
     calibration_file: Calibration | None = None
     robots: tuple[RobotSetup, ...] = ()
+    # [[cameras]]: the camera network (then ground_to_image and camera are the first camera's)
+    network: NetworkSetup | None = None
 
     @property
     def is_path(self) -> bool:
@@ -151,10 +155,14 @@ class Scenario:
 
     @property
     def width_px(self) -> int:
+        if self.network is not None:
+            return self.network.cameras[0].width_px
         return self.config.camera.width_px
 
     @property
     def height_px(self) -> int:
+        if self.network is not None:
+            return self.network.cameras[0].height_px
         return self.config.camera.height_px
 
     @property
@@ -355,6 +363,8 @@ def _resolve_vision(
 
 
 def _resolve(config: ScenarioConfig, source: str) -> Scenario:
+    if config.cameras:  # a camera network (scenario/cameras.py)
+        return _resolve_network(config, source)
     cam_cfg = config.camera
     w, h = cam_cfg.width_px, cam_cfg.height_px
     camera: PinholeCamera | None = None
@@ -629,3 +639,100 @@ def _attach_calibration(scenario: Scenario, base_dir: Path | None) -> Scenario:
             "would be reversed: recalibrate with the turn direction known (docs/calibration.md)"
         )
     return replace(scenario, calibration_file=cal)
+
+
+def _resolve_network(config: ScenarioConfig, source: str) -> Scenario:
+    """A scenario with ``[[cameras]]``: each robot's task in its home camera's image."""
+    from pixelpath.scenario import cameras as nc
+
+    unsupported = [
+        (config.sensing.mode != "analytic", "sensing.mode", 'only "analytic"'),
+        (bool(config.sensing.stabilize), "sensing.stabilize", "not supported"),
+        (bool(config.obstacles), "obstacles", "not supported"),
+        (bool(config.landmarks), "landmarks", "not supported"),
+        (config.calibration.source != "exact", "calibration.source", 'only "exact"'),
+        (config.controller.kind != "flatness", "controller.kind", 'only "flatness"'),
+    ]
+    for bad, field, what in unsupported:
+        if bad:
+            raise ConfigError(f"{source}: {field}: with [[cameras]], {what} (yet)")
+    net = nc.resolve_cameras(config, source)
+    entries: list[tuple[str, str, RobotConfig, ReferenceConfig, str | None, int | None]]
+    if config.robots:
+        entries = [
+            (f"robots[{i}]", f"robots[{i}].reference", e, e.reference, e.name, e.marker_id)
+            for i, e in enumerate(config.robots)
+        ]
+    else:
+        assert config.reference is not None
+        entries = [("robot", "reference", config.robot, config.reference, "robot", None)]
+    robots: list[RobotSetup] = []
+    for i, (where, ref_name, rob, ref_cfg, name, marker_id) in enumerate(entries):
+        home = nc.home_camera(net, rob, where, source)
+        g = home.ground_to_image
+        if rob.start_m is not None:
+            start_xy = np.array(rob.start_m, dtype=np.float64)
+            start_px = g.apply(start_xy)
+            field = f"{where}.start_m"
+        else:
+            start_px = np.array(rob.start_px if rob.start_px is not None else home.center_px)
+            start_xy = g.inverse.apply(start_px)
+            field = f"{where}.start_px"
+        if not net.sees_any(start_xy):
+            raise ConfigError(
+                f"{source}: {field}: no camera sees the start (at [{start_px[0]:.1f}, "
+                f"{start_px[1]:.1f}] px in {home.name!r}'s image)"
+            )
+        reference: TimedReference | None = None
+        path: QuadraticPath | None = None
+        if isinstance(ref_cfg, WaypointsConfig):
+            ref_cfg = nc.waypoints_in_home(net, ref_cfg, home, ref_name, source)
+            path = nc.build_path(ref_cfg, rob, home, start_xy, ref_name, source)
+            pts = path.point(np.linspace(0.0, path.s_max, 2001))
+        else:
+            reference = _build_reference(ref_cfg, home.center_px)
+            pts = reference.sample()
+        nc.check_in_views(net, home, pts, ref_name, source)
+        if config.controller.min_speed_mps >= rob.max_speed_mps:
+            raise ConfigError(
+                f"{source}: controller.min_speed_mps: must be < {where}.max_speed_mps "
+                f"({rob.max_speed_mps:g}), got {config.controller.min_speed_mps:g}"
+            )
+        nc.check_speed(
+            ref_cfg,
+            reference,
+            path,
+            home.model,
+            rob,
+            config.controller.min_speed_mps,
+            where,
+            ref_name,
+            source,
+        )
+        setup = RobotSetup(
+            name=name if name is not None else f"robot{i + 1}",
+            marker_id=marker_id if marker_id is not None else config.markers.id + i,
+            start_pose=(float(start_xy[0]), float(start_xy[1]), math.radians(rob.heading_deg)),
+            config=rob,
+            task=ref_cfg,
+            reference=reference,
+            path=path,
+            where=where,
+            camera=home.name,
+        )
+        robots.append(setup)
+    _check_robot_set(robots, config, source)
+    net = replace(net, home={r.name: str(r.camera) for r in robots})
+    first = net.cameras[0]
+    return Scenario(
+        config=config,
+        source=source,
+        ground_to_image=first.ground_to_image,
+        camera=first.camera,
+        start_pose=robots[0].start_pose,
+        reference=robots[0].reference,
+        path=robots[0].path,
+        obstacles=(),
+        robots=tuple(robots),
+        network=net,
+    )

@@ -28,8 +28,10 @@ __all__ = [
     "ControllerConfig",
     "EllipseConfig",
     "Figure8Config",
+    "HandoffConfig",
     "LandmarkConfig",
     "MarkersConfig",
+    "NetworkCameraConfig",
     "ObserverConfig",
     "ObstacleConfig",
     "ReferenceConfig",
@@ -110,7 +112,27 @@ class CameraConfig(_Strict):
         return self
 
 
+# --- the camera network ([[cameras]], [handoff]; docs/scenario.md, docs/math.md §9)
+CameraName = Annotated[SStr, Field(min_length=1, max_length=64)]
+
+
+class NetworkCameraConfig(CameraConfig):
+    """``[[cameras]]``: one camera of a network, with the ``[camera]`` keys, a name and a pose."""
+
+    name: CameraName
+    origin_m: MPair = (0.0, 0.0)
+
+
+class HandoffConfig(_Strict):
+    """``[handoff]``: when a robot moves to another camera (``HandoffRule``, docs/math.md §9)."""
+
+    handoff_margin_px: SFloat = Field(120.0, gt=0, le=MAX_PX)
+    hysteresis_px: SFloat = Field(60.0, gt=0, le=MAX_PX)
+    max_error_px: SFloat = Field(5.0, gt=0, le=MAX_PX)
+
+
 class RobotConfig(_Strict):
+    camera: CameraName | None = None  # with [[cameras]]: the image of start_px, the home camera
     start_px: PxPair | None = None
     start_m: MPair | None = None
     heading_deg: Angle = 90.0
@@ -159,6 +181,8 @@ class WaypointsConfig(_Strict):
     timing: Literal["arc_length", "parameter"] = "arc_length"
     arrive_px: SFloat = Field(3.0, gt=0, le=1e4)
     decel_px_s2: SFloat = Field(20.0, ge=0.01, le=1e7)
+    # with [[cameras]]: the camera whose image the waypoints are in (one, or one per waypoint)
+    camera: CameraName | list[CameraName] | None = None
 
 
 ReferenceConfig = Annotated[
@@ -338,6 +362,8 @@ class ScenarioConfig(_Strict):
     landmarks: list[LandmarkConfig] = Field(default_factory=list, max_length=1000)
     calibration: CalibrationConfig = CalibrationConfig()
     run: RunConfig = RunConfig()
+    cameras: list[NetworkCameraConfig] = Field(default_factory=list, max_length=16)
+    handoff: HandoffConfig | None = None
 
     @model_validator(mode="after")
     def _one_or_many_robots(self) -> ScenarioConfig:
@@ -352,4 +378,10 @@ class ScenarioConfig(_Strict):
             raise ValueError(
                 "reference: required, but missing (or give [[robots]] tables, each with its own)"
             )
+        if self.cameras and "camera" in self.model_fields_set:
+            raise ValueError(
+                "camera: give [camera] for one camera, or [[cameras]] tables, not both"
+            )
+        if self.handoff is not None and not self.cameras:
+            raise ValueError("handoff: needs a camera network ([[cameras]] tables)")
         return self

@@ -58,13 +58,15 @@ def overall_status(statuses: list[str]) -> str:
 class Trace:
     """One row per robot and camera frame, sorted by time then robot (``docs/outputs.md``).
 
-    ``columns`` are float arrays of shape (K,); ``robot`` (K,) names each row's robot.
+    ``columns`` are float arrays of shape (K,); ``robot`` (K,) names each row's robot;
+    ``camera`` (K,) the camera controlling it (with a camera network; empty otherwise).
     """
 
     columns: dict[str, FloatArray]
     saturated: NDArray[np.bool_]
     probing: NDArray[np.bool_]
     robot: NDArray[np.object_] = field(default_factory=lambda: np.zeros(0, dtype=object))
+    camera: NDArray[np.object_] = field(default_factory=lambda: np.zeros(0, dtype=object))
 
     def __post_init__(self) -> None:
         if len(self.robot) != len(self.saturated):
@@ -89,6 +91,7 @@ class Trace:
             self.saturated[sel],
             self.probing[sel],
             self.robot[sel],
+            self.camera[sel] if len(self.camera) else self.camera,
         )
 
     @classmethod
@@ -109,6 +112,9 @@ class Trace:
             np.concatenate([tr.saturated for tr in traces])[order],
             np.concatenate([tr.probing for tr in traces])[order],
             np.concatenate([tr.robot for tr in traces])[order],
+            np.concatenate([tr.camera for tr in traces])[order]
+            if all(len(tr.camera) == len(tr) for tr in traces)
+            else np.zeros(0, dtype=object),
         )
 
 

@@ -17,6 +17,7 @@ centre, or the marker centre in rendered sensing).
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -47,11 +48,12 @@ from pixelpath.runtime import (
     Task,
     run,
 )
+from pixelpath.runtime.views import ViewsSpec
 from pixelpath.scenario import RobotSetup, Scenario, WaypointsConfig
 from pixelpath.sim.calibration_run import ExcitationRun, calibrate_in_sim, calibration_metrics
 from pixelpath.sim.dynamics import step_unicycle
 from pixelpath.sim.result import TRACE_COLUMNS, RunResult, Trace, overall_status
-from pixelpath.sim.sensing import AnalyticCamera
+from pixelpath.sim.sensing import AnalyticCamera, NetworkCameras
 from pixelpath.sim.vision_sensing import (
     AnalyticSensor,
     MovingAnalyticSensor,
@@ -60,6 +62,7 @@ from pixelpath.sim.vision_sensing import (
 )
 
 if TYPE_CHECKING:
+    from pixelpath.scenario.cameras import NetworkSetup
     from pixelpath.sim.video import RunVideo
 
 __all__ = [
@@ -91,6 +94,7 @@ class _RobotTruth:
     ending: str | None = None  # decided this tick (by the referee or an event), ended after logging
     arrival_time_s: float | None = None
     collided_with: str | None = None
+    cameras: list[str] = field(default_factory=list)  # the controlling camera per row (network)
 
 
 class SimWorld:
@@ -121,6 +125,11 @@ class SimWorld:
     end_on_loss : bool
         A robot the loop lost ends its episode (``tracking_lost``); False: it goes on, stopped
         by the supervisor until it is seen again (fault campaigns).
+    network : NetworkSetup, optional
+        A camera network (``[[cameras]]``): ``views`` measure, every robot's truth is logged in its
+        home image, and a robot has left the view when no camera sees it.
+    views : NetworkCameras, optional
+        The network's cameras (required with ``network``).
     """
 
     def __init__(
@@ -138,8 +147,16 @@ class SimWorld:
         body_radius_m: float = 0.1,
         video: RunVideo | None = None,
         end_on_loss: bool = True,
+        network: NetworkSetup | None = None,
+        views: NetworkCameras | None = None,
     ) -> None:
         self.loop = loop
+        self.network = network
+        self.views = views
+        # with a network, each robot's truth is judged and logged in its home image
+        self._home: list[Homography] | None = None
+        if network is not None:
+            self._home = [network.camera(str(r.camera)).ground_to_image for r in robots]
         self.end_on_loss = end_on_loss
         self.sensor = sensor
         self.to_image = to_image
@@ -176,8 +193,13 @@ class SimWorld:
         """The referee: end the episode of a robot that left the view or hit something."""
         w, h = self.size_px
         pose = np.array([r.poses[-1] for r in self.robots])
-        self._true_px = true_px = self.to_image.apply(pose[:, :2])
-        inside = in_image(true_px, w, h)
+        if self.network is not None and self._home is not None:  # seen by no camera: left
+            true_px = np.array([g.apply(p[:2]) for g, p in zip(self._home, pose, strict=True)])
+            self._true_px = true_px
+            inside = self.network.sees_any(pose[:, :2])
+        else:
+            self._true_px = true_px = self.to_image.apply(pose[:, :2])
+            inside = in_image(true_px, w, h)
         active = [i for i, r in enumerate(self.robots) if r.status is None]
         for i in active:
             r = self.robots[i]
@@ -213,6 +235,8 @@ class SimWorld:
                 self._pose_cap[i] = self._pose_at(r, t_cap)
         else:
             self._pose_cap = np.array([r.poses[-1] for r in self.robots])
+        if self.views is not None:
+            return self._read_views(t_cap)
         self._measured = np.asarray(
             self.sensor.measure(t_cap, self._pose_cap, self.rng, predicted_px=predicted_px),
             dtype=np.float64,
@@ -222,6 +246,25 @@ class SimWorld:
             for i, r in enumerate(self.robots)
             if r.status is None and math.isfinite(self._measured[i, 0])
         ]
+
+    def _read_views(self, t_cap: float) -> list[Measurement]:
+        """Every camera of the network measures the robots it sees, tagged with its name."""
+        assert self.views is not None
+        out: list[Measurement] = []
+        for name, meas in self.views.measure_views(self._pose_cap, self.rng):
+            for i, r in enumerate(self.robots):
+                if r.status is None and math.isfinite(meas[i, 0]):
+                    out.append(Measurement(t_cap, r.name, meas[i], camera=name))
+        return out
+
+    def _in_home(self, output: LoopOutput, i: int, px: FloatArray) -> FloatArray:
+        """A point of the loop's output for robot ``i`` (in its controlling camera's image) in the
+        robot's home image."""
+        views = self.loop.views
+        if views is None or not np.isfinite(px).all():
+            return px
+        a, b = int(views.current[i]), int(views.home[i])
+        return px if a == b else views.transfer(a, b).position(px)
 
     def send(self, output: LoopOutput) -> None:
         """Log this tick, integrate every robot's command over one period, close ended episodes."""
@@ -237,7 +280,13 @@ class SimWorld:
             v = values[i].tolist()
             speed, turn = v[0], v[1]
             row = [t, *pose_now[i].tolist(), *self._true_px[i].tolist()]
-            row.extend([*self._measured[i].tolist(), v[6], v[7], speed, turn, math.nan, v[10]])
+            if self.network is not None and output.cameras is not None:
+                meas = self._in_home(output, i, values[i, 8:10])
+                ref = self._in_home(output, i, values[i, 6:8])
+                row.extend([*meas.tolist(), *ref.tolist(), speed, turn, math.nan, v[10]])
+                r.cameras.append(output.cameras[i])
+            else:
+                row.extend([*self._measured[i].tolist(), v[6], v[7], speed, turn, math.nan, v[10]])
             r.rows.append(row)
             r.saturated.append(bool(flags[i, 0]))
             r.probing.append(bool(flags[i, 1]))
@@ -256,7 +305,8 @@ class SimWorld:
             if r.ending is None and self.end_on_loss and (r.name, "lost") in events:
                 r.ending = "tracking_lost"
             if r.ending is None and (r.name, "arrived") in events:
-                final_px = self.to_image.apply(r.poses[-1][:2])
+                g = self.to_image if self._home is None else self._home[i]
+                final_px = g.apply(r.poses[-1][:2])
                 goal = r.goal_px
                 near = goal is not None and math.hypot(*(final_px - goal)) <= r.arrive_px
                 r.ending = "arrived" if near else "missed_goal"
@@ -291,6 +341,25 @@ def make_sensor(scenario: Scenario, camera: AnalyticCamera) -> Sensor:
     if scenario.camera_moves or scenario.stabilizes:
         return MovingAnalyticSensor.from_scenario(scenario)
     return AnalyticSensor(camera)
+
+
+def network_cameras(scenario: Scenario) -> NetworkCameras:
+    """The analytic cameras of a scenario's network (``[[cameras]]``), with its noise and dropout."""
+    net = scenario.network
+    assert net is not None
+    sens = scenario.config.sensing
+    return NetworkCameras(
+        tuple(
+            (
+                c.name,
+                AnalyticCamera(
+                    c.ground_to_image, c.width_px, c.height_px, sens.noise_px, sens.dropout
+                ),
+            )
+            for c in net.cameras
+        ),
+        tuple(c.sees for c in net.cameras),
+    )
 
 
 def _task(robot: RobotSetup) -> Task:
@@ -328,12 +397,18 @@ def loop_from_scenario(scenario: Scenario, model: ImageModel) -> Loop:
         max(sens.noise_px, cfg.observer.min_noise_px),
         sens.latency_s,
     )
+    views = None
+    net = scenario.network
+    if net is not None:
+        home: dict[RobotId, str] = {k: v for k, v in net.home.items()}
+        views = ViewsSpec(net.network(), net.rule, home)
     return Loop(
         specs,
         model,
         dt_s=1.0 / sens.rate_hz,
         observer=observer,
         supervisor=SupervisorConfig(lost_after_s=sens.lost_after_s),
+        views=views,
     )
 
 
@@ -400,6 +475,7 @@ def prepare(
     size = (scenario.width_px, scenario.height_px)
     camera = AnalyticCamera(g, size[0], size[1], sens.noise_px, sens.dropout)
     sensor = make_sensor(scenario, camera)
+    views = None if scenario.network is None else network_cameras(scenario)
     excitation: ExcitationRun | None = None
     calibration: Calibration | None = None
     if model is None and cfg.calibration.source == "motion":
@@ -427,6 +503,8 @@ def prepare(
         body_radius_m=cfg.markers.body_radius_m,
         video=video,
         end_on_loss=end_on_loss,
+        network=scenario.network,
+        views=views,
     )
     return SimSetup(loop, world, SteppedClock(dt, n_steps), calibration, excitation)
 
@@ -473,14 +551,19 @@ def _robot_trace(scenario: Scenario, setup: RobotSetup, r: _RobotTruth) -> Trace
         ref_track = np.stack([columns["u_ref_px"], columns["v_ref_px"]], axis=-1)
         columns["error_px"] = np.linalg.norm(true_track - ref_track, axis=-1)
     robot = np.full(len(data), str(setup.name), dtype=object)
-    return Trace(columns, np.array(r.saturated, bool), np.array(r.probing, bool), robot)
+    camera = np.array(r.cameras, dtype=object)
+    return Trace(columns, np.array(r.saturated, bool), np.array(r.probing, bool), robot, camera)
 
 
 def _robot_metrics(
     scenario: Scenario, setup: RobotSetup, r: _RobotTruth, trace: Trace, status: str, dt: float
 ) -> dict[str, Any]:
     metrics = compute_metrics(trace, status, dt)
-    final_px = scenario.tracked_to_image.apply(r.poses[-1][:2])
+    g = scenario.tracked_to_image
+    if scenario.network is not None and setup.camera is not None:
+        g = scenario.network.camera(setup.camera).ground_to_image
+        metrics["handoffs"] = sum(a != b for a, b in itertools.pairwise(r.cameras))
+    final_px = g.apply(r.poses[-1][:2])
     if setup.path is not None:
         goal = setup.path.waypoints_px[-1]
         metrics["arrival_time_s"] = r.arrival_time_s
