@@ -60,24 +60,63 @@ def _robots(result: RunResult) -> list[tuple[str, Trace, str, Any]]:
     return out
 
 
+def _view_outlines(result: RunResult) -> list[tuple[str, Any]]:
+    """With a camera network: each camera's image border in the first robot's home image."""
+    s = result.scenario
+    net = s.network
+    if net is None or not s.robots or s.robots[0].camera is None:
+        return []
+    home = net.camera(s.robots[0].camera)
+    out = []
+    for c in net.cameras:
+        t = np.linspace(0.0, 1.0, 50)
+        w, h = c.width_px - 0.5, c.height_px - 0.5
+        u = np.concatenate(
+            [-0.5 + (w + 0.5) * t, np.full(50, w), w - (w + 0.5) * t, np.full(50, -0.5)]
+        )
+        v = np.concatenate(
+            [np.full(50, -0.5), -0.5 + (h + 0.5) * t, np.full(50, h), h - (h + 0.5) * t]
+        )
+        floor = c.ground_to_image.inverse.apply(np.stack([u, v], axis=-1))
+        out.append((c.name, home.ground_to_image.apply(floor)))
+    return out
+
+
 def path_figure(result: RunResult, path: Path) -> None:
     """The image plane (v down): image border, obstacles, each robot's reference dashed and its
     track solid in its own colour, start and end marked."""
     plt = _plt()
     s = result.scenario
     w, h = s.width_px, s.height_px
+    outlines = _view_outlines(result)  # a camera network: every view, in the home image
+    (u0, v0), (u1, v1) = (-0.5, -0.5), (w - 0.5, h - 0.5)
+    if outlines:
+        every = np.concatenate([o for _, o in outlines])
+        (u0, v0), (u1, v1) = every.min(axis=0), every.max(axis=0)
+    w_ax, h_ax = u1 - u0, v1 - v0
     # the axes keep the image's aspect; the legend sits in the right margin
     left, right, bottom, top, width_in = 0.07, 0.80, 0.09, 0.93, 10.5
-    height_in = (right - left) * width_in * (1.04 * h / w) / (top - bottom)
-    fig, ax = plt.subplots(figsize=(width_in, height_in))
+    height_in = (right - left) * width_in * (1.04 * h_ax / w_ax) / (top - bottom)
+    fig, ax = plt.subplots(figsize=(width_in, max(height_in, 3.2)))
     fig.subplots_adjust(left=left, right=right, bottom=bottom, top=top)
-    ax.plot(
-        [-0.5, w - 0.5, w - 0.5, -0.5, -0.5],
-        [-0.5, -0.5, h - 0.5, h - 0.5, -0.5],
-        color="0.3",
-        lw=1.0,
-        label="image border",
-    )
+    if not outlines:
+        ax.plot(
+            [-0.5, w - 0.5, w - 0.5, -0.5, -0.5],
+            [-0.5, -0.5, h - 0.5, h - 0.5, -0.5],
+            color="0.3",
+            lw=1.0,
+            label="image border",
+        )
+    for k, (name, o) in enumerate(outlines):
+        ax.plot(
+            o[:, 0],
+            o[:, 1],
+            color="0.3",
+            lw=1.0,
+            ls="-" if k == 0 else ":",
+            label="camera views" if k == 0 else None,
+        )
+        ax.annotate(name, o[0], xytext=(4, 4), textcoords="offset points", fontsize=8, color="0.3")
     for i, poly in enumerate(s.obstacles):
         ax.fill(
             poly[:, 0],
@@ -136,6 +175,19 @@ def path_figure(result: RunResult, path: Path) -> None:
         ax.plot(
             tr["u_px"][0], tr["v_px"][0], "o", color=colour, ms=7, label=None if many else "start"
         )
+        cams = tr.camera
+        if len(cams) == len(tr) and len(cams) > 1:  # where the hand-offs happened
+            at = np.flatnonzero(cams[1:] != cams[:-1]) + 1
+            ax.plot(
+                tr["u_px"][at],
+                tr["v_px"][at],
+                "D",
+                color="k",
+                mfc="gold",
+                ms=7,
+                label="hand-off" if k == 0 and len(at) else None,
+                zorder=5,
+            )
         end_label = "arrival" if status == "arrived" else "end"
         ax.plot(
             tr["u_px"][-1],
@@ -147,8 +199,8 @@ def path_figure(result: RunResult, path: Path) -> None:
             mew=1.5,
             label=None if many else end_label,
         )
-    ax.set_xlim(-0.5 - 0.02 * w, w - 0.5 + 0.02 * w)
-    ax.set_ylim(h - 0.5 + 0.02 * h, -0.5 - 0.02 * h)
+    ax.set_xlim(u0 - 0.02 * w_ax, u1 + 0.02 * w_ax)
+    ax.set_ylim(v1 + 0.02 * h_ax, v0 - 0.02 * h_ax)
     ax.set_aspect("equal")
     ax.set_xlabel("u [px]")
     ax.set_ylabel("v [px]")
