@@ -101,6 +101,7 @@ class CameraNetwork:
     links: Mapping[tuple[str, str], ImageTransfer]
     _index: dict[str, int] = field(init=False, repr=False)
     _direct: dict[tuple[str, str], ImageTransfer] = field(init=False, repr=False)
+    _chained: dict[tuple[str, str], ImageTransfer] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         views = tuple(self.views)
@@ -122,6 +123,7 @@ class CameraNetwork:
         object.__setattr__(self, "views", views)
         object.__setattr__(self, "_index", index)
         object.__setattr__(self, "_direct", direct)
+        object.__setattr__(self, "_chained", {})  # products along chains, made once when asked
         unreachable = [n for n in names if self._route(names[0], n) is None]
         if unreachable:
             raise ConfigError(
@@ -163,12 +165,16 @@ class CameraNetwork:
             return ImageTransfer(Homography.identity())
         if (a, b) in self._direct:
             return self._direct[(a, b)]
+        if (a, b) in self._chained:
+            return self._chained[(a, b)]
         chain = self._route(a, b)
         assert chain is not None  # every camera is connected (checked at construction)
         m = np.eye(3)
         for x, y in itertools.pairwise(chain):
             m = self._direct[(x, y)].image_to_image.matrix @ m
-        return ImageTransfer(Homography(m / np.cbrt(np.linalg.det(m))))
+        out = ImageTransfer(Homography(m / np.cbrt(np.linalg.det(m))))
+        self._chained[(a, b)] = out
+        return out
 
     def margins(self, camera: str, position_px: ArrayLike) -> dict[str, FloatArray]:
         """How deep inside every camera's image a floor point seen at ``position_px`` in
