@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from pixelpath._types import FloatArray
-from pixelpath.control._kernel import ARRAY, SCALAR, flatness_update
+from pixelpath.control._kernel import ARRAY, flatness_update, flatness_update1
 from pixelpath.control.base import ControllerBase, ControlOutput, ProbeConfig
 from pixelpath.control.gains import Gains, RobotLimits
 from pixelpath.errors import ConfigError
@@ -128,8 +128,7 @@ class FlatnessController(ControllerBase):
             ru, rv = np.reshape(reference.position_px, 2).tolist()
             rdu, rdv = np.reshape(reference.velocity_px_s, 2).tolist()
             rau, rav = np.reshape(reference.accel_px_s2, 2).tolist()
-            out = flatness_update(
-                SCALAR,
+            one = flatness_update1(
                 self._theta,
                 self._gains,
                 self._limits,
@@ -140,15 +139,19 @@ class FlatnessController(ControllerBase):
                 bool(probing[0]),
                 bool(ok[0]),
             )
-            speed = np.array([out[0]])
-            turn = np.array([out[1]])
-            flat_accel = np.array([[out[2], out[3]]])
-            saturated = np.array([out[4]])
-            invalid = np.array([out[5]])
+            speed = np.array([one[0]])
+            turn = np.array([one[1]])
+            flat_accel = np.array([[one[2], one[3]]])
+            saturated = np.array([one[4]])
+            invalid = np.array([one[5]])
         else:
-            rp = np.broadcast_to(reference.position_px, c.shape)
-            rd = np.broadcast_to(reference.velocity_px_s, c.shape)
-            ra = np.broadcast_to(reference.accel_px_s2, c.shape)
+            rp, rd, ra = (
+                a if a.shape == c.shape else np.broadcast_to(a, c.shape)
+                for a in map(
+                    np.asarray,
+                    (reference.position_px, reference.velocity_px_s, reference.accel_px_s2),
+                )
+            )
             with np.errstate(all="ignore"):
                 out = flatness_update(
                     ARRAY,
@@ -163,7 +166,9 @@ class FlatnessController(ControllerBase):
                     ok,
                 )
             speed, turn, saturated, invalid = out[0], out[1], out[4], out[5]
-            flat_accel = np.stack([out[2], out[3]], axis=-1)
+            flat_accel = np.empty(c.shape)
+            flat_accel[..., 0] = out[2]
+            flat_accel[..., 1] = out[3]
         self.speed_mps = speed
         self._tick_probes(ok)
         if invalid.any():
@@ -181,19 +186,18 @@ class FlatnessController(ControllerBase):
         :meth:`step` (the one fused kernel, on floats).
         """
         dt = self.dt_s
-        left = float(self.probe_left_s[0])
+        left = self.probe_left_s.item(0)
         if tracked and left != left:  # NaN: not started, start the probe
             left = self.probe.duration_s
         probing = tracked and left > 0.5 * dt
-        out = flatness_update(
-            SCALAR,
+        out = flatness_update1(
             self._theta,
             self._gains,
             self._limits,
             dt,
             state,
-            reference[:6],  # type: ignore[arg-type]
-            float(self.speed_mps[0]),
+            reference,
+            self.speed_mps.item(0),
             probing,
             tracked,
         )
