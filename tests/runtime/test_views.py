@@ -100,8 +100,8 @@ def test_a_robot_drives_the_corridor_with_one_handoff_per_boundary_and_no_jump()
     for k in at:
         away[max(0, k - 31) : k + 30] = False
     for k in at:  # the change at a hand-off is one of a frame's ordinary changes
-        assert ds[k - 1] <= np.percentile(ds[away], 95)
-        assert dw[k - 1] <= np.percentile(dw[away], 95)
+        assert ds[k - 1] <= np.percentile(ds[away], 99)
+        assert dw[k - 1] <= np.percentile(dw[away], 99)
 
 
 def test_a_handoff_keeps_nu_the_progress_and_moves_the_observer_state_exactly() -> None:

@@ -37,29 +37,32 @@ def _home_g(result: RunResult, robot: int = 0) -> Any:
     return s.tracked_to_image
 
 
-def floor_cross_track_m(result: RunResult, robot: int = 0, *, samples: int = 20001) -> FloatArray:
+def floor_cross_track_m(
+    result: RunResult, robot: int = 0, *, window_px: float = 20.0, samples: int = 81
+) -> FloatArray:
     """Per frame of robot ``robot``: its true floor distance to its path [m], ``(K,)``.
 
-    The path is sampled densely in the home image and mapped to the floor; the distance to that
-    polyline is exact to the chord error of the sampling (well below a micrometre here).
+    The floor's closest point lies near the image's (the home image's map to the floor is smooth):
+    the path is sampled ``samples`` times over ``window_px`` either side of the image's closest
+    point, mapped to the floor, and the distance to that polyline taken (exact to the sampling's
+    sagitta, far below a micrometre here).
     """
     s = result.scenario
     setup = s.robots[robot]
     if setup.path is None:
         raise ConfigError("floor_cross_track_m: the robot has no path")
     g = _home_g(result, robot)
-    curve = g.inverse.apply(setup.path.point(np.linspace(0.0, setup.path.s_max, samples)))
     tr = result.trace.for_robot(str(setup.name)) if len(s.robots) > 1 else result.trace
     xy = np.stack([tr["x_m"], tr["y_m"]], axis=-1)
-    a, b = curve[:-1], curve[1:]
-    ab = b - a
-    out = np.empty(len(xy))
-    for k0 in range(0, len(xy), 256):  # blocks: (256, samples) at a time
-        p = xy[k0 : k0 + 256, None, :]
-        t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300), 0.0, 1.0)
-        d = np.linalg.norm(a + t[..., None] * ab - p, axis=-1)
-        out[k0 : k0 + 256] = d.min(axis=1)
-    return out
+    path = setup.path
+    s0 = np.asarray(path.closest(g.apply(xy)).s, dtype=np.float64)
+    grid = np.clip(s0[:, None] + np.linspace(-window_px, window_px, samples), 0.0, path.s_max)
+    curve = g.inverse.apply(path.point(grid))  # (K, samples, 2)
+    a, ab = curve[:, :-1], curve[:, 1:] - curve[:, :-1]
+    p = xy[:, None, :]
+    t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300), 0.0, 1.0)
+    d = np.linalg.norm(a + t[..., None] * ab - p, axis=-1)
+    return np.asarray(d.min(axis=1), dtype=np.float64)
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,125 @@
+"""The simulated camera network: the corridor example against one wide camera, the referee, the
+trace's camera column, and the scenario's [[cameras]] checks (docs/math.md §9)."""
+
+from __future__ import annotations
+
+import itertools
+import tomllib
+from typing import Any
+
+import numpy as np
+import pytest
+
+from pixelpath.errors import ConfigError
+from pixelpath.io.run_files import trace_csv
+from pixelpath.scenario import example_text, load_example, parse_scenario
+from pixelpath.sim.network_metrics import (
+    floor_cross_track_m,
+    handoff_jumps,
+    single_view_equivalent,
+)
+from pixelpath.sim.world import prepare, simulate
+
+
+@pytest.fixture(scope="module")
+def corridor() -> Any:
+    s = load_example("corridor")
+    return s, simulate(s)
+
+
+def test_the_corridor_robot_arrives_through_two_handoffs_each_once(corridor: Any) -> None:
+    _, r = corridor
+    assert r.status == "arrived"
+    cams = r.trace.camera.tolist()
+    switches = [(a, b) for a, b in itertools.pairwise(cams) if a != b]
+    assert switches == [("left", "middle"), ("middle", "right")]
+    assert r.metrics["handoffs"] == 2
+    csv = trace_csv(r).splitlines()
+    assert csv[0].endswith(",camera") and csv[1].endswith(",left") and csv[-1].endswith(",right")
+
+
+def test_the_corridor_tracks_as_well_as_one_wide_camera(corridor: Any) -> None:
+    """RMS floor cross-track (after 5 s) within 1.3x of the same floor path seen by one camera
+    wide enough for the whole corridor, at the same floor resolution and pixel noise."""
+    s, r = corridor
+    wide = single_view_equivalent(s)
+    assert wide.network is None and wide.width_px > 3 * 1280 * 0.8
+    rw = simulate(wide)
+    assert rw.status == "arrived"
+    rms = []
+    for res in (r, rw):
+        e = floor_cross_track_m(res)
+        rms.append(float(np.sqrt(np.mean(e[res.trace["t_s"] > 5.0] ** 2))))
+    assert rms[0] <= 1.3 * rms[1]
+    assert rms[0] < 0.002  # m: and small in itself
+
+
+def test_the_command_does_not_jump_at_a_handoff(corridor: Any) -> None:
+    """At each hand-off the speed and turn rate change by no more than the frame-to-frame changes
+    of steady driving do (their 99th percentile; benchmarks/bench_network.py has the numbers)."""
+    _, r = corridor
+    j = handoff_jumps(r)
+    assert len(j.frames) == 2
+    assert np.all(j.speed_jump_mps <= np.percentile(j.speed_steps_mps, 99))
+    assert np.all(j.turn_jump_radps <= np.percentile(j.turn_steps_radps, 99))
+
+
+def test_left_view_means_seen_by_no_camera() -> None:
+    """The referee: outside the home image but inside another camera's is still in view."""
+    sim = prepare(load_example("corridor"))
+    world = sim.world
+    robot = world.robots[0]
+    robot.poses.append(np.array([5.0, 0.0, 0.0]))  # only the middle and right cameras see it
+    world._judge()
+    assert robot.ending is None
+    robot.poses.append(np.array([5.0, 3.0, 0.0]))  # beside the corridor: no camera sees it
+    world._judge()
+    assert robot.ending == "left_view"
+
+
+def _bad(edit: Any) -> str:
+    doc = tomllib.loads(example_text("corridor"))
+    edit(doc)
+    with pytest.raises(ConfigError) as exc:
+        parse_scenario(doc, "corridor.toml")
+    return str(exc.value)
+
+
+def test_the_cameras_tables_are_checked_with_one_line_errors() -> None:
+    msg = _bad(lambda d: d["robot"].update(camera="nope"))
+    assert msg.startswith("corridor.toml: robot.camera: no camera named 'nope'")
+    msg = _bad(lambda d: d["reference"].update(camera=["left", "left"]))
+    assert "reference.camera: give one camera, or one per waypoint (7), got 2" in msg
+    msg = _bad(lambda d: d["reference"]["waypoints_px"].__setitem__(3, [2000.0, 10.0]))
+    assert "reference.waypoints_px[3]: [2000, 10] is outside camera 'middle'" in msg
+    msg = _bad(lambda d: d["cameras"][1].update(name="left"))
+    assert "cameras[1].name: 'left' is already cameras[0]'s" in msg
+    msg = _bad(lambda d: d["cameras"][2].update(origin_m=[30.0, 0.0]))
+    assert "share no overlap" in msg
+    msg = _bad(lambda d: d.update(camera={"focal_px": 900.0}))
+    assert "give [camera] for one camera, or [[cameras]] tables, not both" in msg
+    msg = _bad(lambda d: d["handoff"].update(hysteresis_px=-1.0))
+    assert "handoff.hysteresis_px: must be > 0" in msg
+    msg = _bad(lambda d: d.update(sensing={"mode": "rendered"}))
+    assert 'sensing.mode: with [[cameras]], only "analytic"' in msg
+    msg = _bad(lambda d: d["cameras"][0].update(tilt_deg=70.0))
+    assert "cameras[0].tilt_deg" in msg
+
+    def no_cameras(d: Any) -> None:
+        d.pop("cameras")
+        d["reference"].pop("camera")
+        d["robot"].pop("camera")
+
+    assert "handoff: needs a camera network" in _bad(no_cameras)
+
+
+def test_a_waypoint_past_the_home_horizon_is_refused() -> None:
+    def away(d: Any) -> None:  # home looks sideways and steeply: the corridor's end is behind it
+        d["cameras"][0].update(tilt_deg=45.0, yaw_deg=90.0, origin_m=[2.0, 0.0])
+        d["robot"]["start_m"] = [1.8, 0.0]
+
+    msg = _bad(away)
+    assert msg == (
+        "corridor.toml: reference.waypoints_px[6]: seen by 'right' but past the horizon of the "
+        "robot's home camera 'left'; give the robot a home camera that looks towards it"
+    )
