@@ -80,6 +80,17 @@ def camera_json(result: RunResult) -> dict[str, Any]:
             "yaw_deg": c.yaw_deg,
             "roll_deg": c.roll_deg,
         }
+    if s.network is not None:  # [[cameras]]: every camera, and each robot's home camera
+        out["cameras"] = [
+            {
+                "name": cam.name,
+                "width_px": cam.width_px,
+                "height_px": cam.height_px,
+                "ground_to_image": cam.ground_to_image.tolist(),
+            }
+            for cam in s.network.cameras
+        ]
+        out["home_camera"] = {str(k): v for k, v in s.network.home.items()}
     return out
 
 
