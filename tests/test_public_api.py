@@ -115,6 +115,7 @@ PUBLIC = {
         "SupervisorConfig",
         "SupervisorVerdict",
         "Task",
+        "ViewsSpec",
         "make_follower",
         "run",
     ],

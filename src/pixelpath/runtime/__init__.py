@@ -11,6 +11,7 @@ from pixelpath.runtime.loop import CommandFilter, Loop
 from pixelpath.runtime.specs import ControllerSpec, ObserverSpec, RobotSpec
 from pixelpath.runtime.supervisor import Supervisor, SupervisorConfig, SupervisorVerdict
 from pixelpath.runtime.tasks import CurveTask, PathTask, Task, make_follower
+from pixelpath.runtime.views import ViewsSpec
 
 __all__ = [
     "Actuator",
@@ -28,6 +29,7 @@ __all__ = [
     "SupervisorConfig",
     "SupervisorVerdict",
     "Task",
+    "ViewsSpec",
     "make_follower",
     "run",
 ]

@@ -57,6 +57,27 @@ class ViewsSpec:
     home : mapping of robot to camera name
         Each robot's home camera: its task's paths and curves are in that image, and it starts
         there. Robots not named start in the network's first camera.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pixelpath.geometry import ImageModel, PinholeCamera
+    >>> from pixelpath.geometry.network import CameraNetwork, CameraView
+    >>> from pixelpath.geometry.transfer import ImageTransfer
+    >>> from pixelpath.geometry.homography import Homography
+    >>> from pixelpath.records import Measurement
+    >>> from pixelpath.runtime import Loop, RobotSpec
+    >>> cams = [PinholeCamera(1280, 720, 900, 3.0, origin_m=(x, 0.0)) for x in (0.0, 3.4)]
+    >>> views = tuple(
+    ...     CameraView(n, 1280, 720, ImageModel.from_ground_to_image(c.ground_to_image, c.principal))
+    ...     for n, c in zip("ab", cams)
+    ... )
+    >>> m = cams[1].ground_to_image.matrix @ cams[0].ground_to_image.inverse.matrix
+    >>> net = CameraNetwork(views, {("a", "b"): ImageTransfer(Homography(m))})
+    >>> loop = Loop([RobotSpec("ada")], views[0].model, dt_s=1 / 30, views=ViewsSpec(net))
+    >>> out = loop.step(0.0, [Measurement(0.0, "ada", [69.5, 360.0], camera="b")])
+    >>> out.cameras, out.measured_px.round(1).tolist()  # b's detection, in a's image
+    (('a',), [[1089.5, 360.0]])
     """
 
     network: CameraNetwork
