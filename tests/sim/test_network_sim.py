@@ -123,3 +123,27 @@ def test_a_waypoint_past_the_home_horizon_is_refused() -> None:
         "corridor.toml: reference.waypoints_px[6]: seen by 'right' but past the horizon of the "
         "robot's home camera 'left'; give the robot a home camera that looks towards it"
     )
+
+
+@pytest.mark.slow
+def test_rendered_cameras_hand_the_robot_over_by_its_marker() -> None:
+    """Every camera renders its own frame and tracks the marker by id: the robot crosses from the
+    left camera into the middle one, handed off once, and arrives on the path."""
+    doc = tomllib.loads(example_text("corridor"))
+    doc["sensing"]["mode"] = "rendered"
+    ref = doc["reference"]
+    ref["waypoints_px"] = [[696.2, 466.7], [1204.6, 290.8], [643.4, 448.4]]
+    ref["camera"] = ["left", "left", "middle"]
+    doc["robot"].update(start_m=[0.2, -0.35], heading_deg=20.0)
+    doc["run"]["duration_s"] = 25.0
+    s = parse_scenario(doc, "rendered corridor")
+    assert s.tracked_height_m == s.config.markers.height_m
+    r = simulate(s)
+    assert r.status == "arrived"
+    cams = r.trace.camera.tolist()
+    assert [(a, b) for a, b in itertools.pairwise(cams) if a != b] == [("left", "middle")]
+    e = floor_cross_track_m(r)
+    assert float(np.sqrt(np.mean(e[r.trace["t_s"] > 5.0] ** 2))) < 0.003  # m
+    j = handoff_jumps(r, settle_s=3.0)
+    assert j.speed_jump_mps[0] <= np.percentile(j.speed_steps_mps, 99)
+    assert j.turn_jump_radps[0] <= np.percentile(j.turn_steps_radps, 99)

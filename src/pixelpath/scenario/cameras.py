@@ -12,7 +12,7 @@ of the views.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -109,6 +109,50 @@ class NetworkSetup:
                 if b.sees(floor).any():
                     links[(a.name, b.name)] = self.transfer(a.name, b.name)
         return CameraNetwork(views, links)
+
+
+def marker_plane(net: NetworkSetup, height_m: float, source: str) -> NetworkSetup:
+    """The network seen on the plane of the robots' markers (rendered sensing measures there)."""
+    cams = []
+    for c in net.cameras:
+        if c.camera is None:
+            raise ConfigError(
+                f'{source}: sensing.mode: "rendered" needs physical cameras (focal_px, height_m, '
+                f"tilt_deg, ...), not ground_to_image (camera {c.name!r})"
+            )
+        if height_m >= 0.5 * c.camera.height_m:
+            raise ConfigError(
+                f"{source}: markers.height_m: must be < half the height of camera {c.name!r} "
+                f"({0.5 * c.camera.height_m:g} m), got {height_m:g}"
+            )
+        cams.append(replace(c, ground_to_image=c.camera.plane_to_image(height_m)))
+    return replace(net, cameras=tuple(cams))
+
+
+def check_marker_size(
+    net: NetworkSetup,
+    home: CameraSetup,
+    pts_px: np.ndarray,
+    size_m: float,
+    ref_name: str,
+    source: str,
+) -> None:
+    """The robot's marker is big enough for the detector in every camera that sees it."""
+    from pixelpath.scenario.resolve import _min_side_px
+    from pixelpath.scenario.schema import MIN_MARKER_PX
+
+    floor = home.ground_to_image.inverse.apply(pts_px)
+    for c in net.cameras:
+        seen = floor[c.sees(floor)]
+        if len(seen) == 0:
+            continue
+        side = _min_side_px(c.ground_to_image, seen, size_m)
+        if side < MIN_MARKER_PX:
+            raise ConfigError(
+                f"{source}: markers.size_m: the robot's marker is only {side:.1f} px wide in "
+                f"camera {c.name!r}'s image on parts of the {ref_name}; the detector needs >= "
+                f"{MIN_MARKER_PX:g} px, so use at least {size_m * MIN_MARKER_PX / side:.3f} m"
+            )
 
 
 def _image_grid(c: CameraSetup, n: int = 25) -> np.ndarray:

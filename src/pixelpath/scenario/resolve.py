@@ -646,7 +646,6 @@ def _resolve_network(config: ScenarioConfig, source: str) -> Scenario:
     from pixelpath.scenario import cameras as nc
 
     unsupported = [
-        (config.sensing.mode != "analytic", "sensing.mode", 'only "analytic"'),
         (bool(config.sensing.stabilize), "sensing.stabilize", "not supported"),
         (bool(config.obstacles), "obstacles", "not supported"),
         (bool(config.landmarks), "landmarks", "not supported"),
@@ -657,6 +656,9 @@ def _resolve_network(config: ScenarioConfig, source: str) -> Scenario:
         if bad:
             raise ConfigError(f"{source}: {field}: with [[cameras]], {what} (yet)")
     net = nc.resolve_cameras(config, source)
+    rendered = config.sensing.mode == "rendered"
+    if rendered:  # the detector measures the marker centre: the network of the marker plane
+        net = nc.marker_plane(net, config.markers.height_m, source)
     entries: list[tuple[str, str, RobotConfig, ReferenceConfig, str | None, int | None]]
     if config.robots:
         entries = [
@@ -693,6 +695,8 @@ def _resolve_network(config: ScenarioConfig, source: str) -> Scenario:
             reference = _build_reference(ref_cfg, home.center_px)
             pts = reference.sample()
         nc.check_in_views(net, home, pts, ref_name, source)
+        if rendered:
+            nc.check_marker_size(net, home, pts, config.markers.size_m, ref_name, source)
         if config.controller.min_speed_mps >= rob.max_speed_mps:
             raise ConfigError(
                 f"{source}: controller.min_speed_mps: must be < {where}.max_speed_mps "
@@ -735,4 +739,6 @@ def _resolve_network(config: ScenarioConfig, source: str) -> Scenario:
         obstacles=(),
         robots=tuple(robots),
         network=net,
+        tracked_height_m=config.markers.height_m if rendered else 0.0,
+        tracked_plane_to_image=first.ground_to_image if rendered else None,
     )

@@ -55,9 +55,16 @@ class NetworkCameras:
     sees: tuple[Callable[[FloatArray], NDArray[np.bool_]], ...]
 
     def measure_views(
-        self, pose: ArrayLike, rng: np.random.Generator
+        self,
+        t_capture_s: float,
+        pose: ArrayLike,
+        rng: np.random.Generator,
+        predicted: Callable[[str], FloatArray] | None = None,
     ) -> list[tuple[str, FloatArray]]:
-        """Per camera, its measurements ``(n, 2)`` of the ``(n, 3)`` poses; NaN where not seen."""
+        """Per camera, its measurements ``(n, 2)`` of the ``(n, 3)`` poses; NaN where not seen.
+
+        The capture time and the loop's predictions (in each camera's image) are not needed.
+        """
         p = np.asarray(pose, dtype=np.float64)
         out = []
         for (name, cam), sees in zip(self.cameras, self.sees, strict=True):

@@ -52,6 +52,7 @@ from pixelpath.runtime.views import ViewsSpec
 from pixelpath.scenario import RobotSetup, Scenario, WaypointsConfig
 from pixelpath.sim.calibration_run import ExcitationRun, calibrate_in_sim, calibration_metrics
 from pixelpath.sim.dynamics import step_unicycle
+from pixelpath.sim.network_sensing import RenderedViews, ViewSensor
 from pixelpath.sim.result import TRACE_COLUMNS, RunResult, Trace, overall_status
 from pixelpath.sim.sensing import AnalyticCamera, NetworkCameras
 from pixelpath.sim.vision_sensing import (
@@ -128,8 +129,8 @@ class SimWorld:
     network : NetworkSetup, optional
         A camera network (``[[cameras]]``): ``views`` measure, every robot's truth is logged in its
         home image, and a robot has left the view when no camera sees it.
-    views : NetworkCameras, optional
-        The network's cameras (required with ``network``).
+    views : ViewSensor, optional
+        The network's cameras, analytic or rendered (required with ``network``).
     """
 
     def __init__(
@@ -148,7 +149,7 @@ class SimWorld:
         video: RunVideo | None = None,
         end_on_loss: bool = True,
         network: NetworkSetup | None = None,
-        views: NetworkCameras | None = None,
+        views: ViewSensor | None = None,
     ) -> None:
         self.loop = loop
         self.network = network
@@ -236,7 +237,7 @@ class SimWorld:
         else:
             self._pose_cap = np.array([r.poses[-1] for r in self.robots])
         if self.views is not None:
-            return self._read_views(t_cap)
+            return self._read_views(t_cap, predicted_px)
         self._measured = np.asarray(
             self.sensor.measure(t_cap, self._pose_cap, self.rng, predicted_px=predicted_px),
             dtype=np.float64,
@@ -247,11 +248,18 @@ class SimWorld:
             if r.status is None and math.isfinite(self._measured[i, 0])
         ]
 
-    def _read_views(self, t_cap: float) -> list[Measurement]:
+    def _read_views(self, t_cap: float, predicted_px: FloatArray) -> list[Measurement]:
         """Every camera of the network measures the robots it sees, tagged with its name."""
         assert self.views is not None
+        views = self.loop.views
+
+        def predicted(camera: str) -> FloatArray:
+            if views is None:
+                return predicted_px
+            return views.predictions_in(camera, predicted_px)
+
         out: list[Measurement] = []
-        for name, meas in self.views.measure_views(self._pose_cap, self.rng):
+        for name, meas in self.views.measure_views(t_cap, self._pose_cap, self.rng, predicted):
             for i, r in enumerate(self.robots):
                 if r.status is None and math.isfinite(meas[i, 0]):
                     out.append(Measurement(t_cap, r.name, meas[i], camera=name))
@@ -343,11 +351,14 @@ def make_sensor(scenario: Scenario, camera: AnalyticCamera) -> Sensor:
     return AnalyticSensor(camera)
 
 
-def network_cameras(scenario: Scenario) -> NetworkCameras:
-    """The analytic cameras of a scenario's network (``[[cameras]]``), with its noise and dropout."""
+def network_cameras(scenario: Scenario) -> ViewSensor:
+    """The cameras of a scenario's network (``[[cameras]]``): analytic, with the scenario's noise and
+    dropout, or rendered (``sensing.mode = "rendered"``)."""
     net = scenario.network
     assert net is not None
     sens = scenario.config.sensing
+    if sens.mode == "rendered":
+        return RenderedViews(scenario)
     return NetworkCameras(
         tuple(
             (
@@ -474,8 +485,12 @@ def prepare(
     g = scenario.tracked_to_image
     size = (scenario.width_px, scenario.height_px)
     camera = AnalyticCamera(g, size[0], size[1], sens.noise_px, sens.dropout)
-    sensor = make_sensor(scenario, camera)
-    views = None if scenario.network is None else network_cameras(scenario)
+    views: ViewSensor | None = None
+    if scenario.network is None:
+        sensor: Sensor = make_sensor(scenario, camera)
+    else:  # every camera measures; the single-camera sensor only stands in for the first one
+        sensor = AnalyticSensor(camera)
+        views = network_cameras(scenario)
     excitation: ExcitationRun | None = None
     calibration: Calibration | None = None
     if model is None and cfg.calibration.source == "motion":
