@@ -1,6 +1,6 @@
 """The corridor across three cameras against one wide camera, and the commands at the hand-offs.
 
-    python benchmarks/bench_network.py [--seeds 5] [--json out.json]
+    python benchmarks/bench_network.py [--seeds 5] [--rendered] [--json out.json]
 
 For each seed, runs the built-in ``corridor`` (three cameras, hand-offs) and its single-view
 equivalent (:func:`pixelpath.sim.network_metrics.single_view_equivalent`: one straight-down
@@ -13,7 +13,8 @@ distance per pixel, the same pixel noise, the same floor waypoints and mean floo
   99th percentile, max) and the hand-off's rank among them (the percentile it sits at);
 * the number of hand-offs (2 = each boundary once: no flapping) and arrivals.
 
-Medians over the seeds. The machine's load is printed (the runs are not timed for speed).
+``--rendered`` closes both loops through rendered frames and the marker detector instead (every
+camera renders its own frame; slow: minutes per seed). Medians over the seeds. The machine's load is printed (the runs are not timed for speed).
 """
 
 from __future__ import annotations
@@ -42,9 +43,11 @@ def _rank(value: float, steps: np.ndarray) -> float:
     return float(100.0 * np.mean(steps < value))
 
 
-def run_seed(seed: int) -> dict[str, Any]:
+def run_seed(seed: int, *, rendered: bool = False) -> dict[str, Any]:
     doc = tomllib.loads(example_text("corridor"))
     doc["run"]["seed"] = seed
+    if rendered:
+        doc["sensing"]["mode"] = "rendered"
     s = parse_scenario(doc, f"corridor seed {seed}")
     r = simulate(s)
     rw = simulate(single_view_equivalent(s))
@@ -68,13 +71,15 @@ def run_seed(seed: int) -> dict[str, Any]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--rendered", action="store_true", help="rendered frames and the detector")
     ap.add_argument("--json", metavar="PATH", help="also write the per-seed numbers here")
     args = ap.parse_args()
     load = os.getloadavg()[0]
-    rows = [run_seed(seed) for seed in range(args.seeds)]
+    rows = [run_seed(seed, rendered=args.rendered) for seed in range(args.seeds)]
     med = statistics.median
 
-    print(f"corridor (3 cameras) vs one wide camera, {args.seeds} seeds (medians)")
+    sensing = "rendered" if args.rendered else "analytic"
+    print(f"corridor (3 cameras) vs one wide camera, {sensing}, {args.seeds} seeds (medians)")
     print(f"{'':<34} {'corridor':>10} {'one camera':>11} {'ratio':>7} {'target':>8}")
     a, b = med(r["rms_mm"] for r in rows), med(r["wide_rms_mm"] for r in rows)
     ratios = [r["rms_mm"] / r["wide_rms_mm"] for r in rows]
