@@ -100,8 +100,10 @@ def test_the_cameras_tables_are_checked_with_one_line_errors() -> None:
     assert "give [camera] for one camera, or [[cameras]] tables, not both" in msg
     msg = _bad(lambda d: d["handoff"].update(hysteresis_px=-1.0))
     assert "handoff.hysteresis_px: must be > 0" in msg
-    msg = _bad(lambda d: d.update(sensing={"mode": "rendered"}))
-    assert 'sensing.mode: with [[cameras]], only "analytic"' in msg
+    msg = _bad(lambda d: d.update(obstacles=[{"rect_px": [0.0, 0.0, 10.0, 10.0]}]))
+    assert msg == "corridor.toml: obstacles: with [[cameras]], not supported (yet)"
+    msg = _bad(lambda d: d.update(markers={"height_m": 1.6}, sensing={"mode": "rendered"}))
+    assert "markers.height_m: must be < half the height of camera 'left' (1.5 m), got 1.6" in msg
     msg = _bad(lambda d: d["cameras"][0].update(tilt_deg=70.0))
     assert "cameras[0].tilt_deg" in msg
 
@@ -147,3 +149,45 @@ def test_rendered_cameras_hand_the_robot_over_by_its_marker() -> None:
     j = handoff_jumps(r, settle_s=3.0)
     assert j.speed_jump_mps[0] <= np.percentile(j.speed_steps_mps, 99)
     assert j.turn_jump_radps[0] <= np.percentile(j.turn_steps_radps, 99)
+
+
+def test_two_robots_in_different_cameras_pass_each_other() -> None:
+    """Robots controlled in different images at once (one controller group per camera): one
+    drives the corridor left to right, the other right to left, each handed off at each boundary."""
+    net = load_example("corridor").network
+    assert net is not None
+    doc = tomllib.loads(example_text("corridor"))
+    for key in ("robot", "reference"):
+        doc.pop(key)
+    xs = np.linspace(-1.2, 8.0, 6)
+
+    def entry(name: str, cam: str, y: float, reverse: bool) -> dict[str, Any]:
+        floor = np.stack([xs[::-1] if reverse else xs, np.full(6, y)], axis=-1)
+        # each waypoint clicked in a camera that sees it
+        seen_by = [next(c for c in net.cameras if c.sees(p[None])[0]) for p in floor]
+        px = [c.ground_to_image.apply(p).tolist() for c, p in zip(seen_by, floor, strict=True)]
+        return {
+            "name": name,
+            "camera": cam,
+            "start_m": floor[0].tolist(),
+            "heading_deg": 180.0 if reverse else 0.0,
+            "reference": {
+                "kind": "waypoints",
+                "waypoints_px": px,
+                "camera": [c.name for c in seen_by],
+                "speed_px_s": 70.0,
+            },
+        }
+
+    doc["robots"] = [
+        entry("east", "left", 0.5, False),
+        entry("west", "right", -0.5, True),
+    ]
+    r = simulate(parse_scenario(doc, "two"))
+    assert r.statuses == {"east": "arrived", "west": "arrived"}
+    for name, expect in (
+        ("east", [("left", "middle"), ("middle", "right")]),
+        ("west", [("right", "middle"), ("middle", "left")]),
+    ):
+        cams = r.trace.for_robot(name).camera.tolist()
+        assert [(a, b) for a, b in itertools.pairwise(cams) if a != b] == expect

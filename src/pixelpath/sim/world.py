@@ -299,13 +299,17 @@ class SimWorld:
             r.saturated.append(bool(flags[i, 0]))
             r.probing.append(bool(flags[i, 1]))
             if self.video is not None and i == 0:
+                ref_px, meas_px = values[0, 6:8], self._measured[0]
+                if self.network is not None:  # the first camera's view, in the home image
+                    ref_px = self._in_home(output, 0, ref_px)
+                    meas_px = self._in_home(output, 0, values[0, 8:10])
                 self.video.add(
                     self._t_cap,
                     self._pose_cap[0],
                     frame=self.sensor.last_frame,
                     true_px=self._true_px[0],
-                    reference_px=values[0, 6:8],
-                    measured_px=self._measured[0],
+                    reference_px=ref_px,
+                    measured_px=meas_px,
                 )
             r.speeds.append(speed)
             r.turns.append(turn)
