@@ -10,7 +10,8 @@ the hand-offs, and the one-camera run it is compared with.
   the whole network's floor: straight down from the same height with the same focal length (so the
   same floor distance per pixel as the network's cameras, to within their small tilts), the same
   pixel noise (hence the same noise on the floor), rate, latency, robot, gains and floor waypoints,
-  and the same mean floor speed along the path.
+  the same mean floor speed along the path, and (rendered) the same smallest marker the detector
+  accepts, in pixels.
 """
 
 from __future__ import annotations
@@ -158,7 +159,7 @@ def single_view_equivalent(scenario: Scenario) -> Scenario:
     from pixelpath.geometry import PinholeCamera
 
     wide = PinholeCamera(width, height, f, z, 0.0)
-    wp = wide.ground_to_image.apply(wp_floor - mid)
+    wp = wide.plane_to_image(scenario.tracked_height_m).apply(wp_floor - mid)
     task = setup.task.model_dump(exclude_none=True)
     task.pop("camera", None)
     task["waypoints_px"] = [[float(a), float(b)] for a, b in wp]
@@ -167,6 +168,12 @@ def single_view_equivalent(scenario: Scenario) -> Scenario:
     m_home = net.camera(setup.camera).model.speed_scale(setup.path.point(grid))
     task["speed_px_s"] = float(task["speed_px_s"] * np.mean(m_home) * f / z)
     doc["reference"] = task
+    # the detector's perimeter bounds are fractions of the image's larger side: keep them the same
+    # in pixels (the same markers, the same pixels per metre, a larger image)
+    det = doc.get("detector")
+    if det is not None:
+        scale = max(first.width_px, first.height_px) / max(width, height)
+        det["min_marker_perimeter_rate"] = det["min_marker_perimeter_rate"] * scale
     robot = rob.model_dump(exclude_none=True)
     robot.pop("camera", None)
     robot.pop("start_px", None)
