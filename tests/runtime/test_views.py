@@ -268,3 +268,27 @@ def test_a_network_loop_refuses_what_it_does_not_support() -> None:
         Loop([RobotSpec("r")], net.views[0].model, dt_s=DT, views=ViewsSpec(net, home={"x": "a"}))
     with pytest.raises(ConfigError, match="names camera"):
         Loop([RobotSpec("r")], net.views[0].model, dt_s=DT, views=ViewsSpec(net, home={"r": "z"}))
+
+
+def test_a_network_of_one_camera_is_the_one_camera_loop() -> None:
+    """The hooks change nothing when there is nothing to transfer: one camera as a network gives
+    the commands of the plain (array-form) loop, to round-off."""
+    cam = _cameras()[0]
+    model = ImageModel.from_ground_to_image(cam.ground_to_image, cam.principal)
+    net = CameraNetwork((CameraView("a", 1280, 720, model),), {})
+    path = QuadraticPath.from_waypoints([[200.0, 300.0], [600.0, 420.0], [1000.0, 300.0]])
+    robots = [RobotSpec("r", task=PathTask(path, 40.0)), RobotSpec("q", task=PathTask(path, 30.0))]
+    plain = Loop(robots, model, dt_s=DT, batched=True)
+    viewed = Loop(robots, model, dt_s=DT, views=ViewsSpec(net))
+    rng = np.random.default_rng(2)
+    pose = np.array([cam.ground_to_image.inverse.apply(np.array([210.0, 310.0]))] * 2)
+    pose = np.concatenate([pose, np.zeros((2, 1))], axis=1)
+    pose[1, :2] += 0.3
+    for k in range(300):
+        t = k * DT
+        y = cam.ground_to_image.apply(pose[:, :2]) + rng.normal(0, 0.5, (2, 2))
+        ms = [Measurement(t, n, y[i]) for i, n in enumerate(("r", "q"))]
+        a, b = plain.step(t, ms), viewed.step(t, ms)
+        np.testing.assert_allclose(b.values, a.values, rtol=1e-12, atol=1e-9, equal_nan=True)
+        pose = step_unicycle(pose, a.command.speed_mps, a.command.turn_radps, DT)
+    assert b.cameras == ("a", "a") and a.cameras is None
