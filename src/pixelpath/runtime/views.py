@@ -257,7 +257,15 @@ class LoopViews:
             )
             pos_h[rows], vel_h[rows] = p_h, v_h
         refs = loop._references(t, FlatState(pos_h, vel_h))
-        for a, b, rows in self._pairs(home, cur):
+        moved = list(self._pairs(home, cur))
+        if moved:  # never write into arrays the references may share (e.g. a curve set's)
+            refs.position_px = refs.position_px.copy()
+            refs.velocity_px_s = refs.velocity_px_s.copy()
+            refs.accel_px_s2 = refs.accel_px_s2.copy()
+            if refs.path is not None:
+                s_, arc, rem, tan, done = refs.path
+                refs.path = (s_, arc, rem, tan.copy(), done)
+        for a, b, rows in moved:
             tr = self._transfer[a][b]
             p_h = refs.position_px[rows]
             p, v, acc = tr.flat_state(p_h, refs.velocity_px_s[rows], refs.accel_px_s2[rows])
