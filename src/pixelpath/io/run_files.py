@@ -48,11 +48,14 @@ def trace_csv(result: RunResult) -> str:
     names = list(cols)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow([names[0], "robot", *names[1:]])
+    cameras = result.trace.camera.tolist()
+    tail = ["camera"] if cameras else []  # with a camera network: the controlling camera
+    writer.writerow([names[0], "robot", *names[1:], *tail])
     arrays = [cols[n].tolist() for n in names]
     robots = result.trace.robot.tolist()
-    for robot, row in zip(robots, zip(*arrays, strict=True), strict=True):
-        writer.writerow([_cell(row[0]), robot, *(_cell(x) for x in row[1:])])
+    for k, (robot, row) in enumerate(zip(robots, zip(*arrays, strict=True), strict=True)):
+        extra = [cameras[k]] if cameras else []
+        writer.writerow([_cell(row[0]), robot, *(_cell(x) for x in row[1:]), *extra])
     return buf.getvalue()
 
 
@@ -77,6 +80,17 @@ def camera_json(result: RunResult) -> dict[str, Any]:
             "yaw_deg": c.yaw_deg,
             "roll_deg": c.roll_deg,
         }
+    if s.network is not None:  # [[cameras]]: every camera, and each robot's home camera
+        out["cameras"] = [
+            {
+                "name": cam.name,
+                "width_px": cam.width_px,
+                "height_px": cam.height_px,
+                "ground_to_image": cam.ground_to_image.tolist(),
+            }
+            for cam in s.network.cameras
+        ]
+        out["home_camera"] = {str(k): v for k, v in s.network.home.items()}
     return out
 
 

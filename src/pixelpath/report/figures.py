@@ -71,6 +71,7 @@ class RobotFigureData:
     columns: dict[str, FloatArray]
     reference_px: FloatArray
     waypoints_px: FloatArray | None
+    handoffs_px: FloatArray | None = None  # camera network: where it changed camera (H, 2)
 
     def __getitem__(self, column: str) -> FloatArray:
         return self.columns[column]
@@ -95,6 +96,8 @@ class FigureData:
     max_turn_radps: float
     convergence_time_s: float | None
     arrival_time_s: float | None
+    # a camera network: every camera's image border in the first robot's home image
+    outlines: tuple[tuple[str, FloatArray], ...] = ()
 
     @classmethod
     def of(cls, result: RunResult) -> FigureData:
@@ -111,6 +114,11 @@ class FigureData:
             else:
                 assert setup.reference is not None  # a robot has a path or a timed reference
                 ref, waypoints = setup.reference.sample(), None
+            handoffs = None
+            cams = rows.camera
+            if len(cams) == len(rows) and len(cams) > 1:
+                at = np.flatnonzero(cams[1:] != cams[:-1]) + 1
+                handoffs = np.stack([rows["u_px"][at], rows["v_px"][at]], axis=-1)
             robots.append(
                 RobotFigureData(
                     name,
@@ -119,6 +127,7 @@ class FigureData:
                     {c: np.array(rows[c], dtype=np.float64) for c in _COLUMNS},
                     np.array(ref, dtype=np.float64),
                     waypoints,
+                    handoffs,
                 )
             )
         config = s.robots[0].config
@@ -139,7 +148,30 @@ class FigureData:
             float(config.max_turn_radps),
             number("convergence_time_s"),
             number("arrival_time_s"),
+            _view_outlines(result),
         )
+
+
+def _view_outlines(result: RunResult) -> tuple[tuple[str, FloatArray], ...]:
+    """With a camera network: each camera's image border in the first robot's home image."""
+    s = result.scenario
+    net = s.network
+    if net is None or not s.robots or s.robots[0].camera is None:
+        return ()
+    home = net.camera(s.robots[0].camera)
+    out = []
+    t = np.linspace(0.0, 1.0, 50)
+    for c in net.cameras:
+        w, h = c.width_px - 0.5, c.height_px - 0.5
+        u = np.concatenate(
+            [-0.5 + (w + 0.5) * t, np.full(50, w), w - (w + 0.5) * t, np.full(50, -0.5)]
+        )
+        v = np.concatenate(
+            [np.full(50, -0.5), -0.5 + (h + 0.5) * t, np.full(50, h), h - (h + 0.5) * t]
+        )
+        floor = c.ground_to_image.inverse.apply(np.stack([u, v], axis=-1))
+        out.append((c.name, np.asarray(home.ground_to_image.apply(floor), dtype=np.float64)))
+    return tuple(out)
 
 
 def _data(result: RunResult | FigureData) -> FigureData:
@@ -152,18 +184,34 @@ def path_figure(result: RunResult | FigureData, path: Path) -> None:
     plt = _plt()
     d = _data(result)
     w, h = d.width_px, d.height_px
+    (u0, v0), (u1, v1) = (-0.5, -0.5), (w - 0.5, h - 0.5)
+    if d.outlines:  # a camera network: the axes cover every view
+        every = np.concatenate([o for _, o in d.outlines])
+        (u0, v0), (u1, v1) = every.min(axis=0), every.max(axis=0)
+    w_ax, h_ax = u1 - u0, v1 - v0
     # the axes keep the image's aspect; the legend sits in the right margin
     left, right, bottom, top, width_in = 0.07, 0.80, 0.09, 0.93, 10.5
-    height_in = (right - left) * width_in * (1.04 * h / w) / (top - bottom)
-    fig, ax = plt.subplots(figsize=(width_in, height_in))
+    height_in = (right - left) * width_in * (1.04 * h_ax / w_ax) / (top - bottom)
+    fig, ax = plt.subplots(figsize=(width_in, max(height_in, 3.2)))
     fig.subplots_adjust(left=left, right=right, bottom=bottom, top=top)
-    ax.plot(
-        [-0.5, w - 0.5, w - 0.5, -0.5, -0.5],
-        [-0.5, -0.5, h - 0.5, h - 0.5, -0.5],
-        color="0.3",
-        lw=1.0,
-        label="image border",
-    )
+    if not d.outlines:
+        ax.plot(
+            [-0.5, w - 0.5, w - 0.5, -0.5, -0.5],
+            [-0.5, -0.5, h - 0.5, h - 0.5, -0.5],
+            color="0.3",
+            lw=1.0,
+            label="image border",
+        )
+    for k, (name, o) in enumerate(d.outlines):
+        ax.plot(
+            o[:, 0],
+            o[:, 1],
+            color="0.3",
+            lw=1.0,
+            ls="-" if k == 0 else ":",
+            label="camera views" if k == 0 else None,
+        )
+        ax.annotate(name, o[0], xytext=(4, 4), textcoords="offset points", fontsize=8, color="0.3")
     for i, poly in enumerate(d.obstacles):
         ax.fill(
             poly[:, 0],
@@ -211,6 +259,17 @@ def path_figure(result: RunResult | FigureData, path: Path) -> None:
         ax.plot(
             tr["u_px"][0], tr["v_px"][0], "o", color=colour, ms=7, label=None if many else "start"
         )
+        if tr.handoffs_px is not None and len(tr.handoffs_px):
+            ax.plot(
+                tr.handoffs_px[:, 0],
+                tr.handoffs_px[:, 1],
+                "D",
+                color="k",
+                mfc="gold",
+                ms=7,
+                label="hand-off" if k == 0 else None,
+                zorder=5,
+            )
         end_label = "arrival" if status == "arrived" else "end"
         ax.plot(
             tr["u_px"][-1],
@@ -222,8 +281,8 @@ def path_figure(result: RunResult | FigureData, path: Path) -> None:
             mew=1.5,
             label=None if many else end_label,
         )
-    ax.set_xlim(-0.5 - 0.02 * w, w - 0.5 + 0.02 * w)
-    ax.set_ylim(h - 0.5 + 0.02 * h, -0.5 - 0.02 * h)
+    ax.set_xlim(u0 - 0.02 * w_ax, u1 + 0.02 * w_ax)
+    ax.set_ylim(v1 + 0.02 * h_ax, v0 - 0.02 * h_ax)
     ax.set_aspect("equal")
     ax.set_xlabel("u [px]")
     ax.set_ylabel("v [px]")
