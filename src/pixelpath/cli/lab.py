@@ -73,11 +73,13 @@ def _run_lab(args: argparse.Namespace) -> int:
         truth_path=args.truth,
         commands_path=args.commands,
     )
-    previous = None
+    previous = previous_int = None
     try:
-        # before the ready file exists: whoever reads it may signal at once
+        # before the ready file exists: whoever reads it may signal at once. SIGINT too: a process
+        # started in the background by a shell inherits SIGINT ignored, and the lab must stop on it
         with contextlib.suppress(ValueError, AttributeError):  # not the main thread; no SIGUSR1
             previous = signal.signal(signal.SIGUSR1, lambda signum, frame: _toggle(lab))
+            previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
         ready = lab.start()
         print(f"pixelpath lab: camera stream {ready.stream_url}", flush=True)
         for name, info in ready.robots.items():
@@ -89,6 +91,8 @@ def _run_lab(args: argparse.Namespace) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGUSR1, previous)
+        if previous_int is not None:
+            signal.signal(signal.SIGINT, previous_int)
         lab.close()
     print(
         f"pixelpath lab: {lab.frames_rendered} frames ({lab.frames_late} late), "
