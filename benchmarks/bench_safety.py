@@ -253,7 +253,7 @@ def closed_loop(n: int, horizon_s: float) -> dict[str, Any]:
         run = H.run_swap(n, safety=safety, horizon_s=horizon_s)
         out[name] = {
             "min_separation_over_radius": run.min_separation_m / run.radius_m,
-            "collided": bool(run.min_separation_m < H.BODY_FRACTION * 2.0 * run.radius_m),
+            "collided": bool(run.min_separation_m < run.radius_m),
             "arrived": int(run.arrived.sum()),
             "run_time_s": run.total_time_s,
         }

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pixelpath.control import FlatnessController, Gains, ProbeConfig, RobotLimits
-from pixelpath.control.safety import SafetyConfig, SafetyFilter
+from pixelpath.control.safety import SafetyConfig, SafetyFilter, estimate_margin_px
 from pixelpath.estimation import ImageObserver, ObserverGains
 from pixelpath.flatness import controls_to_flat_input
 from pixelpath.geometry import ImageModel, PinholeCamera
@@ -31,7 +31,10 @@ IMAGE_SIZE = (1280, 720)
 DT_S = 1.0 / 30.0
 LATENCY_FRAMES = 2
 NOISE_PX = 0.5
-BODY_FRACTION = 0.4  # body radius / radius_m: robots touch at 0.8 radius_m (the rest is margin)
+ACCEL_NOISE_PX_S2 = 40.0  # the observer's white-noise acceleration
+BODY_FRACTION = (
+    0.4  # body radius / radius_m: bodies touch at 0.8 radius_m; below radius_m is a collision
+)
 CIRCLE_CENTER_M = np.array([0.0, 0.15])  # inside the footprint of the tilted camera
 
 
@@ -57,6 +60,9 @@ class SwapRun:
     infeasible: int = 0
     arrival_time_s: float = float("nan")
     poses: list[FloatArray] = field(default_factory=list)
+    est_error_px: list[FloatArray] = field(
+        default_factory=list
+    )  # |estimate - true now|, (N,) per step
 
 
 def swap_setup(n: int, *, circle_radius_m: float = 0.95) -> tuple[FloatArray, FloatArray, float]:
@@ -90,7 +96,12 @@ def run_swap(
     g2i = CAMERA.ground_to_image
     lim = limits if limits is not None else RobotLimits(max_speed_mps=0.4, max_turn_radps=2.5)
     starts, goals, radius = swap_setup(n, circle_radius_m=circle_radius_m)
-    cfg = config if config is not None else SafetyConfig(radius_m=radius, range_m=radius + 0.6)
+    margin = estimate_margin_px(DT_S, ACCEL_NOISE_PX_S2, NOISE_PX, LATENCY_FRAMES * DT_S)
+    cfg = (
+        config
+        if config is not None
+        else SafetyConfig(radius_m=radius, range_m=radius + 0.6, estimate_margin_px=margin)
+    )
     heading0 = np.arctan2(goals[:, 1] - starts[:, 1], goals[:, 0] - starts[:, 0])
     pose = np.concatenate([starts, heading0[:, None]], axis=1)
     # the reference in the camera's (true) ground frame, mapped to the image exactly
@@ -109,7 +120,7 @@ def run_swap(
         probe=ProbeConfig(speed_mps=speed_mps, duration_s=0.5),
     )
     obs = ImageObserver(
-        ObserverGains.steady_state_kalman(DT_S, 40.0, NOISE_PX),
+        ObserverGains.steady_state_kalman(DT_S, ACCEL_NOISE_PX_S2, NOISE_PX),
         n_robots=n,
         latency_s=LATENCY_FRAMES * DT_S,
     )
@@ -145,6 +156,10 @@ def run_swap(
         seen = history[-1 - LATENCY_FRAMES]
         meas = g2i.apply(seen[:, :2]) + rng.normal(0.0, NOISE_PX, (n, 2))
         est = obs.step(t, meas)
+        if record:
+            run.est_error_px.append(
+                np.linalg.norm(est.position_px - g2i.apply(pose[:, :2]), axis=1)
+            )
         s = np.clip(speed_mps * t, 0.0, length)
         moving = (speed_mps * t < length)[:, None]
         wd = starts + direction * s[:, None]

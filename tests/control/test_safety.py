@@ -398,7 +398,7 @@ def test_image_border_is_kept() -> None:
 def _check_swap(n: int, seed: int = 0, horizon_s: float | None = None) -> None:
     run = harness.run_swap(n, safety=True, seed=seed, horizon_s=horizon_s)
     bare = harness.run_swap(n, safety=False, seed=seed, horizon_s=horizon_s)
-    contact = harness.BODY_FRACTION * 2.0 * run.radius_m
+    contact = run.radius_m  # the physical radius: a true separation below it is a collision
     print(
         f"\nswap N={n}: min separation {run.min_separation_m:.4f} m = {run.min_separation_m / run.radius_m:.3f} "
         f"x radius (without the filter {bare.min_separation_m:.4f} m); all arrived at "

@@ -46,13 +46,15 @@ from pixelpath.errors import ConfigError
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.records import Command
 
-__all__ = ["SafetyConfig", "SafetyFilter", "SafetyResult"]
+__all__ = ["SafetyConfig", "SafetyFilter", "SafetyResult", "estimate_margin_px"]
 
 
 _HEADING_MIN_MPS = 0.03  # below this ground speed the observer's velocity gives no heading
 _MAX_PASSES = 10
 _TOL = 1e-12  # feasibility slack of a row [m]
 _BEARING_RIGHT_RAD = math.radians(10.0)
+_HELD_MPS = 0.02  # a robot the filter keeps below this while its nominal is faster is held
+_YIELD_SPEED = 0.25  # the speed of a robot that backs away (deadlock), times its max speed
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,6 +82,17 @@ class SafetyConfig:
         clockwise (seen from above) [rad/s]; 0 disables it.
     deadlock_angle_deg : float
         How far to the left (deg) the other robot may be for the rule to apply (from 10 deg right).
+    deadlock_wait_s : float
+        Priority tie-break: a robot held at rest this long [s] next to a held robot of higher
+        priority (lower index) backs away from its close neighbours; 0 disables it.
+    deadlock_yield_s : float
+        For how long it backs away [s].
+    estimate_margin_px : float
+        A bound on the image distance between a robot's estimated and true position [px] (noise
+        through the observer, predicted over the latency: :func:`estimate_margin_px`). Each robot's
+        position counts as uncertain by this much, mapped to the floor through the image model's
+        local scale at the robot, so that the *true* separation keeps ``radius_m`` while the
+        estimate keeps ``radius_m`` plus both margins (docs/math.md §10).
     enabled : bool
         False passes the nominal commands through unchanged.
     """
@@ -91,6 +104,9 @@ class SafetyConfig:
     obstacle_margin_m: float = 0.15
     deadlock_turn_radps: float = 2.0
     deadlock_angle_deg: float = 110.0
+    deadlock_wait_s: float = 1.5
+    deadlock_yield_s: float = 2.0
+    estimate_margin_px: float = 0.0
     enabled: bool = True
 
     def __post_init__(self) -> None:
@@ -98,7 +114,14 @@ class SafetyConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"safety.{name}: must be a finite number > 0, got {value}")
-        for name in ("border_margin_px", "obstacle_margin_m", "deadlock_turn_radps"):
+        for name in (
+            "border_margin_px",
+            "obstacle_margin_m",
+            "deadlock_turn_radps",
+            "estimate_margin_px",
+            "deadlock_wait_s",
+            "deadlock_yield_s",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"safety.{name}: must be a finite number >= 0, got {value}")
@@ -110,6 +133,45 @@ class SafetyConfig:
             raise ConfigError(
                 f"safety.range_m: must be > safety.radius_m ({self.radius_m}), got {self.range_m}"
             )
+
+
+def estimate_margin_px(
+    dt_s: float,
+    accel_noise_px_s2: float,
+    meas_noise_px: float,
+    latency_s: float = 0.0,
+    *,
+    sigmas: float = 4.0,
+) -> float:
+    """The estimate's position uncertainty [px] that the filter should allow for (docs/math.md §10).
+
+    The observer's steady-state Kalman filter (white-noise acceleration ``accel_noise_px_s2``,
+    measurement noise ``meas_noise_px``, period ``dt_s``) has the posterior covariance per image axis
+    ``P = sigma^2 (alpha, beta / dt; beta / dt, beta (alpha - beta / 2) / ((1 - alpha) dt^2))``; predicted
+    over the latency ``L`` it becomes ``P11 + 2 L P12 + L^2 P22 + sigma_a^2 L^4 / 4``. The margin is
+    ``sigmas`` standard deviations of that, per axis.
+
+    Examples
+    --------
+    >>> round(estimate_margin_px(1 / 30, 40.0, 0.5, 2 / 30), 2)
+    1.78
+    >>> estimate_margin_px(1 / 30, 40.0, 0.5, sigmas=0.0)
+    0.0
+    """
+    from pixelpath.estimation.observer import ObserverGains
+
+    if not (math.isfinite(latency_s) and latency_s >= 0):
+        raise ConfigError(f"safety: latency_s must be a finite number >= 0, got {latency_s}")
+    if not (math.isfinite(sigmas) and sigmas >= 0):
+        raise ConfigError(f"safety: sigmas must be a finite number >= 0, got {sigmas}")
+    g = ObserverGains.steady_state_kalman(dt_s, accel_noise_px_s2, meas_noise_px)
+    a, b, dt, var = g.alpha, g.beta, g.dt_s, meas_noise_px**2
+    p11 = a * var
+    p12 = b * var / dt
+    p22 = b * (a - 0.5 * b) / ((1.0 - a) * dt * dt) * var
+    lat = latency_s
+    pred = p11 + 2.0 * lat * p12 + lat * lat * p22 + accel_noise_px_s2**2 * lat**4 / 4.0
+    return float(sigmas * math.sqrt(pred))
 
 
 @dataclass(frozen=True, slots=True)
@@ -453,11 +515,14 @@ class SafetyFilter:
             polys.append(model.to_ground(p))
         self._obstacles_m = polys
         self._heading: FloatArray | None = None  # (R, 2) unit, virtual ground frame
+        self._stuck_s: FloatArray | None = None  # (R,) how long each robot has been held at rest
+        self._yield_s: FloatArray | None = None  # (R,) how long it still backs away
         self._image_to_ground = model.image_to_ground  # built once (the property inverts a matrix)
 
     def reset(self) -> None:
-        """Forget the remembered headings."""
+        """Forget the remembered headings and the deadlock timers."""
         self._heading = None
+        self._stuck_s = self._yield_s = None
 
     # ------------------------------------------------------------------ the step
     def filter(
@@ -592,6 +657,15 @@ class SafetyFilter:
         unknown_len = np.where(
             known, 0.0, prev * prev * brake_len
         )  # grows the robot's disc instead
+        if cfg.estimate_margin_px > 0:
+            # the estimate's uncertainty on the floor: the margin in px times the local scale
+            # (the largest singular value of Q(c), metres per pixel at the robot)
+            q1 = model.ground_velocity(c, np.broadcast_to([1.0, 0.0], c.shape))
+            q2 = model.ground_velocity(c, np.broadcast_to([0.0, 1.0], c.shape))
+            fro = _dot(q1, q1) + _dot(q2, q2)
+            det = q1[:, 0] * q2[:, 1] - q1[:, 1] * q2[:, 0]
+            smax = np.sqrt(0.5 * (fro + np.sqrt(np.maximum(fro * fro - 4.0 * det * det, 0.0))))
+            unknown_len = unknown_len + cfg.estimate_margin_px * np.where(usable, smax, 0.0)
 
         # ---- pairs within range (dense R x R), at least one of the two a decision variable
         dw = w[:, None, :] - w[None, :, :]
@@ -698,6 +772,33 @@ class SafetyFilter:
             conflict[own[hit]] = True
             bias = np.minimum(cfg.deadlock_turn_radps, wmax)
             w_obj = np.where(conflict, -bias, w_obj)
+        # ---- deadlock by priority (objective only): a robot held at rest for deadlock_wait_s next
+        # to a held robot of higher priority (lower index) backs away from its close neighbours for
+        # deadlock_yield_s, so that the other can pass
+        v_nom0 = v_nom
+        yielding = np.zeros(n, dtype=bool)
+        if cfg.deadlock_wait_s > 0:
+            if self._stuck_s is None or self._stuck_s.shape[0] != n:
+                self._stuck_s, self._yield_s = np.zeros(n), np.zeros(n)
+            assert self._yield_s is not None
+            held = self._stuck_s >= cfg.deadlock_wait_s
+            close = h_pair < cfg.radius_m
+            gives = close & held[ii] & held[jj] & decision[jj]  # ii < jj: jj yields
+            start = np.zeros(n, dtype=bool)
+            start[jj[gives]] = True
+            self._yield_s = np.where(
+                start & (self._yield_s <= 0), cfg.deadlock_yield_s, self._yield_s
+            )
+            yielding = decision & known & (self._yield_s > 0)
+            if yielding.any():
+                away = np.zeros((n, 2))
+                np.add.at(away, ii[close], cen[close])
+                np.add.at(away, jj[close], -cen[close])
+                err = np.arctan2(e[:, 0] * away[:, 1] - e[:, 1] * away[:, 0], _dot(e, away))
+                err = np.where(np.any(away != 0, axis=1), err, 0.0)
+                w_obj = np.where(yielding, np.clip(3.0 * err, -wmax, wmax), w_obj)
+                v_back = np.where(np.abs(err) < 0.5, _YIELD_SPEED * vmax, 0.0)
+                v_nom = np.where(yielding, v_back, v_nom)
         # the turn rate over the period: the objective's, or none for a braking robot that moves
         w_free = np.where(decision, w_obj, 0.0)
         w_brake = np.where(s_lo > 0, 0.0, w_free)
@@ -790,13 +891,17 @@ class SafetyFilter:
         v_fin = np.where(fallback, s_lo, v_out)
         w_fin = np.where(fallback | strict, w_brake, w_obj)
         changed = (
-            (decision & ((v_fin != v_nom) | (w_fin != w_nom))) | fallback | (act & ~nominal_ok)
+            (decision & ((v_fin != v_nom0) | (w_fin != w_nom))) | fallback | (act & ~nominal_ok)
         )
         speed = np.where(changed, np.clip(v_fin, s_lo, s_hi), nom_speed)
         turn = np.where(changed, np.clip(w_fin, -wmax, wmax), nom_turn)
-        corr = np.hypot((v_fin - v_nom) / (amax * dt), (w_fin - w_nom) / wmax)
+        corr = np.hypot((v_fin - v_nom0) / (amax * dt), (w_fin - w_nom) / wmax)
         corr = np.where(changed & np.isfinite(corr), corr, 0.0)
         # remember the headings, turned by the returned command
         turned = _rotate(e, np.where(act, turn, 0.0) * dt)
         self._heading = np.where(known[:, None], turned, np.nan)
+        if cfg.deadlock_wait_s > 0 and self._stuck_s is not None and self._yield_s is not None:
+            held_now = decision & ~yielding & (speed < _HELD_MPS) & (v_nom0 > speed + 1e-3)
+            self._stuck_s = np.where(held_now, self._stuck_s + dt, 0.0)
+            self._yield_s = np.maximum(self._yield_s - dt, 0.0)
         return SafetyResult(Command(speed, turn), changed, fallback.copy(), corr)

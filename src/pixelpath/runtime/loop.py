@@ -57,7 +57,7 @@ from pixelpath.runtime.specs import ControllerSpec, ObserverSpec, RobotSpec
 from pixelpath.runtime.supervisor import Supervisor, SupervisorConfig
 from pixelpath.runtime.tasks import CurveTask, PathTask, Task, make_follower
 
-__all__ = ["STATES", "CommandFilter", "Loop"]
+__all__ = ["STATES", "CommandFilter", "Loop", "SafetyStep"]
 
 #: The robot states, by code (``docs/runtime.md``).
 STATES: tuple[RobotState, ...] = ("idle", "ready", "running", "braking", "arrived", "paused")
@@ -95,6 +95,20 @@ class CommandFilter(Protocol):
         *,
         active: BoolArray,
     ) -> FilterResult: ...
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyStep:
+    """What the safety filter did in the last step, per robot (``(R,)`` arrays).
+
+    ``intervened``: the filter changed the robot's command; ``infeasible``: it had to stop it
+    (braking fallback); ``correction``: the size of the change in units of the input limits
+    (``SafetyResult.correction``), 0 where it did not intervene.
+    """
+
+    intervened: BoolArray
+    infeasible: BoolArray
+    correction: FloatArray
 
 
 @dataclass(slots=True)
@@ -228,6 +242,9 @@ class Loop:
             dt_s,
         )
         self.safety = safety
+        #: The safety filter's last step (None before the first one, or without a filter).
+        self.safety_result: SafetyStep | None = None
+        self._safety_infeasible = np.zeros(n, dtype=bool)
         self._one = n == 1 and not batched
         self._index = {name: i for i, name in enumerate(names)}
         self._batch_index: dict[int, IntArray] = {}
@@ -502,8 +519,9 @@ class Loop:
             self._control(
                 t, group, est, refs, blocked, tracked, speed, turn, flat_accel, saturated, probing
             )
+        rearm: BoolArray | None = None
         if self.safety is not None:
-            speed, turn, flat_accel = self._filter(
+            speed, turn, flat_accel, rearm = self._filter(
                 t, est, moving & ~blocked, speed, turn, flat_accel
             )
         prev = sup.applied_speed_mps
@@ -516,6 +534,8 @@ class Loop:
         self.observer.push_input(t, flat_accel)
         for group in self._groups:
             group.controller.speed_mps = verdict.speed_mps[group.rows()].copy()
+        if rearm is not None:
+            self._rearm(rearm & (verdict.speed_mps < self._floor))
         arrived = (self._code == _BRAKING) & (verdict.speed_mps == 0.0) & ~blocked
         for i in np.flatnonzero(arrived):
             self._code[i] = _ARRIVED
@@ -653,27 +673,75 @@ class Loop:
         speed: FloatArray,
         turn: FloatArray,
         flat_accel: FloatArray,
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """The safety filter between the controllers and the supervisor."""
+    ) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray]:
+        """The safety filter between the controllers and the supervisor (docs/safety.md).
+
+        Every robot is in the filter's problem (the inactive ones as obstacles at their estimate);
+        only ``active`` ones get a new command. Returns the commands, the observer inputs they imply
+        and which robots the filter slowed (their probe is re-armed if they end below the speed
+        floor). The result is kept in :attr:`safety_result` for the recorders. A filter that raises
+        (a bug) stops the active robots and is reported as ``safety_infeasible``: never an exception
+        in the loop.
+        """
         assert self.safety is not None
-        if not active.any():
-            return speed, turn, flat_accel
+        n = self._n
         sup = self.supervisor
-        res = self.safety.filter(
-            est.position_px,
-            est.velocity_px_s,
-            sup.applied_speed_mps,
-            Command(speed, turn),
-            active=active,
+        try:
+            res = self.safety.filter(
+                est.position_px,
+                est.velocity_px_s,
+                sup.applied_speed_mps,
+                Command(speed, turn),
+                active=active,
+            )
+            safe_speed = np.where(active, res.command.speed_mps, speed)
+            safe_turn = np.where(active, res.command.turn_radps, turn)
+            infeasible = np.asarray(res.infeasible, dtype=bool) & active
+            intervened = np.asarray(res.intervened, dtype=bool) & active
+            correction = np.asarray(getattr(res, "correction", np.zeros(n)), dtype=np.float64)
+            ok = np.isfinite(safe_speed) & np.isfinite(safe_turn)
+        except Exception as exc:  # a bug in a filter: stop, report, never raise in the loop
+            reason = f"filter failed ({type(exc).__name__}): stopping"
+            safe_speed, safe_turn = np.zeros(n), np.zeros(n)
+            ok = np.zeros(n, dtype=bool)
+            infeasible = intervened = active.copy()
+            correction = np.zeros(n)
+        else:
+            reason = "braking: no safe input"
+        bad = active & ~ok
+        if bad.any():  # the safest command there is: stop
+            safe_speed = np.where(bad, 0.0, safe_speed)
+            safe_turn = np.where(bad, 0.0, safe_turn)
+            infeasible = infeasible | bad
+        onset = infeasible & ~self._safety_infeasible
+        self._safety_infeasible = infeasible
+        for i in np.flatnonzero(onset):
+            sup.record(t, self.robots[i], "safety_infeasible", reason)
+        self.safety_result = SafetyStep(
+            intervened, infeasible, np.where(intervened & np.isfinite(correction), correction, 0.0)
         )
-        safe_speed = np.where(active, res.command.speed_mps, speed)
-        safe_turn = np.where(active, res.command.turn_radps, turn)
-        for i in np.flatnonzero(res.infeasible & active):
-            sup.record(t, self.robots[i], "safety_infeasible", "braking: no safe input")
         changed = (safe_speed != speed) | (safe_turn != turn)
         if changed.any():
             flat_accel = self._implied(flat_accel, est, changed, safe_speed, safe_turn)
-        return safe_speed, safe_turn, flat_accel
+        return safe_speed, safe_turn, flat_accel, active & (safe_speed < speed)
+
+    def _rearm(self, which: BoolArray) -> None:
+        """Re-arm the start-up probe of robots the filter slowed below the speed floor.
+
+        The flatness controller's flat map is singular at rest (docs/math.md §3): a robot the filter
+        brought (nearly) to a stop must start again the way it starts from rest, straight ahead,
+        then track. Its integrated speed is kept (the speed actually applied).
+        """
+        if not which.any():
+            return
+        for group in self._groups:
+            idx = group.index
+            sel = np.flatnonzero(which[idx])
+            if sel.size:
+                ctrl = group.controller
+                keep = ctrl.speed_mps.copy()
+                ctrl.stop(sel)
+                ctrl.speed_mps = keep
 
     def _implied(
         self,
@@ -770,6 +838,19 @@ class Loop:
             speed, turn = float(out.command.speed_mps[0]), float(out.command.turn_radps[0])
             au, av = out.flat_accel_px_s2[0].tolist()
             sat, probe = bool(out.saturated[0]), bool(out.probing[0])
+        rearm1 = False
+        if self.safety is not None:  # one robot: only the border and the obstacles constrain it
+            sp, tu, acc, rm = self._filter(
+                t,
+                FlatState(np.array([[pu, pv]]), np.array([[vu, vv]])),
+                np.array([code in (_RUNNING, _BRAKING) and not blocked]),
+                np.array([speed]),
+                np.array([turn]),
+                np.array([[au, av]]),
+            )
+            speed, turn = float(sp[0]), float(tu[0])
+            au, av = acc[0].tolist()
+            rearm1 = bool(rm[0])
         prev = float(sup.applied_speed_mps[0])
         s, w, clamped, halted = sup.check1(t, speed, turn)
         if s != speed or w != turn:
@@ -784,6 +865,8 @@ class Loop:
             )[0].tolist()
         self.observer.push_input1(t, au, av)
         ctrl.speed_mps[0] = s
+        if rearm1 and s < self._floor[0]:
+            self._rearm(np.array([True]))
         if code == _BRAKING and s == 0.0 and not blocked:
             self._code[0] = _ARRIVED
             sup.record(t, self.robots[0], "arrived", "stopped at the goal")
