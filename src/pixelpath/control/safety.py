@@ -46,14 +46,21 @@ from pixelpath.errors import ConfigError
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.records import Command
 
-__all__ = ["SafetyConfig", "SafetyFilter", "SafetyResult", "estimate_margin_px"]
+__all__ = [
+    "SafetyConfig",
+    "SafetyFilter",
+    "SafetyResult",
+    "estimate_margin_px",
+    "startup_margin_m",
+]
 
 
 _HEADING_MIN_MPS = 0.03  # below this ground speed the observer's velocity gives no heading
+_HEADING_BLEND_S = 0.5  # the remembered heading follows the velocity's with this time constant
 _MAX_PASSES = 10
 _TOL = 1e-12  # feasibility slack of a row [m]
 _BEARING_RIGHT_RAD = math.radians(10.0)
-_HELD_MPS = 0.02  # a robot the filter keeps below this while its nominal is faster is held
+_HELD_MPS = 0.035  # held: kept below this (near the speed floor, 0.02 by default) while the nominal is faster
 _YIELD_SPEED = 0.25  # the speed of a robot that backs away (deadlock), times its max speed
 
 
@@ -93,6 +100,10 @@ class SafetyConfig:
         position counts as uncertain by this much, mapped to the floor through the image model's
         local scale at the robot, so that the *true* separation keeps ``radius_m`` while the
         estimate keeps ``radius_m`` plus both margins (docs/math.md §10).
+    estimate_margin_m : float
+        A further bound on the position error on the floor [m] that does not scale with the image:
+        an acceleration the observer's input model does not know (a start from rest in a direction
+        its velocity does not give), over the latency (:func:`startup_margin_m`).
     enabled : bool
         False passes the nominal commands through unchanged.
     """
@@ -107,6 +118,7 @@ class SafetyConfig:
     deadlock_wait_s: float = 1.5
     deadlock_yield_s: float = 2.0
     estimate_margin_px: float = 0.0
+    estimate_margin_m: float = 0.0
     enabled: bool = True
 
     def __post_init__(self) -> None:
@@ -119,6 +131,7 @@ class SafetyConfig:
             "obstacle_margin_m",
             "deadlock_turn_radps",
             "estimate_margin_px",
+            "estimate_margin_m",
             "deadlock_wait_s",
             "deadlock_yield_s",
         ):
@@ -172,6 +185,28 @@ def estimate_margin_px(
     lat = latency_s
     pred = p11 + 2.0 * lat * p12 + lat * lat * p22 + accel_noise_px_s2**2 * lat**4 / 4.0
     return float(sigmas * math.sqrt(pred))
+
+
+def startup_margin_m(max_accel_mps2: float, latency_s: float, dt_s: float) -> float:
+    """The position error of an acceleration the observer does not model, over the latency [m].
+
+    The observer predicts over the latency ``L`` with the flat input the loop implies from the
+    command; at rest that input has no direction (the flat map is singular there, docs/math.md §3),
+    so a robot that starts or turns in place can be off by up to its acceleration limit for ``L``
+    plus the period in which the command is held plus the one in which the observer first sees it:
+    ``a_max (L + 2 dt)^2 / 2`` (docs/math.md §10).
+
+    >>> round(startup_margin_m(1.0, 2 / 30, 1 / 30), 4)
+    0.0089
+    """
+    for name, value in (
+        ("max_accel_mps2", max_accel_mps2),
+        ("latency_s", latency_s),
+        ("dt_s", dt_s),
+    ):
+        if not (math.isfinite(value) and value >= 0):
+            raise ConfigError(f"safety: {name} must be a finite number >= 0, got {value}")
+    return 0.5 * max_accel_mps2 * (latency_s + 2.0 * dt_s) ** 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -608,6 +643,18 @@ class SafetyFilter:
         mem = self._heading
         if mem is None or mem.shape[0] != n:
             mem = np.full((n, 2), np.nan)
+        if heading_img is None:
+            # the velocity's direction lags the heading while the robot turns (the observer's
+            # delay): where a heading is remembered (turned by the commands), only pull it towards
+            # the velocity's, with time constant _HEADING_BLEND_S, so that it cannot drift
+            have = np.all(np.isfinite(mem), axis=1)
+            k = min(1.0, self.dt_s / _HEADING_BLEND_S)
+            blend = np.where(np.isfinite(mem), mem, 0.0) + k * (
+                e_new - np.where(have[:, None], mem, 0.0)
+            )
+            bn = np.hypot(blend[:, 0], blend[:, 1])
+            good = have & (bn > 1e-9)
+            e_new = np.where(good[:, None], blend / np.where(good, bn, 1.0)[:, None], e_new)
         e = np.where(fresh[:, None], e_new, mem)
         known = usable & np.all(np.isfinite(e), axis=1)
         return np.where(known[:, None], e, 0.0), known
@@ -666,6 +713,7 @@ class SafetyFilter:
             det = q1[:, 0] * q2[:, 1] - q1[:, 1] * q2[:, 0]
             smax = np.sqrt(0.5 * (fro + np.sqrt(np.maximum(fro * fro - 4.0 * det * det, 0.0))))
             unknown_len = unknown_len + cfg.estimate_margin_px * np.where(usable, smax, 0.0)
+        unknown_len = unknown_len + cfg.estimate_margin_m
 
         # ---- pairs within range (dense R x R), at least one of the two a decision variable
         dw = w[:, None, :] - w[None, :, :]

@@ -9,7 +9,13 @@ import numpy as np
 if TYPE_CHECKING:
     from pixelpath.sim.result import Trace
 
-__all__ = ["CONVERGED_PX", "FORMAT_VERSION", "compute_metrics", "convergence_index"]
+__all__ = [
+    "CONVERGED_PX",
+    "FORMAT_VERSION",
+    "compute_metrics",
+    "convergence_index",
+    "safety_metrics",
+]
 
 FORMAT_VERSION = 1
 CONVERGED_PX = 2.0
@@ -51,4 +57,25 @@ def compute_metrics(trace: Trace, status: str, dt_s: float) -> dict[str, Any]:
         "max_speed_mps": _f(np.abs(trace["speed_mps"]).max()),
         "max_turn_radps": _f(np.abs(trace["turn_radps"]).max()),
         "measurement_fraction": _f(np.mean(np.isfinite(trace["u_meas_px"]))),
+    }
+
+
+def safety_metrics(correction: np.ndarray, infeasible_frames: int) -> dict[str, Any]:
+    """One robot's safety-filter interventions, from its trace's ``safety_correction`` column.
+
+    ``safety_interventions``: frames in which the filter changed its command; ``safety_correction_max``
+    and ``safety_correction_mean`` (over those frames): the size of the change in units of the input
+    limits (docs/safety.md); ``safety_infeasible``: frames in which it had to stop the robot.
+
+    >>> m = safety_metrics(np.array([0.0, 0.5, 1.5, 0.0]), 0)
+    >>> m["safety_interventions"], m["safety_correction_max"], m["safety_correction_mean"]
+    (2, 1.5, 1.0)
+    """
+    corr = np.asarray(correction, dtype=np.float64)
+    on = corr > 0
+    return {
+        "safety_interventions": int(np.count_nonzero(on)),
+        "safety_correction_max": _f(corr[on].max()) if on.any() else 0.0,
+        "safety_correction_mean": _f(corr[on].mean()) if on.any() else 0.0,
+        "safety_infeasible": int(infeasible_frames),
     }

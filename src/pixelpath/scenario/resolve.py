@@ -34,6 +34,7 @@ from pixelpath.scenario.schema import (
 
 if TYPE_CHECKING:
     from pixelpath.calibration import Calibration
+    from pixelpath.control.safety import SafetyConfig
 
 __all__ = ["LandmarkSpec", "RobotSetup", "Scenario"]
 
@@ -160,6 +161,31 @@ class Scenario:
     @property
     def image_center_px(self) -> tuple[float, float]:
         return ((self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0)
+
+    @property
+    def safety_on(self) -> bool:
+        """Whether the safety filter runs (``[safety] enabled``; default: with several robots)."""
+        return self.config.safety.is_on(len(self.robots))
+
+    def safety_config(self) -> SafetyConfig | None:
+        """The safety filter's settings with the defaults resolved, None when it is off.
+
+        The estimate margin comes from the observer's noise model (``observer.accel_noise_px_s2``,
+        the larger of ``sensing.noise_px`` and ``observer.min_noise_px``) and ``sensing.latency_s``.
+        """
+        cfg = self.config
+        if not self.safety_on:
+            return None
+        sens = cfg.sensing
+        return cfg.safety.filter_config(
+            body_radius_m=cfg.markers.body_radius_m,
+            max_speeds_mps=[r.config.max_speed_mps for r in self.robots],
+            max_accels_mps2=[r.config.max_accel_mps2 for r in self.robots],
+            dt_s=1.0 / sens.rate_hz,
+            accel_noise_px_s2=cfg.observer.accel_noise_px_s2,
+            meas_noise_px=max(sens.noise_px, cfg.observer.min_noise_px),
+            latency_s=sens.latency_s,
+        )
 
     def exact_image_model(self) -> ImageModel:
         """The limited parameters of the true camera (the "exact calibration").
@@ -445,7 +471,7 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
         {r.marker_id: r.where for r in robots},
     )
     first = robots[0]
-    return Scenario(
+    scenario = Scenario(
         config=config,
         source=source,
         ground_to_image=floor_to_image,
@@ -459,6 +485,39 @@ def _resolve(config: ScenarioConfig, source: str) -> Scenario:
         tracked_plane_to_image=None if tracked_height_m == 0.0 else g,
         robots=tuple(robots),
     )
+    _check_safety(scenario, model, source)
+    return scenario
+
+
+def _check_safety(scenario: Scenario, model: ImageModel, source: str) -> None:
+    """``[safety]``: the filter can be built for this camera and these robots (one-line errors)."""
+    from pixelpath.control import RobotLimits
+    from pixelpath.control.safety import SafetyFilter
+
+    try:
+        cfg = scenario.safety_config()
+        if cfg is None:
+            return
+        limits = [
+            RobotLimits(r.config.max_speed_mps, r.config.max_turn_radps, r.config.max_accel_mps2)
+            for r in scenario.robots
+        ]
+        SafetyFilter(
+            model,
+            cfg,
+            limits,
+            1.0 / scenario.config.sensing.rate_hz,
+            image_size_px=(scenario.width_px, scenario.height_px),
+            obstacles_px=scenario.obstacles,
+        )
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    if cfg.radius_m < 2.0 * scenario.config.markers.body_radius_m:
+        raise ConfigError(
+            f"{source}: safety.radius_m: must be >= 2 x markers.body_radius_m "
+            f"({2.0 * scenario.config.markers.body_radius_m:g} m: the robots would touch), "
+            f"got {cfg.radius_m:g}"
+        )
 
 
 def _resolve_robot(

@@ -5,7 +5,7 @@ Unknown keys are errors, NaN and infinity are errors, and scalars are strict (no
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import numpy as np
 from pydantic import (
@@ -16,6 +16,9 @@ from pydantic import (
     field_validator,
     model_validator,
 )
+
+if TYPE_CHECKING:
+    from pixelpath.control.safety import SafetyConfig as FilterSettings
 
 __all__ = [
     "ARUCO_DICTIONARIES",
@@ -35,6 +38,7 @@ __all__ = [
     "ReferenceConfig",
     "RobotConfig",
     "RunConfig",
+    "SafetyFilterConfig",
     "ScenarioConfig",
     "SensingConfig",
     "WaypointsConfig",
@@ -324,6 +328,91 @@ class RobotsEntryConfig(RobotConfig):
     reference: ReferenceConfig
 
 
+class SafetyFilterConfig(_Strict):
+    """``[safety]``: the multi-robot safety filter (``docs/safety.md``; the live config reuses it).
+
+    ``enabled`` None (the default): on with several robots, off with one. ``radius_m`` None: twice
+    ``markers.body_radius_m`` plus 5 cm. ``range_m`` None: ``radius_m`` plus both robots' braking
+    distance and one period at full speed, plus 0.25 m. ``estimate_margin_px`` None: derived from the
+    observer's noise model and the latency (``pixelpath.control.safety.estimate_margin_px``);
+    ``estimate_margin_m`` None: the start-up term (``startup_margin_m``) of the largest acceleration.
+    """
+
+    enabled: SBool | None = None
+    radius_m: SFloat | None = Field(None, gt=0, le=100)
+    range_m: SFloat | None = Field(None, gt=0, le=1000)
+    barrier_gain_per_s: SFloat = Field(1.0, gt=0, le=1000)
+    border_margin_px: SFloat = Field(20.0, ge=0, le=MAX_PX)
+    obstacle_margin_m: SFloat = Field(0.15, ge=0, le=100)
+    tie_break: Literal["both", "right_hand", "priority", "none"] = "both"
+    deadlock_turn_radps: SFloat = Field(2.0, gt=0, le=100)
+    deadlock_angle_deg: SFloat = Field(110.0, ge=0, lt=180)
+    deadlock_wait_s: SFloat = Field(1.5, gt=0, le=3600)
+    deadlock_yield_s: SFloat = Field(2.0, gt=0, le=3600)
+    estimate_margin_px: SFloat | None = Field(None, ge=0, le=1000)
+    estimate_margin_m: SFloat | None = Field(None, ge=0, le=10)
+    margin_sigmas: SFloat = Field(4.0, ge=0, le=100)
+
+    def is_on(self, n_robots: int) -> bool:
+        """Whether the filter runs for ``n_robots`` robots."""
+        return (n_robots > 1) if self.enabled is None else self.enabled
+
+    def filter_config(
+        self,
+        *,
+        body_radius_m: float,
+        max_speeds_mps: list[float],
+        max_accels_mps2: list[float],
+        dt_s: float,
+        accel_noise_px_s2: float,
+        meas_noise_px: float,
+        latency_s: float,
+    ) -> FilterSettings:
+        """The filter's ``pixelpath.control.SafetyConfig``, the defaults resolved (ConfigError if bad).
+
+        ``max_speeds_mps``/``max_accels_mps2``: the robots' limits; the rest: the loop's period and
+        the observer's noise model (for the estimate margin).
+        """
+        from pixelpath.control.safety import (  # here: no import cycle
+            SafetyConfig,
+            estimate_margin_px,
+            startup_margin_m,
+        )
+
+        radius = self.radius_m if self.radius_m is not None else 2.0 * body_radius_m + 0.05
+        reach = max(
+            (
+                v * v / (2.0 * a) + v * dt_s
+                for v, a in zip(max_speeds_mps, max_accels_mps2, strict=True)
+            ),
+            default=0.0,
+        )
+        rng = self.range_m if self.range_m is not None else radius + 2.0 * reach + 0.25
+        margin = self.estimate_margin_px
+        if margin is None:
+            margin = estimate_margin_px(
+                dt_s, accel_noise_px_s2, meas_noise_px, latency_s, sigmas=self.margin_sigmas
+            )
+        margin_m = self.estimate_margin_m
+        if margin_m is None:
+            margin_m = startup_margin_m(max(max_accels_mps2, default=0.0), latency_s, dt_s)
+        right = self.tie_break in ("both", "right_hand")
+        prio = self.tie_break in ("both", "priority")
+        return SafetyConfig(
+            radius_m=radius,
+            range_m=rng,
+            barrier_gain_per_s=self.barrier_gain_per_s,
+            border_margin_px=self.border_margin_px,
+            obstacle_margin_m=self.obstacle_margin_m,
+            deadlock_turn_radps=self.deadlock_turn_radps if right else 0.0,
+            deadlock_angle_deg=self.deadlock_angle_deg,
+            deadlock_wait_s=self.deadlock_wait_s if prio else 0.0,
+            deadlock_yield_s=self.deadlock_yield_s,
+            estimate_margin_px=margin,
+            estimate_margin_m=margin_m,
+        )
+
+
 class ScenarioConfig(_Strict):
     camera: CameraConfig = CameraConfig()
     robot: RobotConfig = RobotConfig()
@@ -338,6 +427,7 @@ class ScenarioConfig(_Strict):
     landmarks: list[LandmarkConfig] = Field(default_factory=list, max_length=1000)
     calibration: CalibrationConfig = CalibrationConfig()
     run: RunConfig = RunConfig()
+    safety: SafetyFilterConfig = SafetyFilterConfig()
 
     @model_validator(mode="after")
     def _one_or_many_robots(self) -> ScenarioConfig:

@@ -7,4 +7,4 @@ scenario machinery.
 __all__ = ["EXAMPLES"]
 
 #: The built-in examples, ``pixelpath sim --example NAME``.
-EXAMPLES = ("circle", "ellipse", "figure8", "waypoints", "demo", "fleet")
+EXAMPLES = ("circle", "ellipse", "figure8", "waypoints", "demo", "fleet", "swap", "crossing")

@@ -29,12 +29,13 @@ import numpy as np
 from pixelpath._types import FloatArray
 from pixelpath.calibration import Calibration
 from pixelpath.control import ProbeConfig, RobotLimits
+from pixelpath.control.safety import SafetyFilter
 from pixelpath.geometry.camera import in_image
 from pixelpath.geometry.homography import Homography
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.geometry.polygons import polygon_contains, polygon_signed_distance
 from pixelpath.records import LoopOutput, Measurement, RobotId
-from pixelpath.report.metrics import compute_metrics
+from pixelpath.report.metrics import compute_metrics, safety_metrics
 from pixelpath.runtime import (
     ControllerSpec,
     CurveTask,
@@ -91,6 +92,10 @@ class _RobotTruth:
     ending: str | None = None  # decided this tick (by the referee or an event), ended after logging
     arrival_time_s: float | None = None
     collided_with: str | None = None
+    min_separation_m: float = math.inf  # the least true centre distance to any other robot
+    below_radius_frames: int = 0  # frames with a true separation below the safety radius
+    safety_correction: list[float] = field(default_factory=list)  # per frame, 0: not intervened
+    safety_infeasible: int = 0  # frames the filter had to stop it
 
 
 class SimWorld:
@@ -121,6 +126,9 @@ class SimWorld:
     end_on_loss : bool
         A robot the loop lost ends its episode (``tracking_lost``); False: it goes on, stopped
         by the supervisor until it is seen again (fault campaigns).
+    safety_radius_m : float, optional
+        The safety filter's radius: frames with a true separation below it are counted
+        (``below_radius_frames``; default twice ``body_radius_m``, i.e. contact).
     """
 
     def __init__(
@@ -138,8 +146,10 @@ class SimWorld:
         body_radius_m: float = 0.1,
         video: RunVideo | None = None,
         end_on_loss: bool = True,
+        safety_radius_m: float | None = None,
     ) -> None:
         self.loop = loop
+        self.safety_radius_m = 2.0 * body_radius_m if safety_radius_m is None else safety_radius_m
         self.end_on_loss = end_on_loss
         self.sensor = sensor
         self.to_image = to_image
@@ -190,11 +200,26 @@ class SimWorld:
                 for p, lo, hi in self.obstacles
             ):
                 r.ending = "collided"
-        for k, i in enumerate(active):
-            for j in active[k + 1 :]:
-                if math.dist(pose[i, :2], pose[j, :2]) < 2.0 * self.body_radius_m:
-                    a, b = self.robots[i], self.robots[j]
-                    for x, y in ((a, b), (b, a)):
+        n = len(self.robots)
+        if n > 1:
+            # every robot is on the floor, also once its episode is over (parked at its goal, or
+            # stopped): a running robot that touches a parked one has collided too
+            dxy = pose[:, None, :2] - pose[None, :, :2]
+            dist = np.hypot(dxy[..., 0], dxy[..., 1])
+            np.fill_diagonal(dist, np.inf)
+            nearest = dist.min(axis=1)
+            for i in active:
+                r = self.robots[i]
+                r.min_separation_m = min(r.min_separation_m, float(nearest[i]))
+                if nearest[i] < self.safety_radius_m:
+                    r.below_radius_frames += 1
+            touching = dist < 2.0 * self.body_radius_m
+            is_active = np.zeros(n, dtype=bool)
+            is_active[active] = True
+            for i, j in zip(*np.nonzero(np.triu(touching, 1)), strict=True):
+                a, b = self.robots[int(i)], self.robots[int(j)]
+                for x, y, on in ((a, b, is_active[i]), (b, a, is_active[j])):
+                    if on:
                         x.ending = x.ending or "collided"
                         x.collided_with = x.collided_with or str(y.name)
         for i in active:
@@ -231,6 +256,7 @@ class SimWorld:
         flags = output.flags
         pose_now = np.array([r.poses[-1] for r in self.robots])
         pose_next = step_unicycle(pose_now, values[:, 0], values[:, 1], self.dt_s)
+        safety = self.loop.safety_result if self.loop.safety is not None else None
         for i, r in enumerate(self.robots):
             if r.status is not None:
                 continue
@@ -241,6 +267,9 @@ class SimWorld:
             r.rows.append(row)
             r.saturated.append(bool(flags[i, 0]))
             r.probing.append(bool(flags[i, 1]))
+            if safety is not None:
+                r.safety_correction.append(float(safety.correction[i]))
+                r.safety_infeasible += bool(safety.infeasible[i])
             if self.video is not None and i == 0:
                 self.video.add(
                     self._t_cap,
@@ -328,12 +357,25 @@ def loop_from_scenario(scenario: Scenario, model: ImageModel) -> Loop:
         max(sens.noise_px, cfg.observer.min_noise_px),
         sens.latency_s,
     )
+    dt = 1.0 / sens.rate_hz
+    safety = None
+    safety_cfg = scenario.safety_config()
+    if safety_cfg is not None:
+        safety = SafetyFilter(
+            model,
+            safety_cfg,
+            [s.limits for s in specs],
+            dt,
+            image_size_px=(scenario.width_px, scenario.height_px),
+            obstacles_px=scenario.obstacles,
+        )
     return Loop(
         specs,
         model,
-        dt_s=1.0 / sens.rate_hz,
+        dt_s=dt,
         observer=observer,
         supervisor=SupervisorConfig(lost_after_s=sens.lost_after_s),
+        safety=safety,
     )
 
 
@@ -427,6 +469,7 @@ def prepare(
         body_radius_m=cfg.markers.body_radius_m,
         video=video,
         end_on_loss=end_on_loss,
+        safety_radius_m=safety.radius_m if (safety := scenario.safety_config()) else None,
     )
     return SimSetup(loop, world, SteppedClock(dt, n_steps), calibration, excitation)
 
@@ -472,6 +515,11 @@ def _robot_trace(scenario: Scenario, setup: RobotSetup, r: _RobotTruth) -> Trace
     else:
         ref_track = np.stack([columns["u_ref_px"], columns["v_ref_px"]], axis=-1)
         columns["error_px"] = np.linalg.norm(true_track - ref_track, axis=-1)
+    if scenario.safety_on:
+        # 0 where the filter let the command through; else the size of its change (docs/safety.md)
+        corr = np.zeros(len(data))
+        corr[: len(r.safety_correction)] = r.safety_correction[: len(data)]
+        columns["safety_correction"] = corr
     robot = np.full(len(data), str(setup.name), dtype=object)
     return Trace(columns, np.array(r.saturated, bool), np.array(r.probing, bool), robot)
 
@@ -492,7 +540,16 @@ def _robot_metrics(
         metrics["min_obstacle_clearance_px"] = clearance
     if r.collided_with is not None:
         metrics["collided_with"] = r.collided_with
+    if len(scenario.robots) > 1:
+        metrics["min_separation_m"] = _finite(r.min_separation_m)
+    if scenario.safety_on:
+        metrics.update(safety_metrics(trace["safety_correction"], r.safety_infeasible))
+        metrics["below_safety_radius_frames"] = r.below_radius_frames
     return metrics
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
 
 
 def _result(
@@ -531,6 +588,20 @@ def _result(
             per_robot, "max_error_after_convergence_px"
         )
         metrics["convergence_time_s"] = _worst(per_robot, "convergence_time_s")
+        seps = [m["min_separation_m"] for m in per_robot.values() if m["min_separation_m"]]
+        metrics["min_separation_m"] = min(seps) if seps else None
+        if scenario.safety_on:
+            cfg_s = scenario.safety_config()
+            assert cfg_s is not None
+            metrics["safety"] = {
+                "radius_m": cfg_s.radius_m,
+                "estimate_margin_px": cfg_s.estimate_margin_px,
+                "interventions": sum(m["safety_interventions"] for m in per_robot.values()),
+                "infeasible": sum(m["safety_infeasible"] for m in per_robot.values()),
+                "below_radius_frames": sum(
+                    m["below_safety_radius_frames"] for m in per_robot.values()
+                ),
+            }
     metrics["controller"] = cfg.controller.kind
     if calibration is not None:
         metrics.update(
