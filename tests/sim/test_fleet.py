@@ -81,6 +81,10 @@ def test_robot_robot_contact_is_a_collision_with_whom() -> None:
         [700, 470],
         [1150, 300],
     ]
+    safe = simulate(parse_scenario(doc, "crossing"))  # the safety filter is on by default
+    assert safe.metrics["collisions"] == [], safe.statuses
+    assert safe.metrics["min_separation_m"] >= safe.metrics["safety"]["radius_m"]
+    doc["safety"] = {"enabled": False}
     result = simulate(parse_scenario(doc, "crossing"))
     assert result.status == "collided"
     assert result.statuses["bob"] == "collided" and result.statuses["cyd"] == "collided"
