@@ -20,7 +20,7 @@ from pixelpath.errors import ConfigError
 from pixelpath.records import Measurement, RobotId
 from pixelpath.runtime import MeasurementSource
 
-__all__ = ["FaultConfig", "FaultySource"]
+__all__ = ["FaultConfig", "FaultySource", "SafetyCampaignCounts", "run_safety_campaign"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -294,3 +294,117 @@ def _check_run(
         if speed != 0.0 and t - max(last_frame, 0.0) > cfg.frame_timeout_s + dt + 1e-9:
             counts.late_stall_stops += 1
         prev = speed
+
+
+# ---------------------------------------------------------------------- the safety campaign
+@dataclass(slots=True)
+class SafetyCampaignCounts:
+    """What :func:`run_safety_campaign` counted (sums over runs; the minimum over runs)."""
+
+    runs: int = 0
+    robots: int = 0
+    collisions: int = 0  # robots whose body touched another's (the simulator's collision check)
+    runs_below_radius: int = 0  # runs in which a true separation fell below the safety radius
+    frames_below_radius: int = 0
+    min_separation_over_radius: float = math.inf
+    infeasible_frames: int = 0
+    interventions: int = 0
+    arrived: int = 0  # robots that arrived within the (short) run
+    exceptions: int = 0
+
+    def failures(self) -> int:
+        """Collisions, runs below the safety radius and exceptions: must be 0."""
+        return self.collisions + self.runs_below_radius + self.exceptions
+
+
+def _safety_faults(rng: np.random.Generator) -> FaultConfig:
+    """Dropout, extra latency and noise bursts (no jumps, NaNs or stalls: the supervisor's part)."""
+    return FaultConfig(
+        dropout=float(rng.uniform(0.0, 0.3)),
+        delay_frames=int(rng.integers(0, 3)),
+        burst=float(rng.uniform(0.0, 0.05)),
+        burst_s=float(rng.uniform(0.1, 1.0)),
+        burst_px=float(rng.uniform(0.5, 3.0)),
+    )
+
+
+def run_safety_campaign(
+    n_runs: int, *, seed: int = 0, n_robots: int = 8, duration_s: float = 15.0
+) -> SafetyCampaignCounts:
+    """``n_runs`` swaps of ``n_robots`` with the safety filter on and random faults.
+
+    Each run: the swap example (``pixelpath.scenarios.make.swap_toml``) with random sensing noise
+    (0.2-1 px) and latency (0-3 frames), for ``duration_s`` (the robots meet in the middle after
+    about 6 s), behind a :class:`FaultySource` with random dropout (0-30 %), extra delivery delay
+    (0-2 frames, not known to the observer) and noise bursts (0.5-3 px for 0.1-1 s). A robot that
+    is lost is stopped by the supervisor and stays an obstacle for the filter. The filter's estimate
+    margins are set for the sensing of the run (its latency plus the extra delay, the larger of the
+    noise and the bursts). The true poses are judged every frame.
+    """
+    import tomllib
+
+    from pixelpath.control.safety import estimate_margin_px, startup_margin_m
+    from pixelpath.runtime import run
+    from pixelpath.scenario import parse_scenario
+    from pixelpath.scenarios.make import swap_toml
+    from pixelpath.sim.world import prepare
+
+    counts = SafetyCampaignCounts()
+    rng = np.random.default_rng(seed)
+    for _ in range(n_runs):
+        doc = tomllib.loads(
+            swap_toml(
+                n_robots,
+                seed=int(rng.integers(0, 2**31)),
+                noise_px=round(float(rng.uniform(0.2, 1.0)), 3),
+                latency_frames=int(rng.integers(0, 4)),
+                duration_s=duration_s,
+            )
+        )
+        faults = _safety_faults(rng)
+        # the margin for the sensing this run really has: the extra delay and the bursts are known
+        # bounds of it (docs/math.md section 10); the dropout is not in the margin
+        sens, dt = doc["sensing"], 1.0 / doc["sensing"]["rate_hz"]
+        latency = sens["latency_s"] + faults.delay_frames * dt
+        doc["safety"]["estimate_margin_px"] = estimate_margin_px(
+            dt,
+            doc["observer"]["accel_noise_px_s2"],
+            max(sens["noise_px"], faults.burst_px if faults.burst > 0 else 0.0),
+            latency,
+        )
+        doc["safety"]["estimate_margin_m"] = startup_margin_m(
+            max(r["max_accel_mps2"] for r in doc["robots"]), latency, dt
+        )
+        scenario = parse_scenario(doc, "safety campaign")
+        sim = prepare(scenario, end_on_loss=False)
+        world = sim.world
+        faulty = FaultySource(world, faults, np.random.default_rng(rng.integers(2**31)))
+        loop = sim.loop
+        counts.runs += 1
+        counts.robots += n_robots
+        infeasible = 0
+        interventions = 0
+
+        def on_step(out: object) -> None:
+            nonlocal infeasible, interventions
+            res = loop.safety_result  # noqa: B023 - run() calls it within this iteration
+            if res is not None:
+                infeasible += int(res.infeasible.sum())
+                interventions += int(res.intervened.sum())
+
+        try:
+            run(loop, faulty, world, sim.clock, until=world.done, on_step=on_step)
+        except Exception:  # the guarantee is also: never an exception out of the loop
+            counts.exceptions += 1
+            continue
+        radius = world.safety_radius_m
+        below = sum(r.below_radius_frames for r in world.robots)
+        counts.frames_below_radius += below
+        counts.runs_below_radius += int(below > 0)
+        counts.collisions += sum(r.status == "collided" for r in world.robots)
+        counts.arrived += sum(r.status == "arrived" for r in world.robots)
+        sep = min(r.min_separation_m for r in world.robots)
+        counts.min_separation_over_radius = min(counts.min_separation_over_radius, sep / radius)
+        counts.infeasible_frames += infeasible
+        counts.interventions += interventions
+    return counts
