@@ -30,15 +30,16 @@ def _run(text: str, *, safety: bool = True) -> tuple[dict, float, dict[str, str]
 def _check(text: str, n: int, *, compare: bool = True) -> None:
     m, wall, statuses = _run(text)
     radius = m["safety"]["radius_m"]
+    last = max(r["arrival_time_s"] or float("nan") for r in m["robots"].values())
     line = (
         f"\nswap N={n}: min separation {m['min_separation_m']:.4f} m = "
-        f"{m['min_separation_m'] / radius:.3f} x radius; arrived {m['arrived']}/{n} by "
-        f"{m['duration_s']:.1f} s; interventions {m['safety']['interventions']}, infeasible "
+        f"{m['min_separation_m'] / radius:.3f} x radius; arrived {m['arrived']}/{n}, the last at "
+        f"{last:.1f} s; interventions {m['safety']['interventions']}, infeasible "
         f"{m['safety']['infeasible']}; wall {wall:.1f} s"
     )
     if compare:
-        bare, wall0, bare_status = _run(text, safety=False)
-        line += f" (no filter: {wall0:.1f} s, collisions {bare['collisions']})"
+        bare, _, _ = _run(text, safety=False)
+        line += f" (no filter: collided at {bare['duration_s']:.1f} s, {bare['collisions']})"
         assert bare["collisions"], "the scenario must collide without the filter"
     print(line)
     assert m["collisions"] == []
