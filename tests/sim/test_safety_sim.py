@@ -101,3 +101,83 @@ def test_interventions_in_trace_and_metrics() -> None:
         rows = result.trace.for_robot(name)["safety_correction"]
         assert m["safety_correction_max"] == pytest.approx(rows.max())
         assert m["min_separation_m"] >= scenario.safety_config().radius_m  # type: ignore[union-attr]
+
+
+# ------------------------------------------------------------------ [safety] in scenarios
+def _doc(n: int, **safety: object) -> dict:
+    data = tomllib.loads(swap_toml(max(n, 2), duration_s=5.0))
+    data["robots"] = data["robots"][:n]
+    if safety:
+        data["safety"] = safety
+    else:
+        data.pop("safety")
+    return data
+
+
+def test_safety_defaults_on_with_several_robots_off_with_one() -> None:
+    from pixelpath.scenario import parse_scenario
+
+    assert parse_scenario(_doc(2)).safety_on
+    one = parse_scenario(_doc(1))
+    assert not one.safety_on and one.safety_config() is None
+    assert parse_scenario(_doc(1, enabled=True)).safety_on
+    assert not parse_scenario(_doc(3, enabled=False)).safety_on
+    cfg = parse_scenario(_doc(2)).safety_config()
+    assert cfg is not None
+    assert cfg.radius_m == pytest.approx(2 * 0.1 + 0.05)  # from markers.body_radius_m
+    assert cfg.deadlock_turn_radps > 0 and cfg.deadlock_wait_s > 0
+
+
+def test_safety_margin_grows_with_noise_and_latency() -> None:
+    from pixelpath.scenario import parse_scenario
+
+    def margin(noise: float, latency: float) -> tuple[float, float]:
+        d = _doc(2)
+        d["sensing"].update(noise_px=noise, latency_s=latency)
+        cfg = parse_scenario(d).safety_config()
+        assert cfg is not None
+        return cfg.estimate_margin_px, cfg.estimate_margin_m
+
+    base = margin(0.5, 0.0)
+    assert margin(1.0, 0.0)[0] > base[0]
+    assert margin(0.5, 0.1)[0] > base[0] and margin(0.5, 0.1)[1] > base[1]
+    d = _doc(2, estimate_margin_px=0.0, estimate_margin_m=0.0)
+    cfg = parse_scenario(d).safety_config()
+    assert cfg is not None and cfg.estimate_margin_px == 0.0 and cfg.estimate_margin_m == 0.0
+
+
+@pytest.mark.parametrize(
+    ("tie_break", "turn", "wait"),
+    [
+        ("both", True, True),
+        ("right_hand", True, False),
+        ("priority", False, True),
+        ("none", False, False),
+    ],
+)
+def test_tie_break_selects_the_rules(tie_break: str, turn: bool, wait: bool) -> None:
+    from pixelpath.scenario import parse_scenario
+
+    cfg = parse_scenario(_doc(2, tie_break=tie_break)).safety_config()
+    assert cfg is not None
+    assert (cfg.deadlock_turn_radps > 0) == turn and (cfg.deadlock_wait_s > 0) == wait
+
+
+@pytest.mark.parametrize(
+    ("safety", "expected"),
+    [
+        ({"radius_m": 0.15}, "safety.radius_m: must be >= 2 x markers.body_radius_m"),
+        ({"radius_m": -1.0}, "safety.radius_m"),
+        ({"range_m": 0.3}, "safety.range_m"),
+        ({"bogus": 1}, "safety.bogus"),
+        ({"tie_break": "left"}, "safety.tie_break"),
+        ({"barrier_gain_per_s": 100.0}, "safety.barrier_gain_per_s"),
+    ],
+)
+def test_bad_safety_tables_name_the_field(safety: dict, expected: str) -> None:
+    from pixelpath.errors import ConfigError
+    from pixelpath.scenario import parse_scenario
+
+    with pytest.raises(ConfigError, match=expected.replace(".", r"\.")) as err:
+        parse_scenario(_doc(2, **safety))
+    assert "\n" not in str(err.value)
