@@ -60,6 +60,29 @@ def _robots(result: RunResult) -> list[tuple[str, Trace, str, Any]]:
     return out
 
 
+def _mark_interventions(ax: Any, x: Any, y: Any, tr: Trace, colour: str, labelled: bool) -> bool:
+    """Mark the frames in which the safety filter changed the robot's command (the trace's
+    ``safety_correction`` column, docs/safety.md); returns whether the legend entry exists now."""
+    if "safety_correction" not in tr.columns:
+        return labelled
+    on = tr["safety_correction"] > 0
+    if not on.any():
+        return labelled
+    ax.plot(
+        np.asarray(x)[on],
+        np.asarray(y)[on],
+        ".",
+        color=colour,
+        ms=3,
+        mec="k",
+        mew=0.3,
+        alpha=0.7,
+        label=None if labelled else "safety filter intervened",
+        zorder=5,
+    )
+    return True
+
+
 def path_figure(result: RunResult, path: Path) -> None:
     """The image plane (v down): image border, obstacles, each robot's reference dashed and its
     track solid in its own colour, start and end marked."""
@@ -89,6 +112,7 @@ def path_figure(result: RunResult, path: Path) -> None:
         )
     robots = _robots(result)
     many = len(robots) > 1
+    marked = False
     for k, (name, tr, colour, setup) in enumerate(robots):
         ref_colour = colour if many else "tab:blue"
         if setup.path is not None:
@@ -136,6 +160,7 @@ def path_figure(result: RunResult, path: Path) -> None:
         ax.plot(
             tr["u_px"][0], tr["v_px"][0], "o", color=colour, ms=7, label=None if many else "start"
         )
+        marked = _mark_interventions(ax, tr["u_px"], tr["v_px"], tr, colour, marked)
         end_label = "arrival" if status == "arrived" else "end"
         ax.plot(
             tr["u_px"][-1],
@@ -162,6 +187,7 @@ def speeds_figure(result: RunResult, path: Path) -> None:
     plt = _plt()
     robots = _robots(result)
     many = len(robots) > 1
+    marked = False
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
     fig.subplots_adjust(left=0.1, right=0.97, bottom=0.09, top=0.94, hspace=0.12)
     for name, tr, colour, _ in robots:
@@ -170,6 +196,7 @@ def speeds_figure(result: RunResult, path: Path) -> None:
             t, tr["speed_mps"], where="post", color=colour if many else "tab:blue", lw=1, label=name
         )
         a2.step(t, tr["turn_radps"], where="post", color=colour if many else "tab:green", lw=1)
+        marked = _mark_interventions(a1, t, tr["speed_mps"], tr, colour, marked)
     rob = robots[0][3].config
     a1.axhline(rob.max_speed_mps, ls=":", color="0.4", lw=1)
     for y in (-rob.max_turn_radps, rob.max_turn_radps):
@@ -178,7 +205,7 @@ def speeds_figure(result: RunResult, path: Path) -> None:
     a1.set_title("Commanded forward speed and turn rate", y=1.0)
     a2.set_ylabel("turn rate [rad/s]")
     a2.set_xlabel("t [s]")
-    if many:
+    if many or marked:
         a1.legend(fontsize=8, loc="upper right")
     for ax in (a1, a2):
         ax.grid(alpha=0.3)
