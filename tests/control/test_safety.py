@@ -3,6 +3,7 @@ and closed-loop swaps (N robots on a circle driving to the antipodes) with noise
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import sys
 from pathlib import Path
@@ -105,7 +106,12 @@ def _image_state(pose: np.ndarray, speed: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 def _barrier_margins(
-    pose: np.ndarray, prev: np.ndarray, command: Command | None, *, skip: np.ndarray | None = None
+    pose: np.ndarray,
+    prev: np.ndarray,
+    command: Command | None,
+    *,
+    skip: np.ndarray | None = None,
+    delta: np.ndarray | None = None,
 ) -> list[float]:
     """For every pair within range and every border half-plane: the exact next-period barrier
     minus what the filter promises (``h - gamma dt max(h, 0)``); all must be >= 0. Without a
@@ -118,24 +124,26 @@ def _barrier_margins(
     out = []
     n = pose.shape[0]
     skip = np.zeros(n, dtype=bool) if skip is None else skip
+    dl = np.zeros(n) if delta is None else delta
     for i in range(n):
         if skip[i]:
             continue
         for j in range(i + 1, n):
             if skip[j] or np.linalg.norm(pose[i, :2] - pose[j, :2]) >= CONFIG.range_m:
                 continue
-            h0 = _segdist(p0[i], q0[i], p0[j], q0[j]) - CONFIG.radius_m
+            rad = CONFIG.radius_m + dl[i] + dl[j]
+            h0 = _segdist(p0[i], q0[i], p0[j], q0[j]) - rad
             if command is None:
                 out.append(h0)
                 continue
-            h1 = _segdist(p1[i], q1[i], p1[j], q1[j]) - CONFIG.radius_m
+            h1 = _segdist(p1[i], q1[i], p1[j], q1[j]) - rad
             out.append(h1 - (h0 - gdt * max(h0, 0.0)))
         for k in range(4):
-            d0 = min((p0[i] - QUAD[k]) @ NORMALS[k], (q0[i] - QUAD[k]) @ NORMALS[k])
+            d0 = min((p0[i] - QUAD[k]) @ NORMALS[k], (q0[i] - QUAD[k]) @ NORMALS[k]) - dl[i]
             if command is None:
                 out.append(float(d0))
                 continue
-            d1 = min((p1[i] - QUAD[k]) @ NORMALS[k], (q1[i] - QUAD[k]) @ NORMALS[k])
+            d1 = min((p1[i] - QUAD[k]) @ NORMALS[k], (q1[i] - QUAD[k]) @ NORMALS[k]) - dl[i]
             out.append(float(d1 - (d0 - gdt * max(d0, 0.0))))
     return out
 
@@ -240,6 +248,60 @@ def test_filtered_commands_keep_every_barrier_and_the_limits(
     assert np.array_equal(v[keep], np.asarray(nominal.speed_mps)[keep])
     assert np.array_equal(w[keep], np.asarray(nominal.turn_radps)[keep])
     assert np.all(res.correction[keep] == 0) and np.all(res.correction[res.intervened] >= 0)
+
+
+def _local_scale(c: np.ndarray) -> np.ndarray:
+    """Largest singular value of d to_ground / dc at each point (central differences), m/px."""
+    out = []
+    for p in c:
+        jac = np.stack(
+            [
+                (MODEL.to_ground(p + d) - MODEL.to_ground(p - d)) / 2e-3
+                for d in (np.array([1e-3, 0.0]), np.array([0.0, 1e-3]))
+            ],
+            axis=-1,
+        )
+        out.append(np.linalg.svd(jac, compute_uv=False)[0])
+    return np.array(out)
+
+
+@settings(max_examples=100, deadline=None)
+@given(_scenes(), st.booleans())
+def test_the_estimate_margins_and_the_priority_rule_keep_the_guarantee(
+    scene: tuple[np.ndarray, np.ndarray, Command], yielding: bool
+) -> None:
+    # the margins inflate every robot by margin_px x local scale + margin_m; the priority rule
+    # (every robot held long enough to yield) changes only the objective
+    pose, prev, nominal = scene
+    n = pose.shape[0]
+    cfg = dataclasses.replace(CONFIG, estimate_margin_px=2.0, estimate_margin_m=0.01)
+    f = SafetyFilter(MODEL, cfg, LIMITS, DT, image_size_px=SIZE)
+    if yielding:
+        f._stuck_s, f._yield_s = np.full(n, 10.0), np.zeros(n)
+    c, cd, heading = _image_state(pose, prev)
+    res = f.filter(c, cd, prev, nominal, active=np.ones(n, bool), heading_img_rad=heading)
+    delta = 2.0 * _local_scale(c) + 0.01
+    margins = _barrier_margins(pose, prev, res.command, skip=res.infeasible, delta=delta)
+    assert min(margins, default=0.0) >= -1e-7  # the scale by finite differences: ~1e-9 m
+    if min(_barrier_margins(pose, prev, None, delta=delta), default=0.0) >= 1e-6:
+        assert not res.infeasible.any()
+
+
+def test_estimate_margin_matches_the_riccati_solution() -> None:
+    scipy_linalg = pytest.importorskip("scipy.linalg")
+    from pixelpath.control.safety import estimate_margin_px
+
+    dt, sa, sm = 1 / 30, 40.0, 0.5
+    a = np.array([[1, dt], [0, 1]])
+    b = np.array([[dt * dt / 2], [dt]])
+    c = np.array([[1.0, 0.0]])
+    prior = scipy_linalg.solve_discrete_are(a.T, c.T, sa**2 * b @ b.T, np.array([[sm**2]]))
+    k = prior @ c.T / (c @ prior @ c.T + sm**2)
+    post = (np.eye(2) - k @ c) @ prior
+    assert estimate_margin_px(dt, sa, sm, sigmas=1.0) == pytest.approx(np.sqrt(post[0, 0]), 1e-9)
+    two = a @ (a @ post @ a.T + sa**2 * b @ b.T) @ a.T + sa**2 * b @ b.T  # exact, 2 frames
+    bound = estimate_margin_px(dt, sa, sm, 2 * dt, sigmas=1.0) ** 2
+    assert two[0, 0] <= bound <= 1.05 * two[0, 0]  # conservative, and close
 
 
 @settings(max_examples=100, deadline=None)
