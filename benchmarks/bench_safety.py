@@ -1,6 +1,7 @@
 """The safety filter against the Robotarium's barrier certificates, in the same harness, on the same states.
 
-    python benchmarks/bench_safety.py [--sizes 10 40 100] [--closed-loop 10 40] [--json out.json]
+    python benchmarks/bench_safety.py [--sizes 10 40 100] [--closed-loop 10 40] [--sim 16 40]
+                                      [--json out.json]
 
 Baseline: the QP of ``rps.utilities.barrier_certificates.create_unicycle_barrier_certificate_with_boundary``
 from the Robotarium's Python simulator (robotarium/robotarium_python_simulator), reimplemented here
@@ -16,6 +17,8 @@ gamma = 100, l = 0.03 m, |u_nom| <= 0.2 m/s. It needs ``pip install -e ".[bench]
    (observer estimates, applied speeds, nominal commands) and both filters are timed on those inputs.
 2. Closed loop: the swap in the harness of ``tests/control/test_safety.py`` (0.5 px noise, 2 frames of
    latency, exact unicycles) with each filter: minimum true separation / radius, arrivals, run time.
+3. ``--sim``: the ``swap`` example of N robots through the simulator and the shared loop, with and
+   without the filter.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from pixelpath.control import RobotLimits, SafetyConfig, SafetyFilter
+from pixelpath.control.safety import estimate_margin_px
 from pixelpath.records import Command
 
 try:
@@ -45,6 +49,12 @@ solvers.options["feastol"] = 1e-2
 solvers.options["maxiters"] = 50
 
 TARGET_MS = {40: 3.0, 100: 15.0}
+
+
+def _config(radius: float) -> SafetyConfig:
+    """The harness's configuration (the estimate margin of its sensing)."""
+    margin = estimate_margin_px(H.DT_S, H.ACCEL_NOISE_PX_S2, H.NOISE_PX, H.LATENCY_FRAMES * H.DT_S)
+    return SafetyConfig(radius_m=radius, range_m=radius + 0.6, estimate_margin_px=margin)
 
 
 def _harness() -> ModuleType:
@@ -125,6 +135,10 @@ class RobotariumBarrier:
         q = matrix(-2.0 * u_nom.reshape(-1))
         sol = solvers.qp(p, q, matrix(a), matrix(b))
         u = np.array(sol["x"]).reshape(n, 2)
+        resid = a @ u.reshape(-1) - b
+        self.last_residual = float(max(resid.max(), 0.0))
+        self.last_violated = int(np.count_nonzero(resid > 1e-6 * (1.0 + np.abs(b))))
+        self.last_rows = rows
         # single integrator -> unicycle
         v = cs * u[:, 0] + sn * u[:, 1]
         w = (-sn * u[:, 0] + cs * u[:, 1]) / self.l
@@ -160,6 +174,9 @@ class RobotariumInHarness:
         self.barrier = RobotariumBarrier(safety_radius=radius_m, boundary=_boundary_m())
         self.heading: np.ndarray | None = None
         self.times: list[float] = []
+        self.residuals: list[float] = []
+        self.violated: list[int] = []
+        self.rows: list[int] = []
 
     def poses(self, c: np.ndarray, cd: np.ndarray) -> np.ndarray:
         i2g = H.CAMERA.ground_to_image.inverse
@@ -179,6 +196,9 @@ class RobotariumInHarness:
         t0 = time.perf_counter()
         v, w = self.barrier(np.asarray(nom.speed_mps), np.asarray(nom.turn_radps), pose)
         self.times.append(time.perf_counter() - t0)
+        self.residuals.append(self.barrier.last_residual)
+        self.violated.append(self.barrier.last_violated)
+        self.rows.append(self.barrier.last_rows)
         v = np.where(act, v, nom.speed_mps)
         w = np.where(act, w, nom.turn_radps)
         self.heading = (
@@ -193,7 +213,7 @@ def record_states(n: int, steps: int, every: int) -> list[tuple[Any, ...]]:
     _, _, radius = H.swap_setup(n)
     sf = SafetyFilter(
         H.camera_model(),
-        SafetyConfig(radius_m=radius, range_m=radius + 0.6),
+        _config(radius),
         LIMITS,
         H.DT_S,
         image_size_px=H.IMAGE_SIZE,
@@ -216,16 +236,18 @@ def time_on_states(n: int, states: list[tuple[Any, ...]], robotarium_states: int
     _, _, radius = H.swap_setup(n)
     ours = SafetyFilter(
         H.camera_model(),
-        SafetyConfig(radius_m=radius, range_m=radius + 0.6),
+        _config(radius),
         LIMITS,
         H.DT_S,
         image_size_px=H.IMAGE_SIZE,
     )
     t_ours = []
+    infeasible = 0
     for c, cd, prev, nom, act in states:
         t0 = time.perf_counter()
-        ours.filter(c, cd, prev, nom, active=act)
+        res = ours.filter(c, cd, prev, nom, active=act)
         t_ours.append(time.perf_counter() - t0)
+        infeasible += int(res.infeasible.sum())
     rob = RobotariumInHarness(radius)
     pick = np.linspace(0, len(states) - 1, min(robotarium_states, len(states))).round().astype(int)
     for k in pick:
@@ -239,6 +261,12 @@ def time_on_states(n: int, states: list[tuple[Any, ...]], robotarium_states: int
         "robotarium_median_ms": 1e3 * float(np.median(rob.times)),
         "robotarium_p90_ms": 1e3 * float(np.percentile(rob.times, 90)),
         "robotarium_states": len(rob.times),
+        # ours: robots that got the braking fallback (every other robot satisfies every row to
+        # 1e-9 on the exact geometry: property-tested); the QP: its own rows' residuals
+        "ours_infeasible_robots": infeasible,
+        "robotarium_max_residual": float(max(rob.residuals, default=0.0)),
+        "robotarium_rows_violated": int(sum(rob.violated)),
+        "robotarium_rows": int(sum(rob.rows)),
     }
 
 
@@ -260,14 +288,47 @@ def closed_loop(n: int, horizon_s: float) -> dict[str, Any]:
     return out
 
 
+def sim_swap(n: int, *, seed: int = 0) -> dict[str, Any]:
+    """The swap example of n robots through the simulator (the shared loop), with and without."""
+    import tomllib
+
+    from pixelpath.scenario import parse_scenario
+    from pixelpath.scenarios.make import swap_toml
+    from pixelpath.sim.world import simulate
+
+    out: dict[str, Any] = {"n": n, "seed": seed}
+    for name, on in (("none", False), ("ours", True)):
+        doc = tomllib.loads(swap_toml(n, seed=seed))
+        doc["safety"]["enabled"] = on
+        t0 = time.perf_counter()
+        res = simulate(parse_scenario(doc, f"swap {n}"))
+        m = res.metrics
+        radius = parse_scenario(tomllib.loads(swap_toml(n))).safety_config()
+        assert radius is not None
+        arrivals = [r.get("arrival_time_s") for r in m["robots"].values()]
+        out[name] = {
+            "min_separation_over_radius": m["min_separation_m"] / radius.radius_m,
+            "collided": len(m["collisions"]),
+            "arrived": m["arrived"],
+            "last_arrival_s": max(a for a in arrivals if a is not None) if any(arrivals) else None,
+            "sim_duration_s": m["duration_s"],
+            "wall_s": time.perf_counter() - t0,
+            "interventions": m.get("safety", {}).get("interventions"),
+        }
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="*", default=[10, 40, 100])
     parser.add_argument("--closed-loop", type=int, nargs="*", default=[10, 40])
     parser.add_argument("--horizon", type=float, default=90.0, help="closed-loop run length [s]")
+    parser.add_argument(
+        "--sim", type=int, nargs="*", default=[], help="also the swap example through the simulator"
+    )
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-    report: dict[str, Any] = {"timing": [], "closed_loop": []}
+    report: dict[str, Any] = {"timing": [], "closed_loop": [], "sim": []}
     print("time per step on the same states (machine shared: medians)")
     print(
         f"{'N':>4} {'ours median':>12} {'ours p90':>9} {'Robotarium median':>18} {'p90':>9} {'speed-up':>9} {'goal':>6}"
@@ -283,6 +344,13 @@ def main() -> None:
             f"{'' if goal is None else f'<={goal:g}ms':>6}",
             flush=True,
         )
+        print(
+            f"     violations: ours {row['ours_infeasible_robots']} fallback robots in "
+            f"{row['ours_states']} states (all others: every row to 1e-9); Robotarium "
+            f"{row['robotarium_rows_violated']} of {row['robotarium_rows']} rows violated, max "
+            f"residual {row['robotarium_max_residual']:.2e}",
+            flush=True,
+        )
     if args.closed_loop:
         print(
             "\nclosed loop, the swap (0.5 px noise, 2 frames latency): min true separation / radius, arrived"
@@ -296,6 +364,21 @@ def main() -> None:
             for d in (row["none"], row["ours"], row["robotarium"])
         ]
         print(f"{n:>4} {cells[0]:>16} {cells[1]:>22} {cells[2]:>22}", flush=True)
+    if args.sim:
+        print(
+            "\nthe swap example through the simulator (0.5 px, 2 frames): min sep / radius, arrived"
+        )
+    for n in args.sim:
+        row = sim_swap(n)
+        report["sim"].append(row)
+        for name in ("none", "ours"):
+            d = row[name]
+            print(
+                f"{n:>4} {name:>5}: {d['min_separation_over_radius']:.3f}, collided {d['collided']}, "
+                f"arrived {d['arrived']}/{n}, last arrival {d['last_arrival_s']} s of "
+                f"{d['sim_duration_s']:.0f} s, wall {d['wall_s']:.1f} s",
+                flush=True,
+            )
     if args.json:
         args.json.write_text(json.dumps(report, indent=2))
 
