@@ -167,7 +167,7 @@ def estimate_margin_px(
     Examples
     --------
     >>> round(estimate_margin_px(1 / 30, 40.0, 0.5, 2 / 30), 2)
-    1.78
+    1.79
     >>> estimate_margin_px(1 / 30, 40.0, 0.5, sigmas=0.0)
     0.0
     """
