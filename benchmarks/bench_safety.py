@@ -174,6 +174,7 @@ class RobotariumInHarness:
         self.barrier = RobotariumBarrier(safety_radius=radius_m, boundary=_boundary_m())
         self.heading: np.ndarray | None = None
         self.times: list[float] = []
+        self.cpu: list[float] = []
         self.residuals: list[float] = []
         self.violated: list[int] = []
         self.rows: list[int] = []
@@ -193,9 +194,10 @@ class RobotariumInHarness:
         self, c: np.ndarray, cd: np.ndarray, prev: np.ndarray, nom: Command, act: np.ndarray
     ) -> Command:
         pose = self.poses(c, cd)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         v, w = self.barrier(np.asarray(nom.speed_mps), np.asarray(nom.turn_radps), pose)
         self.times.append(time.perf_counter() - t0)
+        self.cpu.append(time.thread_time() - c0)
         self.residuals.append(self.barrier.last_residual)
         self.violated.append(self.barrier.last_violated)
         self.rows.append(self.barrier.last_rows)
@@ -241,12 +243,14 @@ def time_on_states(n: int, states: list[tuple[Any, ...]], robotarium_states: int
         H.DT_S,
         image_size_px=H.IMAGE_SIZE,
     )
-    t_ours = []
+    t_ours: list[float] = []
+    cpu_ours: list[float] = []
     infeasible = 0
     for c, cd, prev, nom, act in states:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         res = ours.filter(c, cd, prev, nom, active=act)
         t_ours.append(time.perf_counter() - t0)
+        cpu_ours.append(time.thread_time() - c0)
         infeasible += int(res.infeasible.sum())
     rob = RobotariumInHarness(radius)
     pick = np.linspace(0, len(states) - 1, min(robotarium_states, len(states))).round().astype(int)
@@ -258,6 +262,11 @@ def time_on_states(n: int, states: list[tuple[Any, ...]], robotarium_states: int
         "ours_median_ms": 1e3 * float(np.median(t_ours)),
         "ours_p90_ms": 1e3 * float(np.percentile(t_ours, 90)),
         "ours_states": len(t_ours),
+        # CPU time of the calling thread: what the step costs, less the descheduling of a loaded
+        # machine (wall time is what a loop would see)
+        "ours_cpu_median_ms": 1e3 * float(np.median(cpu_ours)),
+        "ours_cpu_p90_ms": 1e3 * float(np.percentile(cpu_ours, 90)),
+        "robotarium_cpu_median_ms": 1e3 * float(np.median(rob.cpu)),
         "robotarium_median_ms": 1e3 * float(np.median(rob.times)),
         "robotarium_p90_ms": 1e3 * float(np.percentile(rob.times, 90)),
         "robotarium_states": len(rob.times),
@@ -288,7 +297,7 @@ def closed_loop(n: int, horizon_s: float) -> dict[str, Any]:
     return out
 
 
-def sim_swap(n: int, *, seed: int = 0) -> dict[str, Any]:
+def sim_swap(n: int, *, seed: int = 0, duration_s: float | None = None) -> dict[str, Any]:
     """The swap example of n robots through the simulator (the shared loop), with and without."""
     import tomllib
 
@@ -298,7 +307,7 @@ def sim_swap(n: int, *, seed: int = 0) -> dict[str, Any]:
 
     out: dict[str, Any] = {"n": n, "seed": seed}
     for name, on in (("none", False), ("ours", True)):
-        doc = tomllib.loads(swap_toml(n, seed=seed))
+        doc = tomllib.loads(swap_toml(n, seed=seed, duration_s=duration_s))
         doc["safety"]["enabled"] = on
         t0 = time.perf_counter()
         res = simulate(parse_scenario(doc, f"swap {n}"))
@@ -326,6 +335,9 @@ def main() -> None:
     parser.add_argument(
         "--sim", type=int, nargs="*", default=[], help="also the swap example through the simulator"
     )
+    parser.add_argument(
+        "--sim-duration", type=float, default=None, help="--sim run length [s] (travel + 90 s)"
+    )
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     report: dict[str, Any] = {"timing": [], "closed_loop": [], "sim": []}
@@ -342,6 +354,12 @@ def main() -> None:
             f"{n:>4} {row['ours_median_ms']:>10.2f}ms {row['ours_p90_ms']:>7.2f}ms {row['robotarium_median_ms']:>16.1f}ms "
             f"{row['robotarium_p90_ms']:>7.1f}ms {row['robotarium_median_ms'] / row['ours_median_ms']:>8.1f}x "
             f"{'' if goal is None else f'<={goal:g}ms':>6}",
+            flush=True,
+        )
+        print(
+            f"     CPU time: ours median {row['ours_cpu_median_ms']:.2f} ms, p90 "
+            f"{row['ours_cpu_p90_ms']:.2f} ms; Robotarium median "
+            f"{row['robotarium_cpu_median_ms']:.1f} ms",
             flush=True,
         )
         print(
@@ -369,7 +387,7 @@ def main() -> None:
             "\nthe swap example through the simulator (0.5 px, 2 frames): min sep / radius, arrived"
         )
     for n in args.sim:
-        row = sim_swap(n)
+        row = sim_swap(n, duration_s=args.sim_duration)
         report["sim"].append(row)
         for name in ("none", "ours"):
             d = row[name]

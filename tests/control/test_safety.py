@@ -491,9 +491,3 @@ def test_swap_8() -> None:
 @pytest.mark.slow
 def test_swap_16() -> None:
     _check_swap(16, horizon_s=70.0)
-
-
-@pytest.mark.slow
-def test_swap_40_is_safe() -> None:
-    # 39 of 40 arrive within 100 s (docs/safety.md section 6): safety asserted, arrivals printed
-    _check_swap(40, horizon_s=60.0, arrive=False)

@@ -3,8 +3,8 @@
 N robots on a circle drive to the opposite points (``pixelpath.scenarios.make.swap_toml``), with
 0.5 px noise and 2 frames of latency. Must hold: no collision, the true separation never below the
 safety radius, every robot arrives; without the filter the same scenario collides. N = 2, 4, 8 here,
-16 (safety only) and rendered sensing with N = 4 marked slow; N = 40 runs in
-``benchmarks/bench_safety.py --sim 40``.
+rendered sensing with N = 4 marked slow; N = 16 and 40 (minutes each) run in
+``benchmarks/bench_safety.py --sim 16 40 --sim-duration 300``.
 """
 
 from __future__ import annotations
@@ -58,13 +58,6 @@ def test_swap_small(n: int) -> None:
 
 def test_swap_8_example() -> None:
     _check(load_example_text("swap"), 8, compare=False)
-
-
-@pytest.mark.slow
-def test_swap_16_is_safe() -> None:
-    # safe, but through the simulator's path following not every robot arrives within the run
-    # (docs/safety.md section 6: the deadlock rules are the weak part); arrivals are printed
-    _check(swap_toml(16), 16, compare=False, arrive=False)
 
 
 @pytest.mark.slow
