@@ -128,7 +128,9 @@ class SimWorld:
         by the supervisor until it is seen again (fault campaigns).
     safety_radius_m : float, optional
         The safety filter's radius: frames with a true separation below it are counted
-        (``below_radius_frames``; default twice ``body_radius_m``, i.e. contact).
+        (``below_radius_frames``; default twice ``body_radius_m``, i.e. contact). When it is given
+        (the filter is on), robots whose episode is over are still measured, so that the filter
+        keeps them as obstacles where they are (without it, as before, they are not).
     """
 
     def __init__(
@@ -150,6 +152,7 @@ class SimWorld:
     ) -> None:
         self.loop = loop
         self.safety_radius_m = 2.0 * body_radius_m if safety_radius_m is None else safety_radius_m
+        self.see_ended = safety_radius_m is not None
         self.end_on_loss = end_on_loss
         self.sensor = sensor
         self.to_image = to_image
@@ -242,10 +245,13 @@ class SimWorld:
             self.sensor.measure(t_cap, self._pose_cap, self.rng, predicted_px=predicted_px),
             dtype=np.float64,
         )
+        # the camera sees every robot on the floor, also once its episode is over (parked at its
+        # goal, or stopped after a collision): the loop keeps tracking it, and the safety filter
+        # keeps it as an obstacle where it really is
         return [
             Measurement(t_cap, r.name, self._measured[i])
             for i, r in enumerate(self.robots)
-            if r.status is None and math.isfinite(self._measured[i, 0])
+            if (r.status is None or self.see_ended) and math.isfinite(self._measured[i, 0])
         ]
 
     def send(self, output: LoopOutput) -> None:
