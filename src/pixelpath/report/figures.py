@@ -124,7 +124,11 @@ class FigureData:
                     name,
                     _PALETTE[i % len(_PALETTE)],
                     str(result.statuses.get(name, result.status)),
-                    {c: np.array(rows[c], dtype=np.float64) for c in _COLUMNS},
+                    {
+                        c: np.array(rows[c], dtype=np.float64)
+                        for c in (*_COLUMNS, "safety_correction")
+                        if c in _COLUMNS or c in rows.columns
+                    },
                     np.array(ref, dtype=np.float64),
                     waypoints,
                     handoffs,
@@ -172,6 +176,31 @@ def _view_outlines(result: RunResult) -> tuple[tuple[str, FloatArray], ...]:
         floor = c.ground_to_image.inverse.apply(np.stack([u, v], axis=-1))
         out.append((c.name, np.asarray(home.ground_to_image.apply(floor), dtype=np.float64)))
     return tuple(out)
+
+
+def _mark_interventions(
+    ax: Any, x: Any, y: Any, tr: RobotFigureData, colour: str, labelled: bool
+) -> bool:
+    """Mark the frames in which the safety filter changed the robot's command (the trace's
+    ``safety_correction`` column, docs/safety.md); returns whether the legend entry exists now."""
+    if "safety_correction" not in tr.columns:
+        return labelled
+    on = tr["safety_correction"] > 0
+    if not on.any():
+        return labelled
+    ax.plot(
+        np.asarray(x)[on],
+        np.asarray(y)[on],
+        ".",
+        color=colour,
+        ms=3,
+        mec="k",
+        mew=0.3,
+        alpha=0.7,
+        label=None if labelled else "safety filter intervened",
+        zorder=5,
+    )
+    return True
 
 
 def _data(result: RunResult | FigureData) -> FigureData:
@@ -222,6 +251,7 @@ def path_figure(result: RunResult | FigureData, path: Path) -> None:
             label="obstacles" if i == 0 else None,
         )
     many = len(d.robots) > 1
+    marked = False
     for k, tr in enumerate(d.robots):
         colour = tr.colour
         ref_colour = colour if many else "tab:blue"
@@ -270,6 +300,7 @@ def path_figure(result: RunResult | FigureData, path: Path) -> None:
                 label="hand-off" if k == 0 else None,
                 zorder=5,
             )
+        marked = _mark_interventions(ax, tr["u_px"], tr["v_px"], tr, colour, marked)
         end_label = "arrival" if status == "arrived" else "end"
         ax.plot(
             tr["u_px"][-1],
@@ -297,6 +328,7 @@ def speeds_figure(result: RunResult | FigureData, path: Path) -> None:
     plt = _plt()
     d = _data(result)
     many = len(d.robots) > 1
+    marked = False
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
     fig.subplots_adjust(left=0.1, right=0.97, bottom=0.09, top=0.94, hspace=0.12)
     for tr in d.robots:
@@ -311,6 +343,7 @@ def speeds_figure(result: RunResult | FigureData, path: Path) -> None:
             label=tr.name,
         )
         a2.step(t, tr["turn_radps"], where="post", color=colour if many else "tab:green", lw=1)
+        marked = _mark_interventions(a1, t, tr["speed_mps"], tr, colour, marked)
     a1.axhline(d.max_speed_mps, ls=":", color="0.4", lw=1)
     for y in (-d.max_turn_radps, d.max_turn_radps):
         a2.axhline(y, ls=":", color="0.4", lw=1)
@@ -318,7 +351,7 @@ def speeds_figure(result: RunResult | FigureData, path: Path) -> None:
     a1.set_title("Commanded forward speed and turn rate", y=1.0)
     a2.set_ylabel("turn rate [rad/s]")
     a2.set_xlabel("t [s]")
-    if many:
+    if many or marked:
         a1.legend(fontsize=8, loc="upper right")
     for ax in (a1, a2):
         ax.grid(alpha=0.3)

@@ -30,12 +30,13 @@ import numpy as np
 from pixelpath._types import FloatArray
 from pixelpath.calibration import Calibration
 from pixelpath.control import ProbeConfig, RobotLimits
+from pixelpath.control.safety import SafetyFilter
 from pixelpath.geometry.camera import in_image
 from pixelpath.geometry.homography import Homography
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.geometry.polygons import polygon_contains, polygon_signed_distance
 from pixelpath.records import LoopOutput, Measurement, RobotId
-from pixelpath.report.metrics import compute_metrics
+from pixelpath.report.metrics import compute_metrics, safety_metrics
 from pixelpath.runtime import (
     ControllerSpec,
     CurveTask,
@@ -99,6 +100,10 @@ class _RobotTruth:
     arrival_time_s: float | None = None
     collided_with: str | None = None
     cameras: list[str] = field(default_factory=list)  # the controlling camera per row (network)
+    min_separation_m: float = math.inf  # the least true centre distance to any other robot
+    below_radius_frames: int = 0  # frames with a true separation below the safety radius
+    safety_correction: list[float] = field(default_factory=list)  # per frame, 0: not intervened
+    safety_infeasible: int = 0  # frames the filter had to stop it
 
 
 class SimWorld:
@@ -134,6 +139,11 @@ class SimWorld:
         home image, and a robot has left the view when no camera sees it.
     views : ViewSensor, optional
         The network's cameras, analytic or rendered (required with ``network``).
+    safety_radius_m : float, optional
+        The safety filter's radius: frames with a true separation below it are counted
+        (``below_radius_frames``; default twice ``body_radius_m``, i.e. contact). When it is given
+        (the filter is on), robots whose episode is over are still measured, so that the filter
+        keeps them as obstacles where they are (without it, as before, they are not).
     """
 
     def __init__(
@@ -153,8 +163,11 @@ class SimWorld:
         end_on_loss: bool = True,
         network: NetworkSetup | None = None,
         views: ViewSensor | None = None,
+        safety_radius_m: float | None = None,
     ) -> None:
         self.loop = loop
+        self.safety_radius_m = 2.0 * body_radius_m if safety_radius_m is None else safety_radius_m
+        self.see_ended = safety_radius_m is not None
         self.network = network
         self.views = views
         # with a network, each robot's truth is judged and logged in its home image
@@ -216,11 +229,26 @@ class SimWorld:
                 for p, lo, hi in self.obstacles
             ):
                 r.ending = "collided"
-        for k, i in enumerate(active):
-            for j in active[k + 1 :]:
-                if math.dist(pose[i, :2], pose[j, :2]) < 2.0 * self.body_radius_m:
-                    a, b = self.robots[i], self.robots[j]
-                    for x, y in ((a, b), (b, a)):
+        n = len(self.robots)
+        if n > 1:
+            # every robot is on the floor, also once its episode is over (parked at its goal, or
+            # stopped): a running robot that touches a parked one has collided too
+            dxy = pose[:, None, :2] - pose[None, :, :2]
+            dist = np.hypot(dxy[..., 0], dxy[..., 1])
+            np.fill_diagonal(dist, np.inf)
+            nearest = dist.min(axis=1)
+            for i in active:
+                r = self.robots[i]
+                r.min_separation_m = min(r.min_separation_m, float(nearest[i]))
+                if nearest[i] < self.safety_radius_m:
+                    r.below_radius_frames += 1
+            touching = dist < 2.0 * self.body_radius_m
+            is_active = np.zeros(n, dtype=bool)
+            is_active[active] = True
+            for i, j in zip(*np.nonzero(np.triu(touching, 1)), strict=True):
+                a, b = self.robots[int(i)], self.robots[int(j)]
+                for x, y, on in ((a, b, is_active[i]), (b, a, is_active[j])):
+                    if on:
                         x.ending = x.ending or "collided"
                         x.collided_with = x.collided_with or str(y.name)
         for i in active:
@@ -245,10 +273,13 @@ class SimWorld:
             self.sensor.measure(t_cap, self._pose_cap, self.rng, predicted_px=predicted_px),
             dtype=np.float64,
         )
+        # the camera sees every robot on the floor, also once its episode is over (parked at its
+        # goal, or stopped after a collision): the loop keeps tracking it, and the safety filter
+        # keeps it as an obstacle where it really is
         return [
             Measurement(t_cap, r.name, self._measured[i])
             for i, r in enumerate(self.robots)
-            if r.status is None and math.isfinite(self._measured[i, 0])
+            if (r.status is None or self.see_ended) and math.isfinite(self._measured[i, 0])
         ]
 
     def _read_views(self, t_cap: float, predicted_px: FloatArray) -> list[Measurement]:
@@ -285,6 +316,7 @@ class SimWorld:
         flags = output.flags
         pose_now = np.array([r.poses[-1] for r in self.robots])
         pose_next = step_unicycle(pose_now, values[:, 0], values[:, 1], self.dt_s)
+        safety = self.loop.safety_result if self.loop.safety is not None else None
         for i, r in enumerate(self.robots):
             if r.status is not None:
                 continue
@@ -301,6 +333,9 @@ class SimWorld:
             r.rows.append(row)
             r.saturated.append(bool(flags[i, 0]))
             r.probing.append(bool(flags[i, 1]))
+            if safety is not None:
+                r.safety_correction.append(float(safety.correction[i]))
+                r.safety_infeasible += bool(safety.infeasible[i])
             if self.video is not None and i == 0:
                 ref_px, meas_px = values[0, 6:8], self._measured[0]
                 if self.network is not None:  # the first camera's view, in the home image
@@ -413,6 +448,7 @@ def build_loop(
     latency_s: float,
     supervisor: SupervisorConfig,
     views: ViewsSpec | None = None,
+    safety: SafetyFilter | None = None,
 ) -> Loop:
     """The loop of a scenario or a live config: each robot's ``(name, limits, controller,
     task)``, the camera rate, the observer's noise and latency, the supervisor's watchdogs and
@@ -440,6 +476,17 @@ def loop_from_scenario(scenario: Scenario, model: ImageModel) -> Loop:
     if net is not None:
         home: dict[RobotId, str] = {k: v for k, v in net.home.items()}
         views = ViewsSpec(net.network(), net.rule, home)
+    safety = None
+    safety_cfg = scenario.safety_config()
+    if safety_cfg is not None:
+        safety = SafetyFilter(
+            model,
+            safety_cfg,
+            [limits for _, limits, _, _ in robots],
+            1.0 / sens.rate_hz,
+            image_size_px=(scenario.width_px, scenario.height_px),
+            obstacles_px=scenario.obstacles,
+        )
     return build_loop(
         robots,
         model,
@@ -449,6 +496,7 @@ def loop_from_scenario(scenario: Scenario, model: ImageModel) -> Loop:
         latency_s=sens.latency_s,
         supervisor=SupervisorConfig(lost_after_s=sens.lost_after_s),
         views=views,
+        safety=safety,
     )
 
 
@@ -549,6 +597,7 @@ def prepare(
         end_on_loss=end_on_loss,
         network=scenario.network,
         views=views,
+        safety_radius_m=safety.radius_m if (safety := scenario.safety_config()) else None,
     )
     return SimSetup(loop, world, SteppedClock(dt, n_steps), calibration, excitation)
 
@@ -594,6 +643,11 @@ def _robot_trace(scenario: Scenario, setup: RobotSetup, r: _RobotTruth) -> Trace
     else:
         ref_track = np.stack([columns["u_ref_px"], columns["v_ref_px"]], axis=-1)
         columns["error_px"] = np.linalg.norm(true_track - ref_track, axis=-1)
+    if scenario.safety_on:
+        # 0 where the filter let the command through; else the size of its change (docs/safety.md)
+        corr = np.zeros(len(data))
+        corr[: len(r.safety_correction)] = r.safety_correction[: len(data)]
+        columns["safety_correction"] = corr
     robot = np.full(len(data), str(setup.name), dtype=object)
     camera = np.array(r.cameras, dtype=object)
     return Trace(columns, np.array(r.saturated, bool), np.array(r.probing, bool), robot, camera)
@@ -619,7 +673,16 @@ def _robot_metrics(
         metrics["min_obstacle_clearance_px"] = clearance
     if r.collided_with is not None:
         metrics["collided_with"] = r.collided_with
+    if len(scenario.robots) > 1:
+        metrics["min_separation_m"] = _finite(r.min_separation_m)
+    if scenario.safety_on:
+        metrics.update(safety_metrics(trace["safety_correction"], r.safety_infeasible))
+        metrics["below_safety_radius_frames"] = r.below_radius_frames
     return metrics
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
 
 
 def _result(
@@ -658,6 +721,20 @@ def _result(
             per_robot, "max_error_after_convergence_px"
         )
         metrics["convergence_time_s"] = _worst(per_robot, "convergence_time_s")
+        seps = [m["min_separation_m"] for m in per_robot.values() if m["min_separation_m"]]
+        metrics["min_separation_m"] = min(seps) if seps else None
+        if scenario.safety_on:
+            cfg_s = scenario.safety_config()
+            assert cfg_s is not None
+            metrics["safety"] = {
+                "radius_m": cfg_s.radius_m,
+                "estimate_margin_px": cfg_s.estimate_margin_px,
+                "interventions": sum(m["safety_interventions"] for m in per_robot.values()),
+                "infeasible": sum(m["safety_infeasible"] for m in per_robot.values()),
+                "below_radius_frames": sum(
+                    m["below_safety_radius_frames"] for m in per_robot.values()
+                ),
+            }
     metrics["controller"] = cfg.controller.kind
     if calibration is not None:
         metrics.update(
