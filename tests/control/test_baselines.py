@@ -1,4 +1,5 @@
-"""The pure pursuit and Stanley baselines: steering direction, speed profile, limits, probe, arguments.
+"""The baselines (pure pursuit, Stanley, rear-wheel feedback, LQR): steering direction, speed profile,
+limits, probe, arguments, and closed-loop convergence and curvature feedforward.
 
 The steering sign is checked physically: the commanded (speed, turn) is integrated with the true
 unicycle on the ground and projected through the true camera, and the robot's *image* heading must
@@ -16,8 +17,10 @@ import pytest
 from numpy.typing import NDArray
 
 from pixelpath.control import (
+    LqrController,
     ProbeConfig,
     PurePursuitController,
+    RearWheelController,
     RobotLimits,
     StanleyController,
 )
@@ -33,7 +36,13 @@ FloatArray = NDArray[np.float64]
 W, H = 1280, 720
 CENTER = ((W - 1) / 2.0, (H - 1) / 2.0)
 DT = 1.0 / 30.0
-KINDS = {"pure_pursuit": PurePursuitController, "stanley": StanleyController}
+KINDS: dict[str, type[_ImageSteering]] = {
+    "pure_pursuit": PurePursuitController,
+    "stanley": StanleyController,
+    "rear_wheel": RearWheelController,
+    "lqr": LqrController,
+}
+FEEDFORWARD = ["stanley", "rear_wheel", "lqr"]
 CAMERAS = {
     # straight down, v down: ground x -> +u, ground y -> -v (handedness -1)
     "down": PinholeCamera(
@@ -329,6 +338,14 @@ def test_probe_drives_straight_then_steers(kind: str) -> None:
         ("stanley", {"cross_track_gain": float("nan")}, "controller.cross_track_gain"),
         ("stanley", {"heading_gain_radps": -1.0}, "controller.heading_gain_radps"),
         ("stanley", {"softening_px_s": 0.0}, "controller.softening_px_s"),
+        ("rear_wheel", {"heading_gain_per_px": 0.0}, "controller.rear_heading_gain_per_px"),
+        (
+            "rear_wheel",
+            {"cross_track_gain_per_px2": float("inf")},
+            "controller.rear_cross_gain_per_px2",
+        ),
+        ("lqr", {"cross_weight_per_px2": -1.0}, "controller.lqr_cross_weight_per_px2"),
+        ("lqr", {"heading_weight": float("nan")}, "controller.lqr_heading_weight"),
     ],
 )
 def test_bad_parameters_are_config_errors(kind: str, kwargs: dict[str, float], field: str) -> None:
@@ -345,3 +362,89 @@ def test_bad_period_and_probe_are_config_errors(kind: str) -> None:
         KINDS[kind](model, RobotLimits(), DT, path, probe=ProbeConfig(speed_mps=0.0))
     with pytest.raises(ConfigError, match="probe_duration_s"):
         KINDS[kind](model, RobotLimits(), DT, path, probe=ProbeConfig(duration_s=-1.0))
+
+
+# ----------------------------------------------------------------------------- closed loop
+
+
+def _closed_loop(
+    kind: str, g: Homography, path: QuadraticPath, start_px: FloatArray, psi0: float, t_s: float
+) -> tuple[FloatArray, FloatArray]:
+    """Drive the true unicycle with perfect flat state; (times, cross-track distance in px)."""
+    ctl = _controller(kind, g, path)
+    follower = PathFollower(path, speed_px_s=30.0, dt_s=DT, window_forward_px=10.0)
+    pose, _ = _ground_state(g, start_px, psi0, 0.1)
+    ctl.speed_mps = np.array([0.1])
+    times, dist = [], []
+    for k in range(int(t_s / DT)):
+        c = g.apply(pose[:2])
+        step = (
+            1e-6
+            * max(float(ctl.speed_mps[0]), 0.01)
+            * np.array([math.cos(pose[2]), math.sin(pose[2])])
+        )
+        cd = (g.apply(pose[:2] + step) - g.apply(pose[:2] - step)) / 2e-6
+        est = FlatState(c[None], cd[None])
+        frame = follower.at(0.0, est.position_px)
+        if bool(frame.done[0]):
+            break
+        out = ctl.step(k * DT, est, frame)
+        pose = step_unicycle(
+            pose, float(out.command.speed_mps[0]), float(out.command.turn_radps[0]), DT
+        )
+        times.append(k * DT)
+        dist.append(float(np.abs(path.closest(g.apply(pose[:2])).distance_px)))
+    return np.array(times), np.array(dist)
+
+
+@pytest.mark.parametrize("kind", list(KINDS))
+def test_straight_line_converges(kind: str) -> None:
+    g = CAMERAS["tilted"]
+    path = QuadraticPath.from_waypoints([[150.0, 360.0], [1130.0, 360.0]])
+    t, d = _closed_loop(kind, g, path, np.array([200.0, 390.0]), 0.0, 25.0)
+    assert d[0] > 20.0
+    assert np.all(d[t > 15.0] < 0.05), d[t > 15.0].max()
+
+
+@pytest.mark.parametrize("kind", FEEDFORWARD)
+def test_circle_is_tracked_with_feedforward(kind: str) -> None:
+    """On an arc (constant curvature) the feedforward holds the robot on the path: the residual error
+    is far below what the feedback alone leaves (feedback needs an error to turn)."""
+    g = CAMERAS["down"]
+    ang = np.linspace(0.0, 1.6 * np.pi, 17)
+    wps = np.stack([640.0 + 220.0 * np.cos(ang), 360.0 + 220.0 * np.sin(ang)], axis=-1)
+    path = QuadraticPath.from_waypoints(wps)
+    start = path.point(0.0)
+    t, d = _closed_loop(kind, g, path, start, math.pi / 2, 30.0)
+    with_ff = float(np.sqrt(np.mean(d[t > 8.0] ** 2)))
+
+    class NoFeedforward(KINDS[kind]):  # type: ignore[misc, valid-type]
+        def _errors(self, estimate: FlatState, reference: Any) -> Any:
+            from dataclasses import replace
+
+            err = super()._errors(estimate, reference)
+            return replace(err, feedforward_radps=np.zeros_like(err.feedforward_radps))
+
+    KINDS["_noff"] = NoFeedforward
+    try:
+        t2, d2 = _closed_loop("_noff", g, path, start, math.pi / 2, 30.0)
+    finally:
+        del KINDS["_noff"]
+    without_ff = float(np.sqrt(np.mean(d2[t2 > 8.0] ** 2)))
+    assert with_ff < 0.05, with_ff
+    assert with_ff < 0.2 * without_ff, (with_ff, without_ff)
+
+
+def test_lqr_gains_solve_the_riccati_equation() -> None:
+    from scipy.linalg import solve_discrete_are
+
+    from pixelpath.control.baselines import lqr_gains
+
+    v, dt, qe, qt = 45.0, DT, 2e-3, 0.3
+    k = lqr_gains([v], dt, qe, qt)[0]
+    a = np.array([[1.0, v * dt], [0.0, 1.0]])
+    b = np.array([[0.5 * v * dt * dt], [dt]])
+    p = solve_discrete_are(a, b, np.diag([qe, qt]), np.eye(1))
+    np.testing.assert_allclose(k, np.linalg.solve(1.0 + b.T @ p @ b, b.T @ p @ a)[0], rtol=1e-10)
+    # the closed loop is stable
+    assert np.all(np.abs(np.linalg.eigvals(a - b @ k[None, :])) < 1.0)

@@ -20,8 +20,10 @@ from numpy.typing import NDArray
 from pixelpath.control import (
     FlatnessController,
     Gains,
+    LqrController,
     ProbeConfig,
     PurePursuitController,
+    RearWheelController,
     RobotLimits,
     StanleyController,
     saturate,
@@ -63,7 +65,12 @@ def _make(kind: str, n: int) -> ControllerBase:
         return FlatnessController(
             MODEL, Gains.from_natural_frequency(1.5), LIMITS, DT, n_robots=n, probe=probe
         )
-    cls = PurePursuitController if kind == "pure_pursuit" else StanleyController
+    cls = {
+        "pure_pursuit": PurePursuitController,
+        "stanley": StanleyController,
+        "rear_wheel": RearWheelController,
+        "lqr": LqrController,
+    }[kind]
     return cls(MODEL, LIMITS, DT, PATH, n_robots=n, probe=probe)
 
 
@@ -95,7 +102,7 @@ def _check(out: ControlOutput, prev: np.ndarray, tracked: np.ndarray, ctl: Contr
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    kind=st.sampled_from(["flatness", "pure_pursuit", "stanley"]),
+    kind=st.sampled_from(["flatness", "pure_pursuit", "stanley", "rear_wheel", "lqr"]),
     n=st.sampled_from([1, 3]),
     data=st.data(),
 )
@@ -283,7 +290,7 @@ def test_bounds_accept_what_users_use() -> None:
         ]
     ),
     dt=st.sampled_from([1e-4, 1.0 / 30.0, 1.0, 10.0]),
-    kind=st.sampled_from(["flatness", "pure_pursuit", "stanley"]),
+    kind=st.sampled_from(["flatness", "pure_pursuit", "stanley", "rear_wheel", "lqr"]),
     data=st.data(),
 )
 def test_extreme_accepted_configurations_stay_safe(

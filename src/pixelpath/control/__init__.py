@@ -1,7 +1,12 @@
 """Controllers: the image-space flatness controller and the baselines it is compared with."""
 
 from pixelpath.control.base import ControllerBase, ControlOutput, ProbeConfig
-from pixelpath.control.baselines import PurePursuitController, StanleyController
+from pixelpath.control.baselines import (
+    LqrController,
+    PurePursuitController,
+    RearWheelController,
+    StanleyController,
+)
 from pixelpath.control.flatness import FlatnessController, flat_pd
 from pixelpath.control.gains import Gains, RobotLimits
 from pixelpath.control.safety import SafetyConfig, SafetyFilter, SafetyResult
@@ -12,8 +17,10 @@ __all__ = [
     "ControllerBase",
     "FlatnessController",
     "Gains",
+    "LqrController",
     "ProbeConfig",
     "PurePursuitController",
+    "RearWheelController",
     "RobotLimits",
     "SafetyConfig",
     "SafetyFilter",

@@ -34,7 +34,12 @@ import numpy as np
 
 from pixelpath._types import BoolArray, FloatArray, IntArray
 from pixelpath.control.base import ControllerBase, ControlOutput
-from pixelpath.control.baselines import PurePursuitController, StanleyController
+from pixelpath.control.baselines import (
+    LqrController,
+    PurePursuitController,
+    RearWheelController,
+    StanleyController,
+)
 from pixelpath.control.flatness import FlatnessController
 from pixelpath.control.gains import RobotLimits
 from pixelpath.errors import ConfigError
@@ -139,6 +144,26 @@ def _make_controller(
     if spec.kind == "pure_pursuit":
         return PurePursuitController(
             model, limits, dt_s, task.path, probe=spec.probe, lookahead_px=spec.lookahead_px
+        )
+    if spec.kind == "rear_wheel":
+        return RearWheelController(
+            model,
+            limits,
+            dt_s,
+            task.path,
+            probe=spec.probe,
+            heading_gain_per_px=spec.rear_heading_gain_per_px,
+            cross_track_gain_per_px2=spec.rear_cross_gain_per_px2,
+        )
+    if spec.kind == "lqr":
+        return LqrController(
+            model,
+            limits,
+            dt_s,
+            task.path,
+            probe=spec.probe,
+            cross_weight_per_px2=spec.lqr_cross_weight_per_px2,
+            heading_weight=spec.lqr_heading_weight,
         )
     return StanleyController(
         model,

@@ -18,8 +18,14 @@ from pixelpath.runtime.tasks import Task
 
 __all__ = ["ControllerKind", "ControllerSpec", "ObserverSpec", "RobotSpec"]
 
-ControllerKind = Literal["flatness", "pure_pursuit", "stanley"]
-CONTROLLER_KINDS: tuple[ControllerKind, ...] = ("flatness", "pure_pursuit", "stanley")
+ControllerKind = Literal["flatness", "pure_pursuit", "stanley", "rear_wheel", "lqr"]
+CONTROLLER_KINDS: tuple[ControllerKind, ...] = (
+    "flatness",
+    "pure_pursuit",
+    "stanley",
+    "rear_wheel",
+    "lqr",
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,6 +43,10 @@ class ControllerSpec:
     cross_track_gain: float = 4.0
     heading_gain_radps: float = 16.0
     softening_px_s: float = 5.0
+    rear_heading_gain_per_px: float = 0.07
+    rear_cross_gain_per_px2: float = 1e-3
+    lqr_cross_weight_per_px2: float = 1e-3
+    lqr_heading_weight: float = 0.1
 
     def __post_init__(self) -> None:
         if self.kind not in CONTROLLER_KINDS:

@@ -188,11 +188,11 @@ class ObstacleConfig(_Strict):
         return np.array(self.polygon_px, dtype=np.float64)
 
 
-CONTROLLER_KINDS = ("flatness", "pure_pursuit", "stanley")
+CONTROLLER_KINDS = ("flatness", "pure_pursuit", "stanley", "rear_wheel", "lqr")
 
 
 class ControllerConfig(_Strict):
-    kind: Literal["flatness", "pure_pursuit", "stanley"] = "flatness"
+    kind: Literal["flatness", "pure_pursuit", "stanley", "rear_wheel", "lqr"] = "flatness"
     natural_freq_radps: SFloat = Field(1.5, gt=0, le=100)
     damping: SFloat = Field(1.0, gt=0, le=10)
     min_speed_mps: SFloat = Field(0.02, ge=1e-4, le=20)
@@ -203,6 +203,10 @@ class ControllerConfig(_Strict):
     cross_track_gain: SFloat = Field(4.0, gt=0, le=1e3)
     heading_gain_radps: SFloat = Field(16.0, gt=0, le=1e3)
     softening_px_s: SFloat = Field(5.0, gt=0, le=1e5)
+    rear_heading_gain_per_px: SFloat = Field(0.07, gt=0, le=1e3)
+    rear_cross_gain_per_px2: SFloat = Field(1e-3, gt=0, le=1e3)
+    lqr_cross_weight_per_px2: SFloat = Field(1e-3, gt=0, le=1e6)
+    lqr_heading_weight: SFloat = Field(0.1, gt=0, le=1e6)
 
 
 class ObserverConfig(_Strict):

@@ -315,6 +315,10 @@ def loop_from_scenario(scenario: Scenario, model: ImageModel) -> Loop:
         cross_track_gain=c.cross_track_gain,
         heading_gain_radps=c.heading_gain_radps,
         softening_px_s=c.softening_px_s,
+        rear_heading_gain_per_px=c.rear_heading_gain_per_px,
+        rear_cross_gain_per_px2=c.rear_cross_gain_per_px2,
+        lqr_cross_weight_per_px2=c.lqr_cross_weight_per_px2,
+        lqr_heading_weight=c.lqr_heading_weight,
     )
     specs = []
     for r in scenario.robots:
