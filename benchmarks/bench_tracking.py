@@ -1,14 +1,22 @@
-"""Path tracking: flatness vs pure pursuit vs Stanley, same simulator, sensing, observer and limits.
+"""Path tracking side by side: flatness vs pure pursuit, Stanley, rear-wheel feedback and LQR.
 
-    python benchmarks/bench_tracking.py [--tune] [--jobs 2] [--json out.json] [--quick]
+    python benchmarks/bench_tracking.py [--tune] [--jobs 2] [--quick] [--json out.json]
+        [--speeds 30,60,max] [--noises 0.25,0.5,1] [--actuator off|on|both] [--observer KIND]
+        [--params tuned.json] [--miscalibrated]
 
 Every controller runs the same scenarios: the same camera, start (40 px off the path, heading along
-the first chord), image speed along the path, noise, observer and robot limits. The comparison metric
-is the RMS and max cross-track error over the *tracking phase* (t >= 15 s, after every controller has
-converged from the start offset), plus the convergence time (error below 2 px for good) and the
-arrival time. ``--tune`` first grid-searches each controller's parameters on a separate tuning set of
-paths (0.5 px noise) and uses the best; without it the scenario defaults (which are the tuned values,
-see docs/baselines.md) are used.
+the first chord), image speed along the path (the same speed profile under the robot's limits;
+``max`` = ``speed_px_s = "max"``, as fast as the limits allow), noise, observer, actuator and robot
+limits. The metric is the RMS and max cross-track error over the *tracking stretch* — the path
+beyond ``TRACKING_FROM_ARC_PX`` of arc length from the start, the same stretch for every controller
+and speed, after every controller has converged from the start offset — plus the arrival time.
+
+``--tune`` first grid-searches each controller's parameters on a separate tuning set of paths
+(0.5 px noise, no actuator errors), separately for every speed, and uses the best (``--params FILE``
+stores them, or reads them back without ``--tune``); without either the scenario defaults are used.
+``--actuator on`` adds the actuator errors of ``ACTUATOR_ERRORS`` (speed-scale and turn biases,
+per-frame noise) to the simulated robot. ``--miscalibrated`` adds the case of a camera model from
+a wrong metric calibration (see docs/baselines.md).
 """
 
 from __future__ import annotations
@@ -17,7 +25,10 @@ import argparse
 import itertools
 import json
 import math
+import os
 import statistics
+import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
@@ -60,16 +71,37 @@ TUNE_PATHS: dict[str, list[list[float]]] = {
     "ell": [[200, 150], [200, 550], [1000, 550]],
     "hook": [[250, 600], [700, 550], [1000, 350], [900, 150], [600, 250]],
 }
+CONTROLLERS = ("flatness", "pure_pursuit", "stanley", "rear_wheel", "lqr")
+PEERS = CONTROLLERS[1:]
 NOISES = (0.25, 0.5, 1.0)
 GRIDS: dict[str, list[dict[str, float]]] = {
-    "flatness": [{"natural_freq_radps": w} for w in (0.7, 1.0, 1.5, 2.0, 3.0)],
-    "pure_pursuit": [{"lookahead_px": L} for L in (8, 10, 12, 15, 20, 30, 40)],
+    "flatness": [{"natural_freq_radps": w} for w in (0.5, 0.7, 1.0, 1.5, 2.0, 3.0, 4.0)],
+    "pure_pursuit": [{"lookahead_px": L} for L in (6, 8, 10, 12, 15, 20, 30, 40, 60)],
     "stanley": [
         {"cross_track_gain": k, "heading_gain_radps": hg}
-        for k, hg in itertools.product((0.5, 1.0, 2.0, 4.0, 8.0), (4.0, 8.0, 16.0))
+        for k, hg in itertools.product((0.5, 1.0, 2.0, 4.0, 8.0, 16.0), (2.0, 4.0, 8.0, 16.0, 32.0))
+    ],
+    "rear_wheel": [
+        {"rear_heading_gain_per_px": kth, "rear_cross_gain_per_px2": ke}
+        for kth, ke in itertools.product((0.01, 0.02, 0.04, 0.08), (1e-4, 3e-4, 1e-3, 3e-3, 1e-2))
+    ],
+    "lqr": [
+        {"lqr_cross_weight_per_px2": qe, "lqr_heading_weight": qt}
+        for qe, qt in itertools.product((1e-4, 1e-3, 1e-2, 1e-1), (0.01, 0.1, 1.0, 10.0))
     ],
 }
-TRACKING_FROM_S = 15.0
+#: Actuator errors of a small differential-drive robot (issue 10): 3 % speed-scale error, 0.03 rad/s
+#: turn bias, 2 % speed and 0.05 rad/s turn noise per frame. Keys of the scenario's [robot] table.
+ACTUATOR_ERRORS: dict[str, float] = {
+    "speed_scale_error": 0.03,
+    "turn_bias_radps": 0.03,
+    "speed_noise": 0.02,
+    "turn_noise_radps": 0.05,
+}
+#: The tracking stretch starts this far along the path (image arc length).
+TRACKING_FROM_ARC_PX = 400.0
+
+Job = tuple[str, list[list[float]], str, dict[str, float], float, int, Any, bool, str | None, str]
 
 
 def scenario_dict(
@@ -78,7 +110,11 @@ def scenario_dict(
     params: dict[str, float],
     noise: float,
     seed: int,
-    speed_px_s: float,
+    speed_px_s: float | str,
+    *,
+    actuator: bool = False,
+    observer: str | None = None,
+    model: str = "exact",
 ) -> dict[str, Any]:
     from pixelpath.geometry import PinholeCamera
 
@@ -89,24 +125,41 @@ def scenario_dict(
     g_inv = cam.ground_to_image.inverse
     d = g_inv.apply(p1) - g_inv.apply(p0)
     heading = math.degrees(math.atan2(d[1], d[0]))
-    return {
+    robot: dict[str, Any] = {"start_px": start.tolist(), "heading_deg": heading}
+    if actuator:
+        robot.update(ACTUATOR_ERRORS)
+    out: dict[str, Any] = {
         "camera": dict(CAMERA),
-        "robot": {"start_px": start.tolist(), "heading_deg": heading},
+        "robot": robot,
         "reference": {"kind": "waypoints", "waypoints_px": waypoints, "speed_px_s": speed_px_s},
         "controller": {"kind": kind, **params},
         "sensing": {"noise_px": noise, "rate_hz": 30},
         "run": {"duration_s": 150, "seed": seed},
     }
+    if observer is not None:
+        out["observer"] = {"kind": observer}
+    return out
 
 
-def run_one(
-    job: tuple[str, list[list[float]], str, dict[str, float], float, int, float],
-) -> dict[str, Any]:
-    name, wps, kind, params, noise, seed, speed = job
-    res = simulate(parse_scenario(scenario_dict(wps, kind, params, noise, seed, speed)))
+def _model(kind: str) -> Any:
+    """The controller's image model: exact, or from a metric calibration with errors."""
+    if kind == "exact":
+        return None
+    from pixelpath.geometry import ImageModel, PinholeCamera
+
+    # a metric calibration 2° off in tilt and 5 % off in height
+    wrong = dict(CAMERA, tilt_deg=CAMERA["tilt_deg"] + 2.0, height_m=CAMERA["height_m"] * 1.05)
+    cam = PinholeCamera(1280, 720, **wrong)
+    return ImageModel.from_ground_to_image(cam.ground_to_image, (639.5, 359.5))
+
+
+def run_one(job: Job) -> dict[str, Any]:
+    name, wps, kind, params, noise, seed, speed, actuator, observer, model = job
+    cfg = scenario_dict(wps, kind, params, noise, seed, speed, actuator=actuator, observer=observer)
+    res = simulate(parse_scenario(cfg), model=_model(model))
     tr = res.trace
     err = tr["error_px"]
-    track = err[tr["t_s"] >= TRACKING_FROM_S]
+    track = err[tr["progress_px"] >= TRACKING_FROM_ARC_PX]
     m = res.metrics
     return {
         "path": name,
@@ -114,109 +167,297 @@ def run_one(
         "params": params,
         "noise_px": noise,
         "seed": seed,
+        "speed": speed,
+        "actuator": actuator,
+        "model": model,
         "status": res.status,
         "rms_tracking_px": float(np.sqrt(np.mean(track**2))) if track.size else math.nan,
         "max_tracking_px": float(track.max()) if track.size else math.nan,
+        "mean_tracking_px": float(np.mean(track)) if track.size else math.nan,
         "convergence_time_s": m["convergence_time_s"],
         "arrival_time_s": m["arrival_time_s"],
         "final_goal_distance_px": m["final_goal_distance_px"],
+        "saturated_fraction": float(np.mean(tr.saturated)) if len(tr.saturated) else 0.0,
     }
 
 
-def _map(jobs: list[Any], n_jobs: int) -> list[dict[str, Any]]:
+def _map(jobs: list[Job], n_jobs: int) -> list[dict[str, Any]]:
+    started = time.perf_counter()
+    # the slowest runs first (low speeds), so the pool ends together
+    order = sorted(range(len(jobs)), key=lambda i: -_cost(jobs[i]))
     if n_jobs <= 1:
-        return [run_one(j) for j in jobs]
-    with ProcessPoolExecutor(n_jobs) as pool:
-        return list(pool.map(run_one, jobs, chunksize=2))
+        done = [run_one(jobs[i]) for i in order]
+    else:
+        with ProcessPoolExecutor(n_jobs) as pool:
+            done = list(pool.map(run_one, [jobs[i] for i in order], chunksize=1))
+    rows: list[dict[str, Any]] = [{}] * len(jobs)
+    for i, r in zip(order, done, strict=True):
+        rows[i] = r
+    print(f"  ({len(jobs)} runs in {time.perf_counter() - started:.0f} s)", file=sys.stderr)
+    return rows
 
 
-def tune(n_jobs: int, speed: float) -> dict[str, dict[str, float]]:
-    best: dict[str, dict[str, float]] = {}
+def _cost(job: Job) -> float:
+    speed = job[6]
+    return 1.0 / (150.0 if speed == "max" else float(speed))
+
+
+def _speed_label(speed: Any) -> str:
+    return "max" if speed == "max" else f"{float(speed):g}"
+
+
+def tune(
+    n_jobs: int, speeds: list[Any], observer: str | None, kinds: tuple[str, ...]
+) -> dict[str, dict[str, dict[str, float]]]:
+    """Best parameters per speed and controller on the tuning paths (0.5 px noise)."""
     print(
         "tuning on",
         ", ".join(TUNE_PATHS),
-        "at 0.5 px noise (objective: mean RMS cross-track, t >= 15 s;"
+        "at 0.5 px noise, per speed (objective: mean RMS cross-track over the tracking stretch;"
         " a run that does not arrive scores infinity)",
     )
-    for kind, grid in GRIDS.items():
-        jobs = [
-            (n, w, kind, p, 0.5, 100 + i, speed)
-            for p in grid
-            for i, (n, w) in enumerate(TUNE_PATHS.items())
-        ]
-        rows = _map(jobs, n_jobs)
-        scores = []
-        for p in grid:
-            mine = [r for r in rows if r["params"] == p]
-            ok = all(r["status"] == "arrived" for r in mine)
-            scores.append(
-                (statistics.mean(r["rms_tracking_px"] for r in mine) if ok else math.inf, p)
+    jobs: list[Job] = [
+        (n, w, kind, p, 0.5, 100 + i, speed, False, observer, "exact")
+        for speed in speeds
+        for kind in kinds
+        for p in GRIDS[kind]
+        for i, (n, w) in enumerate(TUNE_PATHS.items())
+    ]
+    rows = _map(jobs, n_jobs)
+    best: dict[str, dict[str, dict[str, float]]] = {}
+    for speed in speeds:
+        label = _speed_label(speed)
+        best[label] = {}
+        for kind in kinds:
+            scores = []
+            for p in GRIDS[kind]:
+                mine = [
+                    r
+                    for r in rows
+                    if r["params"] == p and r["controller"] == kind and r["speed"] == speed
+                ]
+                ok = all(r["status"] == "arrived" for r in mine)
+                score = statistics.mean(r["rms_tracking_px"] for r in mine) if ok else math.inf
+                scores.append((score, p))
+            s_best, p_best = min(scores, key=lambda x: x[0])
+            edge = _at_edge(kind, p_best)
+            best[label][kind] = p_best
+            print(
+                f"  {label:>4s} px/s {kind:13s} -> {json.dumps(p_best):60s} {s_best:7.4f} px"
+                + (f"  (at the grid's edge: {edge})" if edge else "")
             )
-        for s, p in scores:
-            print(f"  {kind:13s} {json.dumps(p):55s} {s:8.3f} px")
-        best[kind] = min(scores, key=lambda x: x[0])[1]
-        print(f"  -> {kind}: {best[kind]}")
     return best
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description="flatness vs pure pursuit vs Stanley")
-    ap.add_argument("--tune", action="store_true", help="grid-search each controller first")
-    ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--speed", type=float, default=30.0, help="image speed along the path, px/s")
-    ap.add_argument("--quick", action="store_true", help="one noise level, three paths")
-    ap.add_argument("--json", metavar="FILE")
-    args = ap.parse_args()
-    params = tune(args.jobs, args.speed) if args.tune else {k: {} for k in GRIDS}
-    paths = dict(list(EVAL_PATHS.items())[:3]) if args.quick else EVAL_PATHS
-    noises = (0.5,) if args.quick else NOISES
-    jobs = [
-        (n, w, kind, params[kind], noise, 7, args.speed)
-        for n, w in paths.items()
-        for noise in noises
-        for kind in GRIDS
-    ]
-    rows = _map(jobs, args.jobs)
+def _at_edge(kind: str, params: dict[str, float]) -> str:
+    edges = []
+    for key, value in params.items():
+        values = sorted({p[key] for p in GRIDS[kind]})
+        if value in (values[0], values[-1]) and len(values) > 1:
+            edges.append(key)
+    return ", ".join(edges)
+
+
+def _fmt(x: float) -> str:
+    return f"{x:6.3f}" if math.isfinite(x) else "   nan"
+
+
+def _table(
+    rows: list[dict[str, Any]], speed: Any, actuator: bool, paths: list[str], noises: list[float]
+) -> dict[str, Any]:
+    """Print one speed x actuator table; return its summary."""
+    label = _speed_label(speed)
     print()
     print(
-        f"image speed {args.speed:g} px/s along the path, 30 Hz camera, start 40 px off the path;"
+        f"image speed {label} px/s, actuator errors {'on' if actuator else 'off'}: RMS cross-track"
+        f" [px] over the path beyond {TRACKING_FROM_ARC_PX:g} px (max in brackets for flatness)"
     )
-    print(
-        f"cross-track error over t >= {TRACKING_FROM_S:g} s; conv = error < 2 px for good; arr = arrival"
-    )
-    hdr = f"{'path':14s} {'noise':>5s} | " + " | ".join(f"{k:^30s}" for k in GRIDS) + " | ratio"
-    print(hdr)
-    print(
-        f"{'':14s} {'px':>5s} | "
-        + " | ".join(f"{'RMS':>6s} {'max':>6s} {'conv':>6s} {'arr':>7s}" for _ in GRIDS)
-        + " | best baseline / flatness (RMS)"
-    )
-    print("-" * len(hdr))
-    ratios = []
+    head = f"{'path':14s} {'noise':>5s} | " + " ".join(f"{k[:12]:>12s}" for k in CONTROLLERS)
+    print(head + " | flat / best peer")
+    print("-" * (len(head) + 18))
+    ratios: list[float] = []
+    cases: list[dict[str, Any]] = []
     for n in paths:
         for noise in noises:
+            by = {
+                r["controller"]: r
+                for r in rows
+                if r["path"] == n
+                and r["noise_px"] == noise
+                and r["speed"] == speed
+                and r["actuator"] == actuator
+                and r["model"] == "exact"
+            }
+            if len(by) != len(CONTROLLERS):
+                continue
             cells = []
-            by = {r["controller"]: r for r in rows if r["path"] == n and r["noise_px"] == noise}
-            for kind in GRIDS:
-                r = by[kind]
-                conv = "—" if r["convergence_time_s"] is None else f"{r['convergence_time_s']:.1f}"
-                arr = "—" if r["arrival_time_s"] is None else f"{r['arrival_time_s']:.1f}"
-                cells.append(
-                    f"{r['rms_tracking_px']:6.3f} {r['max_tracking_px']:6.2f} {conv:>6s} {arr:>7s}"
-                )
-            best_base = min(by["pure_pursuit"]["rms_tracking_px"], by["stanley"]["rms_tracking_px"])
-            ratio = best_base / by["flatness"]["rms_tracking_px"]
+            for k in CONTROLLERS:
+                r = by[k]
+                mark = "" if r["status"] == "arrived" else "!"
+                cells.append(f"{_fmt(r['rms_tracking_px'])}{mark:1s}".rjust(12))
+            best_peer = min(PEERS, key=lambda k: by[k]["rms_tracking_px"])
+            ratio = by["flatness"]["rms_tracking_px"] / by[best_peer]["rms_tracking_px"]
             ratios.append(ratio)
-            print(f"{n:14s} {noise:5.2f} | " + " | ".join(cells) + f" | {ratio:5.2f}x")
+            cases.append(
+                {
+                    "path": n,
+                    "noise_px": noise,
+                    "flatness_px": by["flatness"]["rms_tracking_px"],
+                    "best_peer": best_peer,
+                    "best_peer_px": by[best_peer]["rms_tracking_px"],
+                    "ratio": ratio,
+                }
+            )
+            print(f"{n:14s} {noise:5.2f} | " + " ".join(cells) + f" | {ratio:5.2f} ({best_peer})")
+    medians = {}
+    for k in CONTROLLERS:
+        vals = [
+            r["rms_tracking_px"]
+            for r in rows
+            if r["controller"] == k
+            and r["noise_px"] == 0.5
+            and r["speed"] == speed
+            and r["actuator"] == actuator
+            and r["model"] == "exact"
+            and r["path"] in paths
+        ]
+        medians[k] = statistics.median(vals) if vals else math.nan
+    if ratios:
+        worse = sum(r > 1.0 for r in ratios)
+        print(
+            "median over the paths at 0.5 px: "
+            + ", ".join(f"{k} {v:.3f}" for k, v in medians.items())
+            + f"; flatness worse than the best peer in {worse} of {len(ratios)} cases"
+            + f" (worst ratio {max(ratios):.2f})"
+        )
+    return {
+        "speed": label,
+        "actuator": actuator,
+        "median_0.5px": medians,
+        "cases": cases,
+    }
+
+
+def _bias_table(rows: list[dict[str, Any]], speeds: list[Any], paths: list[str]) -> dict[str, Any]:
     print()
     print(
-        f"median ratio (best baseline RMS / flatness RMS): {statistics.median(ratios):.2f}x; "
-        f"min {min(ratios):.2f}x; max {max(ratios):.2f}x"
+        "noise-free (no sensing noise, no actuator errors): median over the paths of the RMS [px]"
     )
+    out: dict[str, Any] = {}
+    for speed in speeds:
+        label = _speed_label(speed)
+        med = {}
+        for k in CONTROLLERS:
+            vals = [
+                r["rms_tracking_px"]
+                for r in rows
+                if r["controller"] == k
+                and r["noise_px"] == 0.0
+                and r["speed"] == speed
+                and r["path"] in paths
+            ]
+            med[k] = statistics.median(vals) if vals else math.nan
+        out[label] = med
+        print(f"  {label:>4s} px/s: " + ", ".join(f"{k} {v:.4f}" for k, v in med.items()))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description="flatness vs pure pursuit, Stanley, rear-wheel, LQR")
+    ap.add_argument("--tune", action="store_true", help="grid-search each controller first")
+    ap.add_argument(
+        "--params", metavar="FILE", help="tuned parameters: written by --tune, else read"
+    )
+    ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--speeds", default="30,60,max", help="image speeds, px/s, or max")
+    ap.add_argument("--noises", default=",".join(f"{n:g}" for n in NOISES))
+    ap.add_argument("--actuator", choices=("off", "on", "both"), default="both")
+    ap.add_argument("--observer", default=None, help="[observer] kind for every run")
+    ap.add_argument("--quick", action="store_true", help="three paths, 0.5 px noise only")
+    ap.add_argument("--miscalibrated", action="store_true", help="also a wrong metric model")
+    ap.add_argument("--json", metavar="FILE")
+    args = ap.parse_args()
+    speeds: list[Any] = [s if s == "max" else float(s) for s in args.speeds.split(",")]
+    noises = [float(n) for n in args.noises.split(",")]
+    paths = ["demo", "zigzag", "u_turn"] if args.quick else list(EVAL_PATHS)
+    if args.quick:
+        noises = [0.5]
+    acts = {"off": [False], "on": [True], "both": [False, True]}[args.actuator]
+
+    params: dict[str, dict[str, dict[str, float]]]
+    if args.tune:
+        params = tune(args.jobs, speeds, args.observer, CONTROLLERS)
+        if args.params:
+            with open(args.params, "w") as fh:
+                json.dump(params, fh, indent=2)
+    elif args.params:
+        with open(args.params) as fh:
+            params = json.load(fh)
+    else:
+        params = {_speed_label(s): {k: {} for k in CONTROLLERS} for s in speeds}
+
+    jobs: list[Job] = []
+    for speed in speeds:
+        p = params[_speed_label(speed)]
+        for n in paths:
+            for k in CONTROLLERS:
+                for act in acts:
+                    for noise in noises:
+                        jobs.append(
+                            (
+                                n,
+                                EVAL_PATHS[n],
+                                k,
+                                p[k],
+                                noise,
+                                7,
+                                speed,
+                                act,
+                                args.observer,
+                                "exact",
+                            )
+                        )
+                jobs.append(
+                    (n, EVAL_PATHS[n], k, p[k], 0.0, 7, speed, False, args.observer, "exact")
+                )
+                if args.miscalibrated:
+                    jobs.append(
+                        (n, EVAL_PATHS[n], k, p[k], 0.5, 7, speed, False, args.observer, "wrong")
+                    )
+    rows = _map(jobs, args.jobs)
+
+    print()
+    print(
+        "30 Hz camera, start 40 px off the path; every controller with the same observer"
+        f" ({args.observer or 'default'}), speed profile and limits; tuned per speed"
+    )
+    summaries = [_table(rows, s, a, paths, noises) for s in speeds for a in acts]
+    bias = _bias_table(rows, speeds, paths)
+    if args.miscalibrated:
+        print()
+        print("wrong metric model (tilt +2°, height +5%), 0.5 px noise: median over the paths [px]")
+        for speed in speeds:
+            vals = {
+                k: statistics.median(
+                    r["rms_tracking_px"]
+                    for r in rows
+                    if r["controller"] == k and r["model"] == "wrong" and r["speed"] == speed
+                )
+                for k in CONTROLLERS
+            }
+            print(
+                f"  {_speed_label(speed):>4s} px/s: "
+                + ", ".join(f"{k} {v:.3f}" for k, v in vals.items())
+            )
+    print()
     print("parameters:", json.dumps(params))
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"params": params, "rows": rows, "ratios": ratios}, fh, indent=2)
+            json.dump(
+                {"params": params, "rows": rows, "summaries": summaries, "bias": bias},
+                fh,
+                indent=2,
+            )
 
 
 if __name__ == "__main__":

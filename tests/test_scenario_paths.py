@@ -338,28 +338,34 @@ def test_an_unknown_controller_kind() -> None:
 # ----------------------------------------------------------------------------- feasibility
 
 
-@pytest.mark.parametrize("timing", ["arc_length", "parameter"])
-def test_a_speed_too_fast_for_the_robot_is_refused(timing: str) -> None:
-    msg = _error(reference={"speed_px_s": 500.0, "timing": timing})
+def test_a_speed_too_fast_for_the_robot_is_refused_with_parameter_timing() -> None:
+    msg = _error(reference={"speed_px_s": 500.0, "timing": "parameter"})
     assert msg.startswith("test: reference.speed_px_s: the reference needs up to ")
     assert "above robot.max_speed_mps = 0.5; lower it" in msg
     # the same speed is feasible for a faster robot
-    fast = _parse(reference={"speed_px_s": 500.0, "timing": timing}, robot={"max_speed_mps": 3.0})
+    fast = _parse(
+        reference={"speed_px_s": 500.0, "timing": "parameter"}, robot={"max_speed_mps": 3.0}
+    )
     assert fast.is_path
 
 
-def test_the_feasibility_limit_is_where_the_ground_speed_reaches_the_maximum() -> None:
-    s = _parse()
+@pytest.mark.parametrize("speed", [500.0, "max"])
+def test_a_speed_too_fast_for_the_robot_runs_slower_with_arc_length_timing(speed: Any) -> None:
+    """Arc-length timing slows down where the limits need (pixelpath.path.timing), not refused."""
+    from pixelpath.control import RobotLimits
+    from pixelpath.runtime.tasks import PathTask, speed_profile
+
+    s = _parse(reference={"speed_px_s": speed})
     assert s.path is not None
-    model = s.exact_image_model()
-    grid = np.linspace(0.0, s.path.s_max, 2001)
-    per_px = np.linalg.norm(
-        model.ground_velocity(s.path.point(grid), s.path.unit_tangent(grid)), axis=-1
-    ).max()  # m/s per px/s, worst point of the path
-    limit = 0.5 / per_px
-    assert _parse(reference={"speed_px_s": 0.99 * limit}).is_path
-    msg = _error(reference={"speed_px_s": 1.01 * limit})
-    assert "reference.speed_px_s: the reference needs up to 0.505 m/s" in msg
+    profile = speed_profile(PathTask(s.path, speed), s.exact_image_model(), RobotLimits())
+    assert profile is not None
+    assert profile.ground_speed_mps.max() <= 0.9 * 0.5 * (1 + 1e-9)
+    assert profile.slowest().limit in ("speed", "turn", "accel")
+
+
+def test_max_needs_arc_length_timing() -> None:
+    msg = _error(reference={"speed_px_s": "max", "timing": "parameter"})
+    assert 'speed_px_s = "max" needs timing = "arc_length"' in msg
 
 
 def test_a_speed_too_slow_for_the_speed_floor_is_refused() -> None:

@@ -123,6 +123,15 @@ def metrics_rows(metrics: dict[str, Any]) -> list[tuple[str, str]]:
             ("distance to goal at the end", fmt(metrics["final_goal_distance_px"], " px")),
         ]
         rows[4:4] = [("(errors are cross-track distances to the path)", "")]
+    if "slowest_limit" in metrics:
+        rows.append(
+            (
+                "slowest stretch of the speed profile",
+                f"{metrics['slowest_speed_px_s']:.1f} px/s ({metrics['slowest_speed_mps']:.3f} m/s) "
+                f"at arc {metrics['slowest_from_arc_px']:.0f}-{metrics['slowest_to_arc_px']:.0f} px,"
+                f" {metrics['slowest_limit']} limit (cruise {metrics['cruise_speed_px_s']:.1f} px/s)",
+            )
+        )
     if "min_obstacle_clearance_px" in metrics:
         rows.append(("min obstacle clearance", fmt(metrics["min_obstacle_clearance_px"], " px", 1)))
     if "calibration_speed_error" in metrics:

@@ -39,6 +39,7 @@ from pixelpath.errors import ConfigError, PathError
 from pixelpath.path import _kernel
 from pixelpath.path._kernel import PathSet
 from pixelpath.path.quadratic import QuadraticPath
+from pixelpath.path.timing import ProfileTable, SpeedProfile, retime
 from pixelpath.records import FlatReference
 
 __all__ = [
@@ -187,6 +188,10 @@ class PathFollower:
     end_speed_px_s : float
         Image speed at the goal, where the stopping law takes over (keep it above the image speed of
         the controller's speed floor).
+    profile : SpeedProfile, optional
+        A time scaling under the robot's limits (:mod:`pixelpath.path.timing`, arc-length timing
+        only): the image speed is ``min(profile, speed_px_s, stopping ramp)``. Applied to each frame
+        after the follower's own (:func:`pixelpath.path.timing.retime`).
     """
 
     def __init__(
@@ -200,10 +205,14 @@ class PathFollower:
         decel_px_s2: float = 20.0,
         end_speed_px_s: float = 10.0,
         n_robots: int = 1,
+        profile: SpeedProfile | None = None,
     ) -> None:
         _check_options(speed_px_s, dt_s, window_forward_px, timing, decel_px_s2, end_speed_px_s)
         if not n_robots >= 1:
             raise ConfigError(f"path follower: n_robots must be >= 1, got {n_robots}")
+        if profile is not None and timing != "arc_length":
+            raise ConfigError("path follower: a speed profile needs timing = 'arc_length'")
+        self.profile = profile
         self.path = path
         self.speed_px_s = float(speed_px_s)
         self.dt_s = float(dt_s)
@@ -313,7 +322,36 @@ class PathFollower:
             )  # type: ignore[assignment]
         self._s1 = s
         self._first1 = first
+        if self.profile is not None:
+            return self._retime1(self.profile, out)
         return out
+
+    def _retime1(self, profile: SpeedProfile, out: Frame1) -> Frame1:
+        """The profile's speed in a float frame (:func:`pixelpath.path.timing.retime`, one robot)."""
+        u, v, du, dv, ddu, ddv, s, arc, rem, tu, tv, done = out
+        vp, dvp = profile.at1(arc)
+        ramp = math.sqrt(self.end_speed_px_s**2 + 2.0 * self.decel_px_s2 * max(rem, 0.0))
+        vk = ramp if ramp < self.speed_px_s else self.speed_px_s
+        if not vp < vk:
+            return out
+        ratio = vp / vk
+        along = ddu * tu + ddv * tv
+        nu, nv = ddu - along * tu, ddv - along * tv
+        r2 = ratio * ratio
+        return (
+            u,
+            v,
+            du * ratio,
+            dv * ratio,
+            nu * r2 + tu * dvp,
+            nv * r2 + tv * dvp,
+            s,
+            arc,
+            rem,
+            tu,
+            tv,
+            done,
+        )
 
     def speed_profile(self, remaining_px: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Image speed V and its time derivative dV/dt at the given remaining arc length."""
@@ -349,7 +387,11 @@ class PathFollower:
         acc = d2 * (s_dot * s_dot)[..., None] + d1 * s_ddot[..., None]
         travel = speed * self.dt_s if self.timing == "arc_length" else speed * norm * self.dt_s
         done = (remaining <= travel) | (s >= path.s_max)
-        return PathFrame(point, vel, acc, s, arc, remaining, d1 / norm[..., None], np.asarray(done))
+        tangent = d1 / norm[..., None]
+        if self.profile is not None:
+            vp, dvp = self.profile.at(arc)
+            vel, acc = retime(vp, dvp, vel, acc, tangent, speed)
+        return PathFrame(point, vel, acc, s, arc, remaining, tangent, np.asarray(done))
 
     def at(self, t_s: float, position_px: ArrayLike) -> PathFrame:
         """Advance each robot's progress to its closest point and return the references.
@@ -399,6 +441,7 @@ class PathFollower:
                 timing=self.timing,
                 decel_px_s2=self.decel_px_s2,
                 end_speed_px_s=self.end_speed_px_s,
+                profiles=None if self.profile is None else [self.profile] * n,
             )
         elif self._batch.n_robots != n:
             raise ConfigError(
@@ -420,6 +463,7 @@ _FOLLOWER_OPTIONS = frozenset(
         "decel_px_s2",
         "end_speed_px_s",
         "n_robots",
+        "profile",
     )
 )
 
@@ -442,6 +486,8 @@ class BatchFollower:
     dt_s : float
         Control period.
     timing : {"arc_length", "parameter"} or sequence of them (one per robot)
+    profiles : sequence of SpeedProfile or None, optional
+        One per robot (None: that robot keeps the constant speed), as for :class:`PathFollower`.
     """
 
     def __init__(
@@ -455,6 +501,7 @@ class BatchFollower:
         timing: Timing | Sequence[Timing] = "arc_length",
         decel_px_s2: ArrayLike = 20.0,
         end_speed_px_s: ArrayLike = 10.0,
+        profiles: Sequence[SpeedProfile | None] | None = None,
     ) -> None:
         if not isinstance(paths, PathSet):
             raise ConfigError(f"paths: must be a PathSet, got {type(paths).__name__}")
@@ -518,6 +565,16 @@ class BatchFollower:
         self._s: FloatArray = np.zeros(n)
         self._first: IntArray = paths.start[self.path_index].copy()
         self._pending = np.ones(n, dtype=bool)
+        self._profiles: ProfileTable | None = None
+        if profiles is not None and any(p is not None for p in profiles):
+            if len(profiles) != n:
+                raise ConfigError(f"profiles: must be one per robot ({n}), got {len(profiles)}")
+            if any(p is not None and not arc[r] for r, p in enumerate(profiles)):
+                raise ConfigError("profiles: a speed profile needs timing = 'arc_length'")
+            self._profiles = ProfileTable.of(profiles)
+            self._cruise = np.broadcast_to(columns["speed_px_s"], (n,)).copy()
+            self._end_sq = np.broadcast_to(columns["end_speed_px_s"], (n,)) ** 2
+            self._two_decel = 2.0 * np.broadcast_to(columns["decel_px_s2"], (n,))
 
     @classmethod
     def from_followers(cls, followers: Sequence[PathFollower]) -> BatchFollower:
@@ -536,6 +593,7 @@ class BatchFollower:
             timing=[f.timing for f in followers],
             decel_px_s2=[f.decel_px_s2 for f in followers],
             end_speed_px_s=[f.end_speed_px_s for f in followers],
+            profiles=[f.profile for f in followers],
         )
 
     @property
@@ -652,7 +710,25 @@ class BatchFollower:
             self._pending[:] = False
         else:
             self._s[sel], self._first[sel], self._pending[sel] = s, first, False
-        return _kernel.frame_batch(paths, opt, robots_, s, segment)
+        out = _kernel.frame_batch(paths, opt, robots_, s, segment)
+        if self._profiles is None:
+            return out
+        return self._retime(self._profiles, out, sel)
+
+    def _retime(
+        self, table: ProfileTable, out: tuple[Any, ...], sel: IntArray | None
+    ) -> tuple[Any, ...]:
+        """The robots' profiles applied to a batch of frames (see :func:`.timing.retime`)."""
+        u, v, du, dv, ddu, ddv, s, arc, rem, tu, tv, done = out
+        rows = np.arange(self.n_robots) if sel is None else sel
+        vp, dvp = table.at(arc, rows)
+        ramp = np.sqrt(self._end_sq[rows] + self._two_decel[rows] * np.maximum(rem, 0.0))
+        vk = np.minimum(ramp, self._cruise[rows])
+        tangent = np.stack([tu, tv], axis=-1)
+        vel, acc = retime(
+            vp, dvp, np.stack([du, dv], axis=-1), np.stack([ddu, ddv], axis=-1), tangent, vk
+        )
+        return (u, v, vel[:, 0], vel[:, 1], acc[:, 0], acc[:, 1], s, arc, rem, tu, tv, done)
 
     def at(self, t_s: float, position_px: ArrayLike, robots: ArrayLike | None = None) -> PathFrame:
         """:meth:`advance` as a :class:`PathFrame` (``position_px`` (n, 2); ``t_s`` unused)."""

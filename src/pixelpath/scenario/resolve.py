@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from pixelpath.control.gains import RobotLimits
 from pixelpath.errors import ConfigError, PathError
 from pixelpath.geometry.camera import PinholeCamera, in_image, sees_ground_everywhere
 from pixelpath.geometry.homography import Homography
@@ -23,6 +24,7 @@ from pixelpath.path.references import (
     Figure8Reference,
     TimedReference,
 )
+from pixelpath.path.timing import SpeedProfile
 from pixelpath.scenario.schema import (
     ARUCO_DICTIONARIES,
     MIN_MARKER_PX,
@@ -528,20 +530,34 @@ def _resolve_robot(
             f"{source}: controller.min_speed_mps: must be < {where}.max_speed_mps "
             f"({rob.max_speed_mps:g}), got {ctrl.min_speed_mps:g}"
         )
-    # feasibility: the reference's ground speed must fit the robot's speed range
+    # feasibility: the reference's ground speed must fit the robot's speed range; a path with
+    # arc-length timing slows down where the limits need it (docs/paths.md), so only a stretch
+    # slower than the floor allows is refused
     if reference is not None:
         ref = reference.at(np.linspace(0.0, reference.period_s, 721))
         speed = np.linalg.norm(model.ground_velocity(ref.position_px, ref.velocity_px_s), axis=-1)
         what, fix_hi, fix_lo = f"{ref_name}.period_s", "lengthen the period", "shorten the period"
     else:
         assert path is not None and isinstance(ref_cfg, WaypointsConfig)
-        s_grid = np.linspace(0.0, path.s_max, 2001)
-        tangent = path.unit_tangent(s_grid)
-        if ref_cfg.timing == "parameter":
-            tangent = path.tangent(s_grid)
-        vel = tangent * ref_cfg.speed_px_s
-        speed = np.linalg.norm(model.ground_velocity(path.point(s_grid), vel), axis=-1)
         what, fix_hi, fix_lo = f"{ref_name}.speed_px_s", "lower it", "raise it"
+        if ref_cfg.timing == "arc_length":
+            limits = RobotLimits(
+                rob.max_speed_mps, rob.max_turn_radps, rob.max_accel_mps2, ctrl.min_speed_mps
+            )
+            cruise = None if ref_cfg.speed_px_s == "max" else ref_cfg.speed_px_s
+            slow = SpeedProfile.from_limits(path, model, limits, cruise_px_s=cruise).slowest()
+            if slow.speed_mps < 2.0 * ctrl.min_speed_mps:
+                raise ConfigError(
+                    f"{source}: {what}: the reference slows to {slow.speed_mps:.4f} m/s "
+                    f"({slow.limit} limit, arc {slow.from_arc_px:.0f}-{slow.to_arc_px:.0f} px), "
+                    f"below twice controller.min_speed_mps = {ctrl.min_speed_mps:g}; "
+                    f"{fix_lo if slow.limit == 'cruise' else 'smooth the path'} or lower the floor"
+                )
+            speed = np.array([slow.speed_mps])
+        else:
+            s_grid = np.linspace(0.0, path.s_max, 2001)
+            vel = path.tangent(s_grid) * float(ref_cfg.speed_px_s)
+            speed = np.linalg.norm(model.ground_velocity(path.point(s_grid), vel), axis=-1)
     if speed.max() > rob.max_speed_mps:
         raise ConfigError(
             f"{source}: {what}: the reference needs up to {speed.max():.3f} m/s on the "

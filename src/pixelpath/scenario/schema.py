@@ -154,11 +154,32 @@ class Figure8Config(_ReferenceBase):
 class WaypointsConfig(_Strict):
     kind: Literal["waypoints"]
     waypoints_px: list[PxPair] = Field(min_length=2, max_length=10_000)
-    speed_px_s: SFloat = Field(30.0, ge=0.01, le=1e5)
+    # the desired cruise; the speed drops below it where the limits need (docs/paths.md), and
+    # "max" runs as fast as they allow
+    speed_px_s: float | Literal["max"] = 30.0
     end: Literal["midpoint", "linear", "tangent", "min_energy"] = "midpoint"
     timing: Literal["arc_length", "parameter"] = "arc_length"
     arrive_px: SFloat = Field(3.0, gt=0, le=1e4)
     decel_px_s2: SFloat = Field(20.0, ge=0.01, le=1e7)
+
+    @field_validator("speed_px_s", mode="before")
+    @classmethod
+    def _speed(cls, value: object) -> object:
+        if value == "max":
+            return value
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f'must be a number or "max", got {value!r:.40}')
+        if not value >= 0.01:
+            raise ValueError(f"must be >= 0.01, got {value!r}")
+        if not value <= 1e5:
+            raise ValueError(f"must be <= 1e+05, got {value!r}")
+        return float(value)
+
+    @model_validator(mode="after")
+    def _max_needs_arc_length(self) -> WaypointsConfig:
+        if self.speed_px_s == "max" and self.timing != "arc_length":
+            raise ValueError('speed_px_s = "max" needs timing = "arc_length"')
+        return self
 
 
 ReferenceConfig = Annotated[

@@ -47,6 +47,7 @@ from pixelpath.runtime import (
     Task,
     run,
 )
+from pixelpath.runtime.tasks import speed_profile
 from pixelpath.scenario import RobotSetup, Scenario, WaypointsConfig
 from pixelpath.sim.calibration_run import ExcitationRun, calibrate_in_sim, calibration_metrics
 from pixelpath.sim.dynamics import step_unicycle
@@ -490,6 +491,7 @@ def _robot_metrics(
         metrics["arrival_time_s"] = r.arrival_time_s
         metrics["final_goal_distance_px"] = float(math.hypot(*(final_px - goal)))
         metrics["path_length_px"] = float(setup.path.length_px)
+        metrics.update(_profile_metrics(scenario, setup))
     if scenario.obstacles:
         track = np.stack([trace["u_px"], trace["v_px"]], axis=-1)
         clearance = min(float(polygon_signed_distance(p, track).min()) for p in scenario.obstacles)
@@ -497,6 +499,32 @@ def _robot_metrics(
     if r.collided_with is not None:
         metrics["collided_with"] = r.collided_with
     return metrics
+
+
+def _profile_metrics(scenario: Scenario, setup: RobotSetup) -> dict[str, Any]:
+    """The speed profile's cruise and slowest stretch, and what limits it (docs/paths.md)."""
+    task = _task(setup)
+    rc = setup.config
+    limits = RobotLimits(
+        rc.max_speed_mps,
+        rc.max_turn_radps,
+        rc.max_accel_mps2,
+        scenario.config.controller.min_speed_mps,
+    )
+    if not isinstance(task, PathTask):
+        return {}
+    profile = speed_profile(task, scenario.exact_image_model(), limits)
+    if profile is None:
+        return {}
+    slow = profile.slowest()
+    return {
+        "cruise_speed_px_s": profile.cruise_px_s,
+        "slowest_speed_px_s": slow.speed_px_s,
+        "slowest_speed_mps": slow.speed_mps,
+        "slowest_from_arc_px": slow.from_arc_px,
+        "slowest_to_arc_px": slow.to_arc_px,
+        "slowest_limit": slow.limit,
+    }
 
 
 def _result(
