@@ -139,12 +139,12 @@ class SpeedProfile:
             gv, kv, _ = _path_rates(path, model, vertex)
             with np.errstate(divide="ignore"):
                 cv = eta_w * limits.max_turn_radps / np.abs(kv)
-            i = np.minimum((vertex / h).astype(np.intp), n - 2)
-            np.minimum.at(cap_w_k, i, cv)
-            np.minimum.at(cap_w_k, i + 1, cv)
+            at = np.minimum((vertex / h).astype(np.intp), n - 2)
+            np.minimum.at(cap_w_k, at, cv)
+            np.minimum.at(cap_w_k, at + 1, cv)
             cs = eta_v * limits.max_speed_mps / gv
-            np.minimum.at(cap_v_k, i, cs)
-            np.minimum.at(cap_v_k, i + 1, cs)
+            np.minimum.at(cap_v_k, at, cs)
+            np.minimum.at(cap_v_k, at + 1, cs)
         cruise = math.inf if cruise_px_s is None else float(cruise_px_s)
         caps = np.stack([np.full(n, cruise), cap_v_k, cap_w_k])
         which = np.argmin(caps, axis=0)
