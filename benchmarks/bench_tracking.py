@@ -14,8 +14,8 @@ and speed, after every controller has converged from the start offset — plus t
 ``--tune`` first grid-searches each controller's parameters on a separate tuning set of paths
 (0.5 px noise, no actuator errors), separately for every speed, and uses the best (``--params FILE``
 stores them, or reads them back without ``--tune``); without either the scenario defaults are used.
-``--actuator on`` adds the actuator errors of ``ACTUATOR_ERRORS`` (speed-scale and turn biases,
-per-frame noise) to the simulated robot. ``--miscalibrated`` adds the case of a camera model from
+``--actuator on`` adds the actuator errors of ``ACTUATOR_ERRORS`` (the ``realistic`` preset:
+speed-scale and turn biases, per-frame noise) to the simulated robot. ``--miscalibrated`` adds the case of a camera model from
 a wrong metric calibration (see docs/baselines.md).
 """
 
@@ -90,14 +90,10 @@ GRIDS: dict[str, list[dict[str, float]]] = {
         for qe, qt in itertools.product((1e-4, 1e-3, 1e-2, 1e-1), (0.01, 0.1, 1.0, 10.0))
     ],
 }
-#: Actuator errors of a small differential-drive robot (issue 10): 3 % speed-scale error, 0.03 rad/s
-#: turn bias, 2 % speed and 0.05 rad/s turn noise per frame. Keys of the scenario's [robot] table.
-ACTUATOR_ERRORS: dict[str, float] = {
-    "speed_scale_error": 0.03,
-    "turn_bias_radps": 0.03,
-    "speed_noise": 0.02,
-    "turn_noise_radps": 0.05,
-}
+#: Actuator errors of a small differential-drive robot (issue 10): the scenario's ``[robot]
+#: actuator = "realistic"`` preset (3 % speed-scale error, 0.03 rad/s turn bias, 2 % speed and
+#: 0.05 rad/s turn noise per frame; docs/scenario.md).
+ACTUATOR_ERRORS: dict[str, Any] = {"actuator": "realistic"}
 #: The tracking stretch starts this far along the path (image arc length).
 TRACKING_FROM_ARC_PX = 400.0
 
