@@ -46,7 +46,7 @@ PUBLIC = {
         "flat_pd",
         "saturate",
     ],
-    "pixelpath.estimation": ["ImageObserver", "ObserverGains"],
+    "pixelpath.estimation": ["EkfObserver", "EkfParams", "ImageObserver", "ObserverGains"],
     "pixelpath.calibration": [
         "Calibration",
         "Manoeuvre",

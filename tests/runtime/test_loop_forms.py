@@ -59,6 +59,28 @@ CASES = {
         },
         "stanley",
     ),
+    "ekf, actuator errors, latency and dropout": lambda: parse_scenario(
+        {
+            "reference": {
+                "kind": "waypoints",
+                "waypoints_px": [[200, 300], [600, 250], [1000, 400]],
+            },
+            "robot": {"start_px": [180, 330], "heading_deg": 0, "actuator": "realistic"},
+            "observer": {"kind": "ekf"},
+            "sensing": {"dropout": 0.2, "latency_s": 0.05},
+            "run": {"duration_s": 40},
+        },
+        "ekf",
+    ),
+    "ekf on a circle": lambda: parse_scenario(
+        {
+            "reference": {"kind": "circle", "radius_px": 120.0},
+            "robot": {"actuator": "realistic", "lag_s": 0.05},
+            "observer": {"kind": "ekf"},
+            "run": {"duration_s": 20},
+        },
+        "ekf circle",
+    ),
 }
 
 

@@ -38,6 +38,7 @@ from pixelpath.control.baselines import PurePursuitController, StanleyController
 from pixelpath.control.flatness import FlatnessController
 from pixelpath.control.gains import RobotLimits
 from pixelpath.errors import ConfigError
+from pixelpath.estimation.ekf import EkfObserver
 from pixelpath.estimation.observer import ImageObserver, ObserverGains
 from pixelpath.flatness.maps import controls_to_flat_input
 from pixelpath.geometry.image_model import ImageModel
@@ -219,8 +220,19 @@ class Loop:
         self.observer_spec = obs
         n = len(names)
         self._n = n
-        gains = ObserverGains.steady_state_kalman(dt_s, obs.accel_noise_px_s2, obs.meas_noise_px)
-        self.observer = ImageObserver(gains, n_robots=n, latency_s=obs.latency_s)
+        self.observer: ImageObserver | EkfObserver
+        # the EKF also corrects the commands for the actuator's estimated scale and bias
+        self._ekf: EkfObserver | None = None
+        self._kalman: ImageObserver | None = None
+        if obs.kind == "ekf":
+            self.observer = self._ekf = EkfObserver(
+                model, obs.ekf_params(), dt_s=dt_s, n_robots=n, latency_s=obs.latency_s
+            )
+        else:
+            gains = ObserverGains.steady_state_kalman(
+                dt_s, obs.accel_noise_px_s2, obs.meas_noise_px
+            )
+            self.observer = self._kalman = ImageObserver(gains, n_robots=n, latency_s=obs.latency_s)
         self.supervisor = Supervisor(
             list(names),
             [r.limits for r in robots],
@@ -479,7 +491,11 @@ class Loop:
     ) -> LoopOutput:
         sup = self.supervisor
         y = self._ingest(t, measurements, frame)
-        est = self.observer.step(t, y)
+        ekf = self._ekf
+        if ekf is not None:
+            est = ekf.step(t, y, _headings(self._index, self._n, measurements, frame))
+        else:
+            est = self.observer.step(t, y)
         bad_state = ~np.isfinite(est.position_px + est.velocity_px_s).all(axis=-1)
         for i in np.flatnonzero(bad_state):
             sup.latch(t, int(i), "nonfinite_state", "observer state is not finite")
@@ -507,15 +523,23 @@ class Loop:
                 t, est, moving & ~blocked, speed, turn, flat_accel
             )
         prev = sup.applied_speed_mps
+        if ekf is not None:  # what to send so that the robot does what was asked (before limits)
+            speed, turn = ekf.correct(speed, turn)
         verdict = sup.check(t, speed, turn)
-        changed = (verdict.speed_mps != speed) | (verdict.turn_radps != turn)
-        if changed.any():
-            flat_accel = self._implied(
-                flat_accel, est, changed, verdict.speed_mps, verdict.turn_radps, prev
-            )
-        self.observer.push_input(t, flat_accel)
+        if ekf is not None:
+            ekf.push_command(t, verdict.speed_mps, verdict.turn_radps)
+            driven = verdict.speed_mps * ekf.speed_scale  # the speed the robot is expected to do
+        else:
+            assert self._kalman is not None
+            changed = (verdict.speed_mps != speed) | (verdict.turn_radps != turn)
+            if changed.any():
+                flat_accel = self._implied(
+                    flat_accel, est, changed, verdict.speed_mps, verdict.turn_radps, prev
+                )
+            self._kalman.push_input(t, flat_accel)
+            driven = verdict.speed_mps
         for group in self._groups:
-            group.controller.speed_mps = verdict.speed_mps[group.rows()].copy()
+            group.controller.speed_mps = driven[group.rows()].copy()
         arrived = (self._code == _BRAKING) & (verdict.speed_mps == 0.0) & ~blocked
         for i in np.flatnonzero(arrived):
             self._code[i] = _ARRIVED
@@ -707,7 +731,7 @@ class Loop:
     ) -> LoopOutput:
         """:meth:`_step_n` for one robot, stage for stage on Python floats (same decisions)."""
         sup = self.supervisor
-        yu = yv = math.nan
+        yu = yv = yh = math.nan
         if frame:
             y = (
                 self._ingest(t, measurements, frame)
@@ -725,7 +749,12 @@ class Loop:
                         self._bad_measurement(t, 0, m.position_px)
                     else:
                         yu, yv = mu, mv
-        pu, pv, vu, vv = self.observer.step1(t, yu, yv)
+                        yh = m.heading_img_rad
+        ekf = self._ekf
+        if ekf is not None:
+            pu, pv, vu, vv = ekf.step1(t, yu, yv, yh)
+        else:
+            pu, pv, vu, vv = self.observer.step1(t, yu, yv)
         bad_state = pu - pu != 0.0 or pv - pv != 0.0 or vu - vu != 0.0 or vv - vv != 0.0
         if bad_state:
             sup.latch(t, 0, "nonfinite_state", "observer state is not finite")
@@ -771,8 +800,13 @@ class Loop:
             au, av = out.flat_accel_px_s2[0].tolist()
             sat, probe = bool(out.saturated[0]), bool(out.probing[0])
         prev = float(sup.applied_speed_mps[0])
+        if ekf is not None:  # what to send so that the robot does what was asked (before limits)
+            speed, turn = ekf.correct1(speed, turn)
         s, w, clamped, halted = sup.check1(t, speed, turn)
-        if s != speed or w != turn:
+        if ekf is not None:
+            ekf.push_command1(t, s, w)
+            ctrl.speed_mps[0] = s * ekf.scale1()
+        elif s != speed or w != turn:
             est1 = FlatState(np.array([[pu, pv]]), np.array([[vu, vv]]))
             au, av = self._implied(
                 np.array([[au, av]]),
@@ -782,8 +816,9 @@ class Loop:
                 np.array([w]),
                 np.array([prev]),
             )[0].tolist()
-        self.observer.push_input1(t, au, av)
-        ctrl.speed_mps[0] = s
+        if self._kalman is not None:
+            self._kalman.push_input1(t, au, av)
+            ctrl.speed_mps[0] = s
         if code == _BRAKING and s == 0.0 and not blocked:
             self._code[0] = _ARRIVED
             sup.record(t, self.robots[0], "arrived", "stopped at the goal")
@@ -792,6 +827,22 @@ class Loop:
         values = np.array([[s, w, pu, pv, vu, vv, ru, rv, yu, yv, progress]])
         events = tuple(sup.take_events()) if sup.events else ()
         return LoopOutput(t, self.robots, (STATES[self._code.item(0)],), values, flags, events)
+
+
+def _headings(
+    index: dict[RobotId, int],
+    n: int,
+    measurements: Iterable[Measurement] | MeasurementBatch,
+    frame: bool,
+) -> FloatArray:
+    """The markers' image headings of this frame, ``(n,)`` (NaN where none was measured)."""
+    h = np.full(n, np.nan)
+    if frame and not isinstance(measurements, MeasurementBatch):
+        for m in measurements:
+            i = index.get(m.robot)
+            if i is not None and math.isfinite(m.position_px[0]):
+                h[i] = m.heading_img_rad
+    return h
 
 
 def _frame1(ref: tuple[Any, ...]) -> PathFrame:

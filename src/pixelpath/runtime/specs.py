@@ -7,19 +7,24 @@ the loop never reads a file.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from pixelpath.control.base import ProbeConfig
 from pixelpath.control.gains import Gains, RobotLimits
 from pixelpath.errors import ConfigError
+from pixelpath.estimation.ekf import EkfParams
 from pixelpath.records import RobotId
 from pixelpath.runtime.tasks import Task
 
-__all__ = ["ControllerKind", "ControllerSpec", "ObserverSpec", "RobotSpec"]
+__all__ = ["ControllerKind", "ControllerSpec", "ObserverKind", "ObserverSpec", "RobotSpec"]
 
 ControllerKind = Literal["flatness", "pure_pursuit", "stanley"]
 CONTROLLER_KINDS: tuple[ControllerKind, ...] = ("flatness", "pure_pursuit", "stanley")
+ObserverKind = Literal["kalman", "ekf"]
+OBSERVER_KINDS: tuple[ObserverKind, ...] = ("kalman", "ekf")
+#: The observer a loop runs unless told otherwise (docs/scenario.md, ``[observer] kind``).
+DEFAULT_OBSERVER: ObserverKind = "kalman"
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,25 +56,41 @@ class ControllerSpec:
 
 @dataclass(frozen=True, slots=True)
 class ObserverSpec:
-    """The image observer: white-noise acceleration and measurement noise, and the latency.
+    """The observer: its kind, its noise model and the latency (``docs/scenario.md``, ``[observer]``).
 
     Attributes
     ----------
     accel_noise_px_s2 : float
-        Process noise of the double integrator per image axis [px/s²].
+        ``kalman``: process noise of the double integrator per image axis [px/s²].
     meas_noise_px : float
         Detection noise [px] (standard deviation per axis).
     latency_s : float
         Time from capture to arrival of a measurement [s].
+    kind : {"kalman", "ekf"}
+        ``kalman``: the linear observer of the flat state (:class:`ImageObserver`, docs/math.md §4);
+        ``ekf``: the extended Kalman filter of the unicycle with the actuator's speed scale and turn
+        bias (:class:`EkfObserver`, §10), which also corrects the commands.
+    ekf : EkfParams
+        The EKF's noise model (its ``meas_noise_px`` is replaced by ``meas_noise_px`` above).
     """
 
     accel_noise_px_s2: float = 10.0
     meas_noise_px: float = 0.5
     latency_s: float = 0.0
+    kind: ObserverKind = DEFAULT_OBSERVER
+    ekf: EkfParams = field(default_factory=EkfParams)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.latency_s) and 0.0 <= self.latency_s < 1.0):
             raise ConfigError(f"observer: latency_s must be in [0, 1) s, got {self.latency_s!r}")
+        if self.kind not in OBSERVER_KINDS:
+            raise ConfigError(
+                f"observer.kind: must be one of {', '.join(OBSERVER_KINDS)}, got {self.kind!r}"
+            )
+
+    def ekf_params(self) -> EkfParams:
+        """The EKF's noise model with this spec's measurement noise."""
+        return replace(self.ekf, meas_noise_px=self.meas_noise_px)
 
 
 @dataclass(frozen=True, slots=True)

@@ -18,6 +18,7 @@ from pydantic import (
 )
 
 __all__ = [
+    "ACTUATOR_PRESETS",
     "ARUCO_DICTIONARIES",
     "CONTROLLER_KINDS",
     "MIN_MARKER_PX",
@@ -110,6 +111,14 @@ class CameraConfig(_Strict):
         return self
 
 
+#: The simulated actuator presets (``[robot] actuator``; docs/scenario.md): speed-scale error,
+#: turn bias [rad/s], per-frame speed noise (fraction), per-frame turn noise [rad/s], lag [s].
+ACTUATOR_PRESETS: dict[str, tuple[float, float, float, float, float]] = {
+    "ideal": (0.0, 0.0, 0.0, 0.0, 0.0),
+    "realistic": (0.03, 0.03, 0.02, 0.05, 0.0),
+}
+
+
 class RobotConfig(_Strict):
     start_px: PxPair | None = None
     start_m: MPair | None = None
@@ -117,6 +126,25 @@ class RobotConfig(_Strict):
     max_speed_mps: SFloat = Field(0.5, ge=1e-3, le=20)
     max_turn_radps: SFloat = Field(2.0, ge=1e-3, le=100)
     max_accel_mps2: SFloat = Field(1.0, ge=1e-3, le=100)
+    # the simulated actuator (docs/scenario.md): a preset, each value overridable
+    actuator: Literal["ideal", "realistic"] = "ideal"
+    speed_scale_error: SFloat | None = Field(None, ge=-0.5, le=0.5)
+    turn_bias_radps: SFloat | None = Field(None, ge=-1, le=1)
+    speed_noise: SFloat | None = Field(None, ge=0, le=0.5)
+    turn_noise_radps: SFloat | None = Field(None, ge=0, le=10)
+    lag_s: SFloat | None = Field(None, ge=0, le=10)
+
+    def actuator_values(self) -> tuple[float, float, float, float, float]:
+        """``(speed_scale_error, turn_bias_radps, speed_noise, turn_noise_radps, lag_s)``."""
+        preset = ACTUATOR_PRESETS[self.actuator]
+        given = (
+            self.speed_scale_error,
+            self.turn_bias_radps,
+            self.speed_noise,
+            self.turn_noise_radps,
+            self.lag_s,
+        )
+        return tuple(p if g is None else g for p, g in zip(preset, given, strict=True))  # type: ignore[return-value]
 
     @model_validator(mode="after")
     def _one_start(self) -> RobotConfig:
@@ -206,8 +234,23 @@ class ControllerConfig(_Strict):
 
 
 class ObserverConfig(_Strict):
+    """``[observer]``: which observer, and its noise model (``docs/scenario.md``)."""
+
+    kind: Literal["kalman", "ekf"] = "kalman"
     accel_noise_px_s2: SFloat = Field(10.0, gt=0, le=1e8)
     min_noise_px: SFloat = Field(0.1, gt=0, le=100)
+    # the EKF's (pixelpath.estimation.ekf.EkfParams)
+    heading_noise_rad: SFloat = Field(0.05, gt=0, le=10)
+    speed_noise: SFloat = Field(0.02, ge=0, le=1)
+    turn_noise_radps: SFloat = Field(0.05, ge=0, le=100)
+    position_noise_px: SFloat = Field(0.02, ge=0, le=1e4)
+    scale_walk_per_sqrt_s: SFloat = Field(0.002, ge=0, le=10)
+    bias_walk_radps_per_sqrt_s: SFloat = Field(0.002, ge=0, le=10)
+    scale_sigma: SFloat = Field(0.1, gt=0, le=1)
+    bias_sigma_radps: SFloat = Field(0.1, gt=0, le=10)
+    lag_s: SFloat | None = Field(None, ge=0, le=10)  # None: the robots' own actuator lag
+    gate_chi2: SFloat = Field(25.0, ge=1, le=1e6)
+    align_px: SFloat = Field(8.0, gt=0, le=1e4)
 
 
 class SensingConfig(_Strict):

@@ -29,6 +29,7 @@ import numpy as np
 from pixelpath._types import FloatArray
 from pixelpath.calibration import Calibration
 from pixelpath.control import ProbeConfig, RobotLimits
+from pixelpath.estimation.ekf import EkfParams
 from pixelpath.geometry.camera import in_image
 from pixelpath.geometry.homography import Homography
 from pixelpath.geometry.image_model import ImageModel
@@ -49,7 +50,7 @@ from pixelpath.runtime import (
 )
 from pixelpath.scenario import RobotSetup, Scenario, WaypointsConfig
 from pixelpath.sim.calibration_run import ExcitationRun, calibrate_in_sim, calibration_metrics
-from pixelpath.sim.dynamics import step_unicycle
+from pixelpath.sim.dynamics import ActuatorModel, Actuators, step_unicycle
 from pixelpath.sim.result import TRACE_COLUMNS, RunResult, Trace, overall_status
 from pixelpath.sim.sensing import AnalyticCamera
 from pixelpath.sim.vision_sensing import (
@@ -121,6 +122,8 @@ class SimWorld:
     end_on_loss : bool
         A robot the loop lost ends its episode (``tracking_lost``); False: it goes on, stopped
         by the supervisor until it is seen again (fault campaigns).
+    actuators : Actuators, optional
+        What each robot does with the command it is sent (default: exactly that).
     """
 
     def __init__(
@@ -138,8 +141,10 @@ class SimWorld:
         body_radius_m: float = 0.1,
         video: RunVideo | None = None,
         end_on_loss: bool = True,
+        actuators: Actuators | None = None,
     ) -> None:
         self.loop = loop
+        self.actuators = actuators
         self.end_on_loss = end_on_loss
         self.sensor = sensor
         self.to_image = to_image
@@ -230,7 +235,11 @@ class SimWorld:
         values = output.values
         flags = output.flags
         pose_now = np.array([r.poses[-1] for r in self.robots])
-        pose_next = step_unicycle(pose_now, values[:, 0], values[:, 1], self.dt_s)
+        driven_speed, driven_turn = values[:, 0], values[:, 1]
+        if self.actuators is not None:
+            driven_speed, driven_turn = self.actuators.drive(driven_speed, driven_turn)
+        pose_next = step_unicycle(pose_now, driven_speed, driven_turn, self.dt_s)
+        driven = np.stack([driven_speed, driven_turn], axis=-1).tolist()
         for i, r in enumerate(self.robots):
             if r.status is not None:
                 continue
@@ -250,8 +259,8 @@ class SimWorld:
                     reference_px=values[0, 6:8],
                     measured_px=self._measured[0],
                 )
-            r.speeds.append(speed)
-            r.turns.append(turn)
+            r.speeds.append(driven[i][0])  # the truth: what the robot did
+            r.turns.append(driven[i][1])
             r.poses.append(pose_next[i])
             if r.ending is None and self.end_on_loss and (r.name, "lost") in events:
                 r.ending = "tracking_lost"
@@ -293,6 +302,19 @@ def make_sensor(scenario: Scenario, camera: AnalyticCamera) -> Sensor:
     return AnalyticSensor(camera)
 
 
+def actuators_from_scenario(scenario: Scenario, dt_s: float) -> Actuators | None:
+    """The robots' simulated actuators (``[robot]``/``[[robots]]`` actuator keys); None if ideal.
+
+    The noise has its own random stream, from ``run.seed``: the sensor's noise is the same with
+    and without it.
+    """
+    models = [ActuatorModel(*r.config.actuator_values()) for r in scenario.robots]
+    if all(m.ideal for m in models):
+        return None
+    rng = np.random.default_rng([scenario.config.run.seed, 0xAC7])
+    return Actuators(models, dt_s, rng)
+
+
 def _task(robot: RobotSetup) -> Task:
     ref = robot.task
     if isinstance(ref, WaypointsConfig):
@@ -323,10 +345,26 @@ def loop_from_scenario(scenario: Scenario, model: ImageModel) -> Loop:
             rc.max_speed_mps, rc.max_turn_radps, rc.max_accel_mps2, c.min_speed_mps
         )
         specs.append(RobotSpec(r.name, limits, cspec, _task(r)))
+    o = cfg.observer
+    lags = [r.config.actuator_values()[4] for r in scenario.robots]
     observer = ObserverSpec(
-        cfg.observer.accel_noise_px_s2,
-        max(sens.noise_px, cfg.observer.min_noise_px),
+        o.accel_noise_px_s2,
+        max(sens.noise_px, o.min_noise_px),
         sens.latency_s,
+        kind=o.kind,
+        ekf=EkfParams(
+            heading_noise_rad=o.heading_noise_rad,
+            speed_noise=o.speed_noise,
+            turn_noise_radps=o.turn_noise_radps,
+            position_noise_px=o.position_noise_px,
+            scale_walk_per_sqrt_s=o.scale_walk_per_sqrt_s,
+            bias_walk_radps_per_sqrt_s=o.bias_walk_radps_per_sqrt_s,
+            scale_sigma=o.scale_sigma,
+            bias_sigma_radps=o.bias_sigma_radps,
+            lag_s=o.lag_s if o.lag_s is not None else max(lags, default=0.0),
+            gate_chi2=o.gate_chi2,
+            align_px=o.align_px,
+        ),
     )
     return Loop(
         specs,
@@ -427,6 +465,7 @@ def prepare(
         body_radius_m=cfg.markers.body_radius_m,
         video=video,
         end_on_loss=end_on_loss,
+        actuators=actuators_from_scenario(scenario, dt),
     )
     return SimSetup(loop, world, SteppedClock(dt, n_steps), calibration, excitation)
 
