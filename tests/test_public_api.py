@@ -48,7 +48,7 @@ PUBLIC = {
         "flat_pd",
         "saturate",
     ],
-    "pixelpath.estimation": ["ImageObserver", "ObserverGains"],
+    "pixelpath.estimation": ["EkfObserver", "EkfParams", "ImageObserver", "ObserverGains"],
     "pixelpath.calibration": [
         "Calibration",
         "Manoeuvre",
