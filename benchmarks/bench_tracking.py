@@ -75,19 +75,19 @@ CONTROLLERS = ("flatness", "pure_pursuit", "stanley", "rear_wheel", "lqr")
 PEERS = CONTROLLERS[1:]
 NOISES = (0.25, 0.5, 1.0)
 GRIDS: dict[str, list[dict[str, float]]] = {
-    "flatness": [{"natural_freq_radps": w} for w in (0.5, 0.7, 1.0, 1.5, 2.0, 3.0, 4.0)],
-    "pure_pursuit": [{"lookahead_px": L} for L in (6, 8, 10, 12, 15, 20, 30, 40, 60)],
+    "flatness": [{"natural_freq_radps": w} for w in (1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 11.0, 15.0)],
+    "pure_pursuit": [{"lookahead_px": L} for L in (8, 12, 18, 27, 40, 60)],
     "stanley": [
         {"cross_track_gain": k, "heading_gain_radps": hg}
-        for k, hg in itertools.product((0.5, 1.0, 2.0, 4.0, 8.0, 16.0), (2.0, 4.0, 8.0, 16.0, 32.0))
+        for k, hg in itertools.product((2.0, 4.0, 8.0, 16.0), (8.0, 16.0, 32.0))
     ],
     "rear_wheel": [
         {"rear_heading_gain_per_px": kth, "rear_cross_gain_per_px2": ke}
-        for kth, ke in itertools.product((0.01, 0.02, 0.04, 0.08), (1e-4, 3e-4, 1e-3, 3e-3, 1e-2))
+        for kth, ke in itertools.product((0.02, 0.04, 0.08, 0.16), (3e-4, 1e-3, 3e-3))
     ],
     "lqr": [
         {"lqr_cross_weight_per_px2": qe, "lqr_heading_weight": qt}
-        for qe, qt in itertools.product((1e-4, 1e-3, 1e-2, 1e-1), (0.01, 0.1, 1.0, 10.0))
+        for qe, qt in itertools.product((1e-3, 1e-2, 1e-1, 1.0), (0.01, 0.1, 1.0))
     ],
 }
 #: Actuator errors of a small differential-drive robot (issue 10): the scenario's ``[robot]
