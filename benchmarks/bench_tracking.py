@@ -90,6 +90,24 @@ GRIDS: dict[str, list[dict[str, float]]] = {
         for qe, qt in itertools.product((1e-3, 1e-2, 1e-1, 1.0), (0.01, 0.1, 1.0))
     ],
 }
+#: A small grid for a loaded machine (``--grid small``): four or fewer points per controller, around
+#: the full grid's best values.
+SMALL_GRIDS: dict[str, list[dict[str, float]]] = {
+    "flatness": [{"natural_freq_radps": w} for w in (3.0, 6.0, 10.0, 15.0)],
+    "pure_pursuit": [{"lookahead_px": L} for L in (12, 20, 30)],
+    "stanley": [
+        {"cross_track_gain": k, "heading_gain_radps": hg}
+        for k, hg in ((4.0, 16.0), (8.0, 16.0), (8.0, 32.0), (16.0, 32.0))
+    ],
+    "rear_wheel": [
+        {"rear_heading_gain_per_px": kth, "rear_cross_gain_per_px2": ke}
+        for kth, ke in ((0.04, 1e-3), (0.04, 3e-3), (0.08, 3e-3), (0.16, 3e-3))
+    ],
+    "lqr": [
+        {"lqr_cross_weight_per_px2": qe, "lqr_heading_weight": qt}
+        for qe, qt in ((1e-2, 0.1), (1e-1, 0.1), (1e-1, 1.0), (1.0, 1.0))
+    ],
+}
 #: Actuator errors of a small differential-drive robot (issue 10): the scenario's ``[robot]
 #: actuator = "realistic"`` preset (3 % speed-scale error, 0.03 rad/s turn bias, 2 % speed and
 #: 0.05 rad/s turn noise per frame; docs/scenario.md).
@@ -203,7 +221,11 @@ def _speed_label(speed: Any) -> str:
 
 
 def tune(
-    n_jobs: int, speeds: list[Any], observer: str | None, kinds: tuple[str, ...]
+    n_jobs: int,
+    speeds: list[Any],
+    observer: str | None,
+    kinds: tuple[str, ...],
+    grids: dict[str, list[dict[str, float]]],
 ) -> dict[str, dict[str, dict[str, float]]]:
     """Best parameters per speed and controller on the tuning paths (0.5 px noise)."""
     print(
@@ -216,7 +238,7 @@ def tune(
         (n, w, kind, p, 0.5, 100 + i, speed, False, observer, "exact")
         for speed in speeds
         for kind in kinds
-        for p in GRIDS[kind]
+        for p in grids[kind]
         for i, (n, w) in enumerate(TUNE_PATHS.items())
     ]
     rows = _map(jobs, n_jobs)
@@ -226,7 +248,7 @@ def tune(
         best[label] = {}
         for kind in kinds:
             scores = []
-            for p in GRIDS[kind]:
+            for p in grids[kind]:
                 mine = [
                     r
                     for r in rows
@@ -236,7 +258,7 @@ def tune(
                 score = statistics.mean(r["rms_tracking_px"] for r in mine) if ok else math.inf
                 scores.append((score, p))
             s_best, p_best = min(scores, key=lambda x: x[0])
-            edge = _at_edge(kind, p_best)
+            edge = _at_edge(grids[kind], p_best)
             best[label][kind] = p_best
             print(
                 f"  {label:>4s} px/s {kind:13s} -> {json.dumps(p_best):60s} {s_best:7.4f} px"
@@ -245,10 +267,10 @@ def tune(
     return best
 
 
-def _at_edge(kind: str, params: dict[str, float]) -> str:
+def _at_edge(grid: list[dict[str, float]], params: dict[str, float]) -> str:
     edges = []
     for key, value in params.items():
-        values = sorted({p[key] for p in GRIDS[kind]})
+        values = sorted({p[key] for p in grid})
         if value in (values[0], values[-1]) and len(values) > 1:
             edges.append(key)
     return ", ".join(edges)
@@ -361,6 +383,7 @@ def _bias_table(rows: list[dict[str, Any]], speeds: list[Any], paths: list[str])
 def main() -> None:
     ap = argparse.ArgumentParser(description="flatness vs pure pursuit, Stanley, rear-wheel, LQR")
     ap.add_argument("--tune", action="store_true", help="grid-search each controller first")
+    ap.add_argument("--grid", choices=("full", "small"), default="full", help="the tuning grids")
     ap.add_argument(
         "--params", metavar="FILE", help="tuned parameters: written by --tune, else read"
     )
@@ -382,7 +405,8 @@ def main() -> None:
 
     params: dict[str, dict[str, dict[str, float]]]
     if args.tune:
-        params = tune(args.jobs, speeds, args.observer, CONTROLLERS)
+        grids = GRIDS if args.grid == "full" else SMALL_GRIDS
+        params = tune(args.jobs, speeds, args.observer, CONTROLLERS, grids)
         if args.params:
             with open(args.params, "w") as fh:
                 json.dump(params, fh, indent=2)
@@ -416,7 +440,7 @@ def main() -> None:
                 jobs.append(
                     (n, EVAL_PATHS[n], k, p[k], 0.0, 7, speed, False, args.observer, "exact")
                 )
-                if args.miscalibrated:
+                if args.miscalibrated and speed == speeds[0]:
                     jobs.append(
                         (n, EVAL_PATHS[n], k, p[k], 0.5, 7, speed, False, args.observer, "wrong")
                     )
@@ -432,7 +456,7 @@ def main() -> None:
     if args.miscalibrated:
         print()
         print("wrong metric model (tilt +2°, height +5%), 0.5 px noise: median over the paths [px]")
-        for speed in speeds:
+        for speed in speeds[:1]:
             vals = {
                 k: statistics.median(
                     r["rms_tracking_px"]
