@@ -6,7 +6,9 @@ Cases (the runtime issue's targets):
 
 * one robot on the demo's waypoint path (target <= 20 us per step);
 * 100 robots, each on its own waypoint path (target <= 3 us per robot);
-* 1000 robots on timed curves (target <= 0.5 us per robot).
+* 1000 robots on timed curves (target <= 0.5 us per robot);
+* the one-robot step with each observer (``[observer] kind``: the EKF, the default, and the linear
+  ``kalman``), and the EKF alone on one robot (its step, command correction and command push).
 
 Each case replays realistic measurements (the robots' true positions along their paths with 0.5 px
 noise) through ``Loop.step`` and takes the median over frames of the wall time of one step, then
@@ -65,20 +67,53 @@ def _median_step(step: Any, frames: int) -> float:
     return statistics.median(times[20:])
 
 
-def one_robot_new(repeats: int) -> float:
+def one_robot_new(repeats: int, observer: str | None = None) -> float:
     from pixelpath.control import RobotLimits
     from pixelpath.path import QuadraticPath
     from pixelpath.records import Measurement
-    from pixelpath.runtime import Loop, PathTask, RobotSpec
+    from pixelpath.runtime import Loop, ObserverSpec, PathTask, RobotSpec
 
     _, model = _camera()
     path = QuadraticPath.from_waypoints(DEMO)
+    spec = ObserverSpec() if observer is None else ObserverSpec(kind=observer)  # type: ignore[arg-type]
     out = []
     for r in range(repeats):
         track = _track(path, FRAMES, 30.0, np.random.default_rng(r))
-        loop = Loop([RobotSpec("a", RobotLimits(), task=PathTask(path, 30.0))], model, dt_s=1 / 30)
+        loop = Loop(
+            [RobotSpec("a", RobotLimits(), task=PathTask(path, 30.0))],
+            model,
+            dt_s=1 / 30,
+            observer=spec,
+        )
         meas = [[Measurement(k / 30, "a", track[k])] for k in range(FRAMES)]
         out.append(_median_step(lambda k, loop=loop, meas=meas: loop.step(k / 30, meas[k]), FRAMES))
+    return statistics.median(out)
+
+
+def ekf_alone(repeats: int) -> float:
+    """The EKF of one robot: step1, correct1 and push_command1 per frame (a robot in a turn)."""
+    from pixelpath.estimation import EkfObserver
+    from pixelpath.kinematics import step_unicycle
+
+    cam, model = _camera()
+    g = cam.ground_to_image
+    out = []
+    for r in range(repeats):
+        rng = np.random.default_rng(300 + r)
+        pose = np.array([*g.inverse.apply(np.array([400.0, 400.0])), 0.3])
+        meas = []
+        for _ in range(FRAMES):
+            meas.append((g.apply(pose[:2]) + 0.5 * rng.standard_normal(2)).tolist())
+            pose = step_unicycle(pose, 0.15, 0.2, 1 / 30)
+        ekf = EkfObserver(model, dt_s=1 / 30)
+
+        def step(k: int, ekf: Any = ekf, meas: Any = meas) -> None:
+            t = k / 30
+            ekf.step1(t, meas[k][0], meas[k][1])
+            s, w = ekf.correct1(0.15, 0.2)
+            ekf.push_command1(t, s, w)
+
+        out.append(_median_step(step, FRAMES))
     return statistics.median(out)
 
 
@@ -182,6 +217,8 @@ def main() -> None:
         return
     rows: dict[str, float] = {}
     rows["one_robot_us"] = 1e6 * one_robot_new(args.repeats)
+    rows["one_robot_kalman_us"] = 1e6 * one_robot_new(args.repeats, "kalman")
+    rows["ekf_alone_us"] = 1e6 * ekf_alone(args.repeats)
     rows["paths_100_us_per_robot"] = 1e6 * many_paths(args.repeats)
     rows["curves_1000_us_per_robot"] = 1e6 * many_curves(args.repeats)
     old = None
@@ -198,6 +235,13 @@ def main() -> None:
     print(
         f"{'one robot, demo path (per step)':<42} {rows['one_robot_us']:>9.1f} us {'<= 20 us':>10} "
         f"{(f'{old:.1f} us' if old else '-'):>12}"
+    )
+    print(
+        f"{'one robot, linear observer (kalman)':<42} {rows['one_robot_kalman_us']:>9.1f} us "
+        f"{'<= 20 us':>10} {'-':>12}"
+    )
+    print(
+        f"{'the EKF alone, one robot (per step)':<42} {rows['ekf_alone_us']:>9.1f} us {'-':>10} {'-':>12}"
     )
     print(
         f"{'100 robots, own paths (per robot)':<42} {rows['paths_100_us_per_robot']:>9.2f} us {'<= 3 us':>10} {'-':>12}"

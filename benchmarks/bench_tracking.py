@@ -1,6 +1,7 @@
 """Path tracking: flatness vs pure pursuit vs Stanley, same simulator, sensing, observer and limits.
 
     python benchmarks/bench_tracking.py [--tune] [--jobs 2] [--json out.json] [--quick]
+        [--observer kalman|ekf] [--actuator ideal|realistic] [--lag-s S]
 
 Every controller runs the same scenarios: the same camera, start (40 px off the path, heading along
 the first chord), image speed along the path, noise, observer and robot limits. The comparison metric
@@ -8,7 +9,10 @@ is the RMS and max cross-track error over the *tracking phase* (t >= 15 s, after
 converged from the start offset), plus the convergence time (error below 2 px for good) and the
 arrival time. ``--tune`` first grid-searches each controller's parameters on a separate tuning set of
 paths (0.5 px noise) and uses the best; without it the scenario defaults (which are the tuned values,
-see docs/baselines.md) are used.
+see docs/baselines.md) are used. ``--observer`` picks the observer of every controller (default:
+the scenario default) and ``--actuator`` the simulated robots' actuator (``realistic``: 3 % speed
+scale error, 0.03 rad/s turn bias, 2 % speed and 0.05 rad/s turn noise per frame, 0.05 s lag;
+``--lag-s 0`` gives issue 10's case, without the lag).
 """
 
 from __future__ import annotations
@@ -70,6 +74,8 @@ GRIDS: dict[str, list[dict[str, float]]] = {
     ],
 }
 TRACKING_FROM_S = 15.0
+#: Set from the command line (and in the worker processes): the observer and the actuator.
+OPTIONS: dict[str, Any] = {"observer": None, "actuator": None, "lag_s": None}
 
 
 def scenario_dict(
@@ -89,14 +95,26 @@ def scenario_dict(
     g_inv = cam.ground_to_image.inverse
     d = g_inv.apply(p1) - g_inv.apply(p0)
     heading = math.degrees(math.atan2(d[1], d[0]))
-    return {
+    robot: dict[str, Any] = {"start_px": start.tolist(), "heading_deg": heading}
+    if OPTIONS["actuator"] is not None:
+        robot["actuator"] = OPTIONS["actuator"]
+    if OPTIONS["lag_s"] is not None:
+        robot["lag_s"] = OPTIONS["lag_s"]
+    out = {
         "camera": dict(CAMERA),
-        "robot": {"start_px": start.tolist(), "heading_deg": heading},
+        "robot": robot,
         "reference": {"kind": "waypoints", "waypoints_px": waypoints, "speed_px_s": speed_px_s},
         "controller": {"kind": kind, **params},
         "sensing": {"noise_px": noise, "rate_hz": 30},
         "run": {"duration_s": 150, "seed": seed},
     }
+    if OPTIONS["observer"] is not None:
+        out["observer"] = {"kind": OPTIONS["observer"]}
+    return out
+
+
+def _set_options(options: dict[str, Any]) -> None:
+    OPTIONS.update(options)
 
 
 def run_one(
@@ -126,7 +144,7 @@ def run_one(
 def _map(jobs: list[Any], n_jobs: int) -> list[dict[str, Any]]:
     if n_jobs <= 1:
         return [run_one(j) for j in jobs]
-    with ProcessPoolExecutor(n_jobs) as pool:
+    with ProcessPoolExecutor(n_jobs, initializer=_set_options, initargs=(dict(OPTIONS),)) as pool:
         return list(pool.map(run_one, jobs, chunksize=2))
 
 
@@ -166,7 +184,11 @@ def main() -> None:
     ap.add_argument("--speed", type=float, default=30.0, help="image speed along the path, px/s")
     ap.add_argument("--quick", action="store_true", help="one noise level, three paths")
     ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("--observer", choices=("kalman", "ekf"), help="default: the scenario default")
+    ap.add_argument("--actuator", choices=("ideal", "realistic"), help="default: ideal")
+    ap.add_argument("--lag-s", type=float, help="the actuator's lag [s] (default: the preset's)")
     args = ap.parse_args()
+    OPTIONS.update(observer=args.observer, actuator=args.actuator, lag_s=args.lag_s)
     params = tune(args.jobs, args.speed) if args.tune else {k: {} for k in GRIDS}
     paths = dict(list(EVAL_PATHS.items())[:3]) if args.quick else EVAL_PATHS
     noises = (0.5,) if args.quick else NOISES
@@ -213,7 +235,14 @@ def main() -> None:
         f"median ratio (best baseline RMS / flatness RMS): {statistics.median(ratios):.2f}x; "
         f"min {min(ratios):.2f}x; max {max(ratios):.2f}x"
     )
-    print("parameters:", json.dumps(params))
+    print("parameters:", json.dumps(params), "options:", json.dumps(OPTIONS))
+    for noise in noises:
+        mine = [
+            r["rms_tracking_px"]
+            for r in rows
+            if r["controller"] == "flatness" and r["noise_px"] == noise
+        ]
+        print(f"flatness median RMS at {noise:g} px noise: {statistics.median(mine):.3f} px")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"params": params, "rows": rows, "ratios": ratios}, fh, indent=2)

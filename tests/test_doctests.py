@@ -9,6 +9,7 @@ import pytest
 
 MODULES = [
     "pixelpath.control.flatness",
+    "pixelpath.estimation.ekf",
     "pixelpath.estimation.observer",
     "pixelpath.geometry.homography",
     "pixelpath.geometry.image_model",
@@ -17,6 +18,7 @@ MODULES = [
     "pixelpath.records",
     "pixelpath.runtime.loop",
     "pixelpath.runtime.supervisor",
+    "pixelpath.sim.dynamics",
 ]
 
 

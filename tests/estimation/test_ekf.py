@@ -184,3 +184,33 @@ def test_bad_parameters_are_refused() -> None:
         EkfObserver(MODEL, dt_s=DT, latency_s=-1)
     with pytest.raises(ConfigError, match="push_command"):
         EkfObserver(MODEL, dt_s=DT).push_command(0.0, [1.0, 2.0], [0.0])
+
+
+def _tracking_rms(observer: str, actuator: str, natural_freq: float) -> float:
+    """RMS cross-track error after 15 s on the benchmark's S-curve (0.5 px noise, 30 px/s)."""
+    from pixelpath.scenario import parse_scenario
+    from pixelpath.sim.world import simulate
+
+    waypoints = [[150, 360], [350, 200], [550, 360], [750, 520], [950, 360], [1130, 200]]
+    scenario = {
+        "camera": {"focal_px": 1000, "height_m": 3.0, "tilt_deg": 25, "yaw_deg": 10, "roll_deg": 2},
+        "robot": {"start_px": [130, 340], "heading_deg": -30.0, "actuator": actuator},
+        "reference": {"kind": "waypoints", "waypoints_px": waypoints, "speed_px_s": 30.0},
+        "controller": {"natural_freq_radps": natural_freq},
+        "observer": {"kind": observer},
+        "sensing": {"noise_px": 0.5},
+        "run": {"duration_s": 60, "seed": 7},
+    }
+    res = simulate(parse_scenario(scenario))
+    assert res.status == "arrived"
+    err = res.trace["error_px"][res.trace["t_s"] >= 15.0]
+    return float(np.sqrt(np.mean(err**2)))
+
+
+def test_closed_loop_accuracy_ideal_and_realistic_actuator() -> None:
+    ideal = _tracking_rms("ekf", "ideal", 0.7)
+    assert ideal < 0.09  # px; the linear observer: about 0.1 (docs/math.md §10)
+    assert ideal < 0.85 * _tracking_rms("kalman", "ideal", 0.7)
+    real = _tracking_rms("ekf", "realistic", 3.0)
+    assert real < 0.32
+    assert real < 0.8 * _tracking_rms("kalman", "realistic", 3.0)

@@ -103,3 +103,75 @@ def test_integrate_commands() -> None:
         [1.0, 1.0, 0.5], np.full(100, 0.3), np.full(100, 2 * math.pi / 10), 0.1
     )
     np.testing.assert_allclose(circle[-1], [1.0, 1.0, 0.5 + 2 * math.pi], atol=1e-12)
+
+
+# ---------------------------------------------------------------------- the simulated actuator
+def test_actuator_scale_bias_and_stop() -> None:
+    from pixelpath.sim.dynamics import ActuatorModel, Actuators
+
+    act = Actuators(
+        [ActuatorModel(speed_scale_error=0.03, turn_bias_radps=0.03), ActuatorModel()],
+        1 / 30,
+        np.random.default_rng(0),
+    )
+    s, w = act.drive(np.array([0.2, 0.2]), np.array([0.5, 0.5]))
+    np.testing.assert_allclose(s, [0.206, 0.2], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(w, [0.53, 0.5], rtol=0, atol=1e-15)
+    s, w = act.drive(np.array([0.0, 0.0]), np.array([0.0, 0.0]))  # a stop stops: no bias
+    assert s.tolist() == [0.0, 0.0] and w.tolist() == [0.0, 0.0]
+    s, w = act.drive(np.array([0.0, 0.0]), np.array([0.4, 0.4]))  # turning on the spot: biased
+    np.testing.assert_allclose(w, [0.43, 0.4], rtol=0, atol=1e-15)
+
+
+def test_actuator_noise_statistics_and_lag() -> None:
+    from pixelpath.sim.dynamics import ActuatorModel, Actuators
+
+    dt = 1 / 30
+    act = Actuators(
+        [ActuatorModel(speed_noise=0.02, turn_noise_radps=0.05)], dt, np.random.default_rng(1)
+    )
+    draws = np.array([act.drive(np.array([0.2]), np.array([0.1])) for _ in range(20000)])[..., 0]
+    assert abs(draws[:, 0].mean() - 0.2) < 1e-3 and abs(draws[:, 0].std() / 0.2 - 0.02) < 1e-3
+    assert abs(draws[:, 1].mean() - 0.1) < 2e-3 and abs(draws[:, 1].std() - 0.05) < 2e-3
+    lag = Actuators([ActuatorModel(lag_s=0.1)], dt, np.random.default_rng(2))
+    speeds = [float(lag.drive(np.array([0.3]), np.array([0.0]))[0][0]) for _ in range(3)]
+    gain = 1 - math.exp(-dt / 0.1)
+    np.testing.assert_allclose(speeds, 0.3 * (1 - (1 - gain) ** np.arange(1, 4)), rtol=1e-12)
+    # after a stop the speed runs down through the lag
+    down = float(lag.drive(np.array([0.0]), np.array([0.0]))[0][0])
+    assert 0.0 < down < speeds[-1]
+
+
+def test_actuator_bad_values_are_refused() -> None:
+    from pixelpath.errors import ConfigError
+    from pixelpath.sim.dynamics import ActuatorModel
+
+    with pytest.raises(ConfigError, match=r"robot\.lag_s"):
+        ActuatorModel(lag_s=-1.0)
+    with pytest.raises(ConfigError, match=r"robot\.speed_scale_error"):
+        ActuatorModel(speed_scale_error=math.nan)
+
+
+def test_realistic_robot_in_a_scenario_drifts_without_the_correction() -> None:
+    """The [robot] actuator keys reach the simulated robots; the ideal default changes nothing."""
+    from pixelpath.scenario import parse_scenario
+    from pixelpath.sim.world import simulate
+
+    base = {
+        "reference": {"kind": "waypoints", "waypoints_px": [[300, 400], [700, 380], [1000, 300]]},
+        "robot": {"start_px": [300, 400], "heading_deg": 0},
+        "sensing": {"noise_px": 0.0},
+        "run": {"duration_s": 20, "seed": 3},
+    }
+    ideal = simulate(parse_scenario(base))
+    given = dict(base, robot={**base["robot"], "actuator": "ideal"})  # type: ignore[dict-item]
+    same = simulate(parse_scenario(given))
+    np.testing.assert_array_equal(ideal.trace["u_px"], same.trace["u_px"])
+    biased = {**base, "robot": {**base["robot"], "turn_bias_radps": 0.2}}  # type: ignore[dict-item]
+    kalman = simulate(parse_scenario({**biased, "observer": {"kind": "kalman"}}))
+    ekf = simulate(parse_scenario({**biased, "observer": {"kind": "ekf"}}))
+    # the linear observer cannot see the bias: a steady offset; the EKF removes it
+    k_err = kalman.trace["error_px"][kalman.trace["t_s"] > 8]
+    e_err = ekf.trace["error_px"][ekf.trace["t_s"] > 8]
+    assert float(np.median(k_err)) > 0.5
+    assert float(np.median(e_err)) < 0.05

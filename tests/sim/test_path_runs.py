@@ -311,6 +311,9 @@ def test_path_trace_is_consistent_and_within_limits(tmp_path: Path, trace_checke
         sensing={"latency_s": 0.1, "dropout": 0.2, "lost_after_s": 0.5},
         run={"duration_s": 40, "seed": 3},
     )
+    # the linear observer: with the EKF this path is tracked closely enough that the turn rate
+    # peaks at 0.985 rad/s, just under its cap, and the cap is what this test exercises
+    data["observer"] = {"kind": "kalman"}
     scenario = parse_scenario(data, source="trace")
     started = time.perf_counter()
     result = simulate(scenario)

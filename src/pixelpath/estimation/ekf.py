@@ -91,20 +91,25 @@ class EkfParams:
         Gate on the squared Mahalanobis distance of a detection.
     align_px : float
         Distance a new track must move before its heading is set from the motion [px].
+    lead_periods : float
+        :meth:`EkfObserver.ahead` predicts the state this many camera periods past the arrival
+        time, under the command in force: the controller evaluates its law there, in the middle of
+        the period its command will hold (0.5; docs/math.md §10).
     """
 
     meas_noise_px: float = 0.5
     heading_noise_rad: float = 0.05
     speed_noise: float = 0.02
     turn_noise_radps: float = 0.05
-    position_noise_px: float = 0.02
-    scale_walk_per_sqrt_s: float = 0.002
-    bias_walk_radps_per_sqrt_s: float = 0.002
+    position_noise_px: float = 0.01
+    scale_walk_per_sqrt_s: float = 0.0002
+    bias_walk_radps_per_sqrt_s: float = 0.0002
     scale_sigma: float = 0.1
     bias_sigma_radps: float = 0.1
     lag_s: float = 0.0
     gate_chi2: float = 25.0
     align_px: float = 8.0
+    lead_periods: float = 0.5
 
     def __post_init__(self) -> None:
         bounds = {
@@ -120,6 +125,7 @@ class EkfParams:
             "lag_s": (0.0, 10.0, True),
             "gate_chi2": (1.0, 1e6, False),
             "align_px": (0.1, 1e4, False),
+            "lead_periods": (0.0, 2.0, True),
         }
         for f in fields(self):
             lo, hi, zero_ok = bounds[f.name]
@@ -305,6 +311,7 @@ class EkfObserver:
         self._sn2 = prm.speed_noise**2
         self._tn2 = prm.turn_noise_radps**2
         self._align2 = prm.align_px**2
+        self.lead_s = prm.lead_periods * dt
         self._commands: deque[tuple[float, int, Any, Any]] = deque()  # (t, seq, speed, turn)
         self._seq = 0
         self._t_delayed: float | None = None
@@ -347,6 +354,8 @@ class EkfObserver:
             self._last_t = np.full(n, -np.inf)
             self._gated = np.zeros(n, dtype=bool)
         self._applied = 0  # the sequence number of the last command the delayed state has taken
+        self._ahead1: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._ahead_n = FlatState(np.zeros((n, 2)), np.zeros((n, 2)))
 
     def _arr(self, value: Any) -> FloatArray:
         return np.array([value], dtype=np.float64) if self._scalar else np.array(value, float)
@@ -556,6 +565,17 @@ class EkfObserver:
         aligned: Any,
     ) -> tuple[tuple[Any, ...], tuple[Any, ...] | None, tuple[Any, Any], int]:
         """From t0 to t1 through the commands sent in between (those after ``applied``)."""
+        cmds = self._commands
+        if cmds and t1 > t0:  # the common cases, without the general walk below
+            tj, sj, s, w = cmds[-1]
+            if sj <= applied:  # no new command: the one in force holds
+                x, P = self._piece(x, P, cmd, 0.0, t1 - t0, aligned)
+                return x, P, cmd, applied
+            if sj == applied + 1 and t0 <= tj < t1:  # one new command, sent since t0
+                if tj > t0:
+                    x, P = self._piece(x, P, cmd, 0.0, tj - t0, aligned)
+                x, P = self._piece(x, P, (s, w), self._a, t1 - tj, aligned)
+                return x, P, (s, w), sj
         t = t0
         a = 0.0
         for tj, sj, s, w in self._commands:
@@ -638,7 +658,8 @@ class EkfObserver:
                     d2 = iu * iu * i00 + 2.0 * iu * iv * i01 + iv * iv * i11
                     if d2 <= prm.gate_chi2:
                         out = update_position(P, i00, i01, i11, iu, iv)
-                        x = tuple(xi + di for xi, di in zip(x, out[:6], strict=True))
+                        x = (x[0] + out[0], x[1] + out[1], x[2] + out[2], x[3] + out[3],
+                             x[4] + out[4], x[5] + out[5])  # fmt: skip
                         P = out[6:]
                         self._misses = 0
                         used = True
@@ -679,9 +700,28 @@ class EkfObserver:
         if used:
             self._last_t = t
         if self.latency_s > 0.0 and tracked:
-            x, _, _, _ = self._propagate(x, None, cmd, applied, t_cap, t, aligned)
+            x, _, cmd, _ = self._propagate(x, None, cmd, applied, t_cap, t, aligned)
         vu, vv = self._velocity(x, aligned)
+        if self.lead_s > 0.0:
+            xa, _ = self._piece(x, None, cmd, 0.0, self.lead_s, aligned) if tracked else (x, None)
+            au, av = self._velocity(xa, aligned)
+            self._ahead1 = (xa[0], xa[1], au, av)
+        else:
+            self._ahead1 = (x[0], x[1], vu, vv)
         return x[0], x[1], vu, vv
+
+    def ahead1(self) -> tuple[float, float, float, float]:
+        """One robot's ``(u, v, u_dot, v_dot)`` ``lead_s`` after the last :meth:`step1`."""
+        return self._ahead1
+
+    @property
+    def ahead(self) -> FlatState:
+        """The flat state ``lead_s`` after the last step's time, under the command in force
+        (``(n_robots, 2)`` each; the controller's input, see :attr:`EkfParams.lead_periods`)."""
+        if self._scalar:
+            u, v, vu, vv = self._ahead1
+            return FlatState(np.array([[u, v]]), np.array([[vu, vv]]))
+        return self._ahead_n
 
     def _restart1(
         self, x: tuple[Any, ...], P: tuple[Any, ...], u: float, v: float
@@ -798,9 +838,20 @@ class EkfObserver:
         self._tracked, self._aligned, self._gated, self._misses = tracked, aligned, gated, misses
         self._last_t = np.where(used, t, self._last_t)
         if self.latency_s > 0.0:
-            x, _, _, _ = self._propagate(x, None, cmd, applied, t_cap, t, aligned)
+            x, _, cmd, _ = self._propagate(x, None, cmd, applied, t_cap, t, aligned)
         vu, vv = self._velocity(x, aligned)
-        return FlatState(np.stack([x[0], x[1]], axis=-1), np.stack([vu, vv], axis=-1))
+        now = FlatState(np.stack([x[0], x[1]], axis=-1), np.stack([vu, vv], axis=-1))
+        if self.lead_s > 0.0:
+            xa, _ = self._piece(x, None, cmd, 0.0, self.lead_s, aligned)
+            au, av = self._velocity(xa, aligned)
+            keep = tracked[:, None]
+            self._ahead_n = FlatState(
+                np.where(keep, np.stack([xa[0], xa[1]], axis=-1), now.position_px),
+                np.where(keep, np.stack([au, av], axis=-1), now.velocity_px_s),
+            )
+        else:
+            self._ahead_n = now
+        return now
 
     def _heading_n(
         self,
@@ -863,10 +914,12 @@ def _sane1(x: tuple[Any, ...], P: tuple[Any, ...]) -> bool:
         return False
     if not (-10.0 <= x[2] <= 10.0):
         return False
-    for i in _DIAG:
-        if not 0.0 <= P[i] <= MAX_VARIANCE:
-            return False
-    return all(pi - pi == 0.0 for pi in P)
+    m = MAX_VARIANCE
+    if not (0.0 <= P[0] <= m and 0.0 <= P[6] <= m and 0.0 <= P[11] <= m and 0.0 <= P[15] <= m
+            and 0.0 <= P[18] <= m and 0.0 <= P[20] <= m):  # fmt: skip
+        return False
+    total = sum(P)
+    return total - total == 0.0  # False for NaN and inf (also inf - inf); the diagonal is bounded
 
 
 def _sane_n(x: tuple[Any, ...], P: tuple[Any, ...]) -> BoolArray:
@@ -874,7 +927,8 @@ def _sane_n(x: tuple[Any, ...], P: tuple[Any, ...]) -> BoolArray:
     ok &= np.abs(x[2]) <= 10.0
     for i in _DIAG:
         ok &= (P[i] >= 0.0) & (P[i] <= MAX_VARIANCE)
-    ok &= np.isfinite(np.stack(P)).all(axis=0)
+    total = np.stack(P).sum(axis=0)
+    ok &= total - total == 0.0  # as _sane1: False for NaN and inf
     return np.asarray(ok)
 
 

@@ -224,10 +224,12 @@ class Loop:
         # the EKF also corrects the commands for the actuator's estimated scale and bias
         self._ekf: EkfObserver | None = None
         self._kalman: ImageObserver | None = None
+        self._lead_s = 0.0
         if obs.kind == "ekf":
             self.observer = self._ekf = EkfObserver(
                 model, obs.ekf_params(), dt_s=dt_s, n_robots=n, latency_s=obs.latency_s
             )
+            self._lead_s = self._ekf.lead_s
         else:
             gains = ObserverGains.steady_state_kalman(
                 dt_s, obs.accel_noise_px_s2, obs.meas_noise_px
@@ -506,7 +508,11 @@ class Loop:
         moving = (code == _RUNNING) | (code == _BRAKING)
         sup.watch(t, since, since_frame, moving)
         blocked = sup.blocked() | bad_state
-        refs = self._references(t, est)
+        lead = self._lead_s
+        law = est  # the state the references and the laws are evaluated at (docs/math.md §10)
+        if ekf is not None and lead > 0.0:
+            law = ekf.ahead
+        refs = self._references(t + lead, law)
         n = self._n
         speed = np.zeros(n)
         turn = np.zeros(n)
@@ -516,7 +522,7 @@ class Loop:
         tracked = self.observer.tracked
         for group in self._groups:
             self._control(
-                t, group, est, refs, blocked, tracked, speed, turn, flat_accel, saturated, probing
+                t, group, law, refs, blocked, tracked, speed, turn, flat_accel, saturated, probing
             )
         if self.safety is not None:
             speed, turn, flat_accel = self._filter(
@@ -550,7 +556,12 @@ class Loop:
         values[:, 1] = verdict.turn_radps
         values[:, 2:4] = est.position_px
         values[:, 4:6] = est.velocity_px_s
-        values[:, 6:8] = np.where(has_ref[:, None], refs.position_px, np.nan)
+        ref_px = refs.position_px
+        if lead > 0.0 and len(self._curve_idx):  # a timed curve's reference back at t (O(lead^3))
+            c = self._curve_idx
+            ref_px = ref_px.copy()
+            ref_px[c] -= lead * refs.velocity_px_s[c] - 0.5 * lead * lead * refs.accel_px_s2[c]
+        values[:, 6:8] = np.where(has_ref[:, None], ref_px, np.nan)
         values[:, 8:10] = y
         values[:, 10] = refs.progress_px
         flags = np.empty((self._n, 4), dtype=bool)
@@ -765,21 +776,25 @@ class Loop:
         code = int(self._code[0])
         blocked = sup.watch1(t, since, since_frame, code in (_RUNNING, _BRAKING)) or bad_state
         task = self.tasks[0]
-        ref: tuple[Any, ...] = (pu, pv, 0.0, 0.0, 0.0, 0.0)
+        lead = self._lead_s
+        cu, cv, cvu, cvv = pu, pv, vu, vv  # the state the reference and the law are evaluated at
+        if ekf is not None and lead > 0.0:
+            cu, cv, cvu, cvv = ekf.ahead1()
+        ref: tuple[Any, ...] = (cu, cv, 0.0, 0.0, 0.0, 0.0)
         progress = math.nan
         has_ref = False
         if task is not None and code in (_RUNNING, _BRAKING, _PAUSED):
             has_ref = True
             follower = self._follower[0]
             if follower is not None:
-                ref = follower.advance1(pu, pv)
+                ref = follower.advance1(cu, cv)
                 progress = ref[7]
                 if code == _RUNNING and ref[11]:
                     code = _BRAKING
                     self._code[0] = _BRAKING
             else:
                 assert isinstance(task, CurveTask)
-                r = task.reference.at(t - t0)
+                r = task.reference.at(t - t0 + lead)
                 ref = (*r.position_px.tolist(), *r.velocity_px_s.tolist(), *r.accel_px_s2.tolist())
         group = self._groups[0]
         ctrl = group.controller
@@ -788,9 +803,9 @@ class Loop:
         if blocked or code not in (_RUNNING, _BRAKING, _PAUSED):
             ctrl.stop([0])
         elif code == _RUNNING and isinstance(ctrl, FlatnessController):
-            speed, turn, au, av, sat, probe, _ = ctrl.step1((pu, pv, vu, vv), ref, tracked)
+            speed, turn, au, av, sat, probe, _ = ctrl.step1((cu, cv, cvu, cvv), ref, tracked)
         else:  # a baseline, or the stopping law: their array form, for one robot
-            est1 = FlatState(np.array([[pu, pv]]), np.array([[vu, vv]]))
+            est1 = FlatState(np.array([[cu, cv]]), np.array([[cvu, cvv]]))
             if code == _RUNNING:
                 frame1 = _frame1(ref)
                 out = ctrl.step(t, est1, frame1, tracked=np.array([tracked]))
@@ -824,6 +839,9 @@ class Loop:
             sup.record(t, self.robots[0], "arrived", "stopped at the goal")
         flags = np.array([[sat and not halted, probe and not halted, clamped, halted]])
         ru, rv = ref[:2] if has_ref else _NAN2
+        if lead > 0.0 and has_ref and self._follower[0] is None:  # a curve's, back at t
+            hl = 0.5 * lead * lead
+            ru, rv = ru - lead * ref[2] + hl * ref[4], rv - lead * ref[3] + hl * ref[5]
         values = np.array([[s, w, pu, pv, vu, vv, ru, rv, yu, yv, progress]])
         events = tuple(sup.take_events()) if sup.events else ()
         return LoopOutput(t, self.robots, (STATES[self._code.item(0)],), values, flags, events)

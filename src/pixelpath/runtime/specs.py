@@ -24,7 +24,7 @@ CONTROLLER_KINDS: tuple[ControllerKind, ...] = ("flatness", "pure_pursuit", "sta
 ObserverKind = Literal["kalman", "ekf"]
 OBSERVER_KINDS: tuple[ObserverKind, ...] = ("kalman", "ekf")
 #: The observer a loop runs unless told otherwise (docs/scenario.md, ``[observer] kind``).
-DEFAULT_OBSERVER: ObserverKind = "kalman"
+DEFAULT_OBSERVER: ObserverKind = "ekf"
 
 
 @dataclass(frozen=True, slots=True)

@@ -115,7 +115,7 @@ class CameraConfig(_Strict):
 #: turn bias [rad/s], per-frame speed noise (fraction), per-frame turn noise [rad/s], lag [s].
 ACTUATOR_PRESETS: dict[str, tuple[float, float, float, float, float]] = {
     "ideal": (0.0, 0.0, 0.0, 0.0, 0.0),
-    "realistic": (0.03, 0.03, 0.02, 0.05, 0.0),
+    "realistic": (0.03, 0.03, 0.02, 0.05, 0.05),
 }
 
 
@@ -236,21 +236,22 @@ class ControllerConfig(_Strict):
 class ObserverConfig(_Strict):
     """``[observer]``: which observer, and its noise model (``docs/scenario.md``)."""
 
-    kind: Literal["kalman", "ekf"] = "kalman"
+    kind: Literal["kalman", "ekf"] = "ekf"
     accel_noise_px_s2: SFloat = Field(10.0, gt=0, le=1e8)
     min_noise_px: SFloat = Field(0.1, gt=0, le=100)
-    # the EKF's (pixelpath.estimation.ekf.EkfParams)
+    # the EKF's (pixelpath.estimation.ekf.EkfParams); None: from the robots' actuator keys
     heading_noise_rad: SFloat = Field(0.05, gt=0, le=10)
-    speed_noise: SFloat = Field(0.02, ge=0, le=1)
-    turn_noise_radps: SFloat = Field(0.05, ge=0, le=100)
-    position_noise_px: SFloat = Field(0.02, ge=0, le=1e4)
-    scale_walk_per_sqrt_s: SFloat = Field(0.002, ge=0, le=10)
-    bias_walk_radps_per_sqrt_s: SFloat = Field(0.002, ge=0, le=10)
+    speed_noise: SFloat | None = Field(None, ge=0, le=1)
+    turn_noise_radps: SFloat | None = Field(None, ge=0, le=100)
+    position_noise_px: SFloat = Field(0.01, ge=0, le=1e4)
+    scale_walk_per_sqrt_s: SFloat = Field(0.0002, ge=0, le=10)
+    bias_walk_radps_per_sqrt_s: SFloat = Field(0.0002, ge=0, le=10)
     scale_sigma: SFloat = Field(0.1, gt=0, le=1)
     bias_sigma_radps: SFloat = Field(0.1, gt=0, le=10)
     lag_s: SFloat | None = Field(None, ge=0, le=10)  # None: the robots' own actuator lag
     gate_chi2: SFloat = Field(25.0, ge=1, le=1e6)
     align_px: SFloat = Field(8.0, gt=0, le=1e4)
+    lead_periods: SFloat = Field(0.5, ge=0, le=2)
 
 
 class SensingConfig(_Strict):

@@ -302,6 +302,11 @@ def make_sensor(scenario: Scenario, camera: AnalyticCamera) -> Sensor:
     return AnalyticSensor(camera)
 
 
+#: Floors of the EKF's actuator noise when the scenario leaves it to the robots' keys.
+MIN_SPEED_NOISE = 0.002
+MIN_TURN_NOISE_RADPS = 0.005
+
+
 def actuators_from_scenario(scenario: Scenario, dt_s: float) -> Actuators | None:
     """The robots' simulated actuators (``[robot]``/``[[robots]]`` actuator keys); None if ideal.
 
@@ -346,7 +351,12 @@ def loop_from_scenario(scenario: Scenario, model: ImageModel) -> Loop:
         )
         specs.append(RobotSpec(r.name, limits, cspec, _task(r)))
     o = cfg.observer
-    lags = [r.config.actuator_values()[4] for r in scenario.robots]
+    actuators = [r.config.actuator_values() for r in scenario.robots]
+    # the EKF's actuator noise and lag default to the simulated robots' (as its measurement noise
+    # defaults to the sensor's), with floors; the biases are always estimated, never given
+    speed_noise = max(max(a[2] for a in actuators), MIN_SPEED_NOISE)
+    turn_noise = max(max(a[3] for a in actuators), MIN_TURN_NOISE_RADPS)
+    lag = max(a[4] for a in actuators)
     observer = ObserverSpec(
         o.accel_noise_px_s2,
         max(sens.noise_px, o.min_noise_px),
@@ -354,16 +364,17 @@ def loop_from_scenario(scenario: Scenario, model: ImageModel) -> Loop:
         kind=o.kind,
         ekf=EkfParams(
             heading_noise_rad=o.heading_noise_rad,
-            speed_noise=o.speed_noise,
-            turn_noise_radps=o.turn_noise_radps,
+            speed_noise=speed_noise if o.speed_noise is None else o.speed_noise,
+            turn_noise_radps=turn_noise if o.turn_noise_radps is None else o.turn_noise_radps,
             position_noise_px=o.position_noise_px,
             scale_walk_per_sqrt_s=o.scale_walk_per_sqrt_s,
             bias_walk_radps_per_sqrt_s=o.bias_walk_radps_per_sqrt_s,
             scale_sigma=o.scale_sigma,
             bias_sigma_radps=o.bias_sigma_radps,
-            lag_s=o.lag_s if o.lag_s is not None else max(lags, default=0.0),
+            lag_s=lag if o.lag_s is None else o.lag_s,
             gate_chi2=o.gate_chi2,
             align_px=o.align_px,
+            lead_periods=o.lead_periods,
         ),
     )
     return Loop(
