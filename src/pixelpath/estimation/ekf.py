@@ -919,7 +919,7 @@ def _sane1(x: tuple[Any, ...], P: tuple[Any, ...]) -> bool:
             and 0.0 <= P[18] <= m and 0.0 <= P[20] <= m):  # fmt: skip
         return False
     total = sum(P)
-    return total - total == 0.0  # False for NaN and inf (also inf - inf); the diagonal is bounded
+    return bool(total - total == 0.0)  # False for NaN and inf (also inf - inf); diagonal bounded
 
 
 def _sane_n(x: tuple[Any, ...], P: tuple[Any, ...]) -> BoolArray:
