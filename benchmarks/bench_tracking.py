@@ -108,10 +108,10 @@ SMALL_GRIDS: dict[str, list[dict[str, float]]] = {
         for qe, qt in ((1e-2, 0.1), (1e-1, 0.1), (1e-1, 1.0), (1.0, 1.0))
     ],
 }
-#: Actuator errors of a small differential-drive robot (issue 10): the scenario's ``[robot]
+#: Actuator errors of a small differential-drive robot, issue 10's case: the scenario's ``[robot]
 #: actuator = "realistic"`` preset (3 % speed-scale error, 0.03 rad/s turn bias, 2 % speed and
-#: 0.05 rad/s turn noise per frame; docs/scenario.md).
-ACTUATOR_ERRORS: dict[str, Any] = {"actuator": "realistic"}
+#: 0.05 rad/s turn noise per frame; docs/scenario.md) without its response lag.
+ACTUATOR_ERRORS: dict[str, Any] = {"actuator": "realistic", "lag_s": 0.0}
 #: The tracking stretch starts this far along the path (image arc length).
 TRACKING_FROM_ARC_PX = 400.0
 
