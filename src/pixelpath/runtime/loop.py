@@ -36,10 +36,16 @@ from numpy.typing import NDArray
 
 from pixelpath._types import BoolArray, FloatArray, IntArray
 from pixelpath.control.base import ControllerBase, ControlOutput
-from pixelpath.control.baselines import PurePursuitController, StanleyController
+from pixelpath.control.baselines import (
+    LqrController,
+    PurePursuitController,
+    RearWheelController,
+    StanleyController,
+)
 from pixelpath.control.flatness import FlatnessController
 from pixelpath.control.gains import RobotLimits
 from pixelpath.errors import ConfigError
+from pixelpath.estimation.ekf import EkfObserver
 from pixelpath.estimation.observer import ImageObserver, ObserverGains
 from pixelpath.flatness.maps import controls_to_flat_input
 from pixelpath.geometry.image_model import ImageModel
@@ -163,6 +169,26 @@ def _make_controller(
         return PurePursuitController(
             model, limits, dt_s, task.path, probe=spec.probe, lookahead_px=spec.lookahead_px
         )
+    if spec.kind == "rear_wheel":
+        return RearWheelController(
+            model,
+            limits,
+            dt_s,
+            task.path,
+            probe=spec.probe,
+            heading_gain_per_px=spec.rear_heading_gain_per_px,
+            cross_track_gain_per_px2=spec.rear_cross_gain_per_px2,
+        )
+    if spec.kind == "lqr":
+        return LqrController(
+            model,
+            limits,
+            dt_s,
+            task.path,
+            probe=spec.probe,
+            cross_weight_per_px2=spec.lqr_cross_weight_per_px2,
+            heading_weight=spec.lqr_heading_weight,
+        )
     return StanleyController(
         model,
         limits,
@@ -247,8 +273,21 @@ class Loop:
         self.observer_spec = obs
         n = len(names)
         self._n = n
-        gains = ObserverGains.steady_state_kalman(dt_s, obs.accel_noise_px_s2, obs.meas_noise_px)
-        self.observer = ImageObserver(gains, n_robots=n, latency_s=obs.latency_s)
+        self.observer: ImageObserver | EkfObserver
+        # the EKF also corrects the commands for the actuator's estimated scale and bias
+        self._ekf: EkfObserver | None = None
+        self._kalman: ImageObserver | None = None
+        self._lead_s = 0.0
+        if obs.kind == "ekf":
+            self.observer = self._ekf = EkfObserver(
+                model, obs.ekf_params(), dt_s=dt_s, n_robots=n, latency_s=obs.latency_s
+            )
+            self._lead_s = self._ekf.lead_s
+        else:
+            gains = ObserverGains.steady_state_kalman(
+                dt_s, obs.accel_noise_px_s2, obs.meas_noise_px
+            )
+            self.observer = self._kalman = ImageObserver(gains, n_robots=n, latency_s=obs.latency_s)
         self.supervisor = Supervisor(
             list(names),
             [r.limits for r in robots],
@@ -262,6 +301,11 @@ class Loop:
             self.views = LoopViews(views, names)
             if safety is not None:
                 raise ConfigError("loop: the safety filter does not support a camera network yet")
+            if self._ekf is not None:
+                raise ConfigError(
+                    'observer.kind: a camera network needs kind = "kalman" for now (the hand-off '
+                    "of the EKF's state is not built yet)"
+                )
             kinds = {r.controller.kind for r in robots} - {"flatness"}
             if kinds:
                 raise ConfigError(
@@ -564,7 +608,11 @@ class Loop:
     ) -> LoopOutput:
         sup = self.supervisor
         y = self._ingest(t, measurements, frame)
-        est = self.observer.step(t, y)
+        ekf = self._ekf
+        if ekf is not None:
+            est = ekf.step(t, y, _headings(self._index, self._n, measurements, frame))
+        else:
+            est = self.observer.step(t, y)
         finite = np.isfinite(est.position_px + est.velocity_px_s)
         bad_state = ~(finite[:, 0] & finite[:, 1])  # not .all(axis=-1): ~15x slower on (n, 2)
         if bad_state.any():
@@ -582,8 +630,12 @@ class Loop:
         moving = (code == _RUNNING) | (code == _BRAKING)
         sup.watch(t, since, since_frame, moving)
         blocked = sup.blocked() | bad_state
+        lead = self._lead_s
+        law = est  # the state the references and the laws are evaluated at (docs/math.md §11)
+        if ekf is not None and lead > 0.0:
+            law = ekf.ahead
         if self.views is None:
-            refs = self._references(t, est)
+            refs = self._references(t + lead, law)
         else:  # camera network hook: references in the home images, moved to the current ones
             refs = self.views.references(self, t, est)
         n = self._n
@@ -595,7 +647,7 @@ class Loop:
         tracked = self.observer.tracked
         for group in self._groups:
             self._control(
-                t, group, est, refs, blocked, tracked, speed, turn, flat_accel, saturated, probing
+                t, group, law, refs, blocked, tracked, speed, turn, flat_accel, saturated, probing
             )
         rearm: BoolArray | None = None
         if self.safety is not None:
@@ -603,15 +655,23 @@ class Loop:
                 t, est, moving & ~blocked, speed, turn, flat_accel
             )
         prev = sup.applied_speed_mps
+        if ekf is not None:  # what to send so that the robot does what was asked (before limits)
+            speed, turn = ekf.correct(speed, turn)
         verdict = sup.check(t, speed, turn)
-        changed = (verdict.speed_mps != speed) | (verdict.turn_radps != turn)
-        if changed.any():
-            flat_accel = self._implied(
-                flat_accel, est, changed, verdict.speed_mps, verdict.turn_radps, prev
-            )
-        self.observer.push_input(t, flat_accel)
+        if ekf is not None:
+            ekf.push_command(t, verdict.speed_mps, verdict.turn_radps)
+            driven = verdict.speed_mps * ekf.speed_scale  # the speed the robot is expected to do
+        else:
+            assert self._kalman is not None
+            changed = (verdict.speed_mps != speed) | (verdict.turn_radps != turn)
+            if changed.any():
+                flat_accel = self._implied(
+                    flat_accel, est, changed, verdict.speed_mps, verdict.turn_radps, prev
+                )
+            self._kalman.push_input(t, flat_accel)
+            driven = verdict.speed_mps
         for group in self._groups:
-            group.controller.speed_mps = verdict.speed_mps[group.rows()].copy()
+            group.controller.speed_mps = driven[group.rows()].copy()
         if rearm is not None:
             self._rearm(rearm & (verdict.speed_mps < self._floor))
         arrived = (self._code == _BRAKING) & (verdict.speed_mps == 0.0) & ~blocked
@@ -625,10 +685,15 @@ class Loop:
         values[:, 1] = verdict.turn_radps
         values[:, 2:4] = est.position_px
         values[:, 4:6] = est.velocity_px_s
+        ref_px = refs.position_px
+        if lead > 0.0 and len(self._curve_idx):  # a timed curve's reference back at t (O(lead^3))
+            c = self._curve_idx
+            ref_px = ref_px.copy()
+            ref_px[c] -= lead * refs.velocity_px_s[c] - 0.5 * lead * lead * refs.accel_px_s2[c]
         if has_ref.all():
-            values[:, 6:8] = refs.position_px
+            values[:, 6:8] = ref_px
         else:
-            values[:, 6:8] = np.where(has_ref[:, None], refs.position_px, np.nan)
+            values[:, 6:8] = np.where(has_ref[:, None], ref_px, np.nan)
         values[:, 8:10] = y
         values[:, 10] = refs.progress_px
         flags = np.empty((self._n, 4), dtype=bool)
@@ -893,7 +958,7 @@ class Loop:
     ) -> LoopOutput:
         """:meth:`_step_n` for one robot, stage for stage on Python floats (same decisions)."""
         sup = self.supervisor
-        yu = yv = math.nan
+        yu = yv = yh = math.nan
         if frame:
             y = (
                 self._ingest(t, measurements, frame)
@@ -911,7 +976,12 @@ class Loop:
                         self._bad_measurement(t, 0, m.position_px)
                     else:
                         yu, yv = mu, mv
-        pu, pv, vu, vv = self.observer.step1(t, yu, yv)
+                        yh = m.heading_img_rad
+        ekf = self._ekf
+        if ekf is not None:
+            pu, pv, vu, vv = ekf.step1(t, yu, yv, yh)
+        else:
+            pu, pv, vu, vv = self.observer.step1(t, yu, yv)
         bad_state = pu - pu != 0.0 or pv - pv != 0.0 or vu - vu != 0.0 or vv - vv != 0.0
         if bad_state:
             sup.latch(t, 0, "nonfinite_state", "observer state is not finite")
@@ -922,21 +992,25 @@ class Loop:
         code = self._code.item(0)
         blocked = sup.watch1(t, since, since_frame, code in (_RUNNING, _BRAKING)) or bad_state
         task = self.tasks[0]
-        ref: tuple[Any, ...] = (pu, pv, 0.0, 0.0, 0.0, 0.0)
+        lead = self._lead_s
+        cu, cv, cvu, cvv = pu, pv, vu, vv  # the state the reference and the law are evaluated at
+        if ekf is not None and lead > 0.0:
+            cu, cv, cvu, cvv = ekf.ahead1()
+        ref: tuple[Any, ...] = (cu, cv, 0.0, 0.0, 0.0, 0.0)
         progress = math.nan
         has_ref = False
         if task is not None and code in (_RUNNING, _BRAKING, _PAUSED):
             has_ref = True
             follower = self._follower[0]
             if follower is not None:
-                ref = follower.advance1(pu, pv)
+                ref = follower.advance1(cu, cv)
                 progress = ref[7]
                 if code == _RUNNING and ref[11]:
                     code = _BRAKING
                     self._code[0] = _BRAKING
             else:
                 assert isinstance(task, CurveTask)
-                r = task.reference.at(t - t0)
+                r = task.reference.at(t - t0 + lead)
                 ref = (*r.position_px.tolist(), *r.velocity_px_s.tolist(), *r.accel_px_s2.tolist())
         group = self._groups[0]
         ctrl = group.controller
@@ -945,9 +1019,9 @@ class Loop:
         if blocked or code not in (_RUNNING, _BRAKING, _PAUSED):
             ctrl.stop([0])
         elif code == _RUNNING and isinstance(ctrl, FlatnessController):
-            speed, turn, au, av, sat, probe, _ = ctrl.step1((pu, pv, vu, vv), ref, tracked)
+            speed, turn, au, av, sat, probe, _ = ctrl.step1((cu, cv, cvu, cvv), ref, tracked)
         else:  # a baseline, or the stopping law: their array form, for one robot
-            est1 = FlatState(np.array([[pu, pv]]), np.array([[vu, vv]]))
+            est1 = FlatState(np.array([[cu, cv]]), np.array([[cvu, cvv]]))
             if code == _RUNNING:
                 frame1 = _frame1(ref)
                 out = ctrl.step(t, est1, frame1, tracked=np.array([tracked]))
@@ -970,8 +1044,13 @@ class Loop:
             au, av = acc[0].tolist()
             rearm1 = bool(rm[0])
         prev = sup.applied_speed_mps.item(0)
+        if ekf is not None:  # what to send so that the robot does what was asked (before limits)
+            speed, turn = ekf.correct1(speed, turn)
         s, w, clamped, halted = sup.check1(t, speed, turn)
-        if s != speed or w != turn:
+        if ekf is not None:
+            ekf.push_command1(t, s, w)
+            ctrl.speed_mps[0] = s * ekf.scale1()
+        elif s != speed or w != turn:
             est1 = FlatState(np.array([[pu, pv]]), np.array([[vu, vv]]))
             au, av = self._implied(
                 np.array([[au, av]]),
@@ -981,8 +1060,9 @@ class Loop:
                 np.array([w]),
                 np.array([prev]),
             )[0].tolist()
-        self.observer.push_input1(t, au, av)
-        ctrl.speed_mps[0] = s
+        if self._kalman is not None:
+            self._kalman.push_input1(t, au, av)
+            ctrl.speed_mps[0] = s
         if rearm1 and s < self._floor[0]:
             self._rearm(np.array([True]))
         if code == _BRAKING and s == 0.0 and not blocked:
@@ -990,9 +1070,28 @@ class Loop:
             sup.record(t, self.robots[0], "arrived", "stopped at the goal")
         flags = _FLAGS1[(sat and not halted, probe and not halted, clamped, halted)]
         ru, rv = ref[:2] if has_ref else _NAN2
+        if lead > 0.0 and has_ref and self._follower[0] is None:  # a curve's, back at t
+            hl = 0.5 * lead * lead
+            ru, rv = ru - lead * ref[2] + hl * ref[4], rv - lead * ref[3] + hl * ref[5]
         values = np.array([[s, w, pu, pv, vu, vv, ru, rv, yu, yv, progress]])
         events = tuple(sup.take_events()) if sup.events else ()
         return LoopOutput(t, self.robots, (STATES[self._code.item(0)],), values, flags, events)
+
+
+def _headings(
+    index: dict[RobotId, int],
+    n: int,
+    measurements: Iterable[Measurement] | MeasurementBatch,
+    frame: bool,
+) -> FloatArray:
+    """The markers' image headings of this frame, ``(n,)`` (NaN where none was measured)."""
+    h = np.full(n, np.nan)
+    if frame and not isinstance(measurements, MeasurementBatch):
+        for m in measurements:
+            i = index.get(m.robot)
+            if i is not None and math.isfinite(m.position_px[0]):
+                h[i] = m.heading_img_rad
+    return h
 
 
 def _frame1(ref: tuple[Any, ...]) -> PathFrame:

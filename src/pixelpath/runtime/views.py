@@ -32,6 +32,7 @@ import numpy as np
 
 from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
+from pixelpath.estimation.observer import ImageObserver
 from pixelpath.flatness.maps import controls_to_flat_input
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.geometry.network import CameraNetwork, HandoffRule
@@ -241,7 +242,10 @@ class LoopViews:
     @staticmethod
     def move_observer(loop: Loop, i: int, tr: ImageTransfer) -> None:
         """Carry robot ``i``'s observer state into another image through ``tr`` (exact, §9)."""
-        loop.observer.transfer_robot(i, tr.flat_state)
+        observer = loop.observer
+        if not isinstance(observer, ImageObserver):  # the Loop refuses a network with the EKF
+            raise ConfigError('observer.kind: a camera network needs kind = "kalman" for now')
+        observer.transfer_robot(i, tr.flat_state)
 
     def references(self, loop: Loop, t: float, est: FlatState) -> _References:
         """The loop's references computed in each robot's home image, moved into its current one.

@@ -21,6 +21,7 @@ if TYPE_CHECKING:
     from pixelpath.control.safety import SafetyConfig as FilterSettings
 
 __all__ = [
+    "ACTUATOR_PRESETS",
     "ARUCO_DICTIONARIES",
     "CONTROLLER_KINDS",
     "MIN_MARKER_PX",
@@ -135,6 +136,14 @@ class HandoffConfig(_Strict):
     max_error_px: SFloat = Field(5.0, gt=0, le=MAX_PX)
 
 
+#: The simulated actuator presets (``[robot] actuator``; docs/scenario.md): speed-scale error,
+#: turn bias [rad/s], per-frame speed noise (fraction), per-frame turn noise [rad/s], lag [s].
+ACTUATOR_PRESETS: dict[str, tuple[float, float, float, float, float]] = {
+    "ideal": (0.0, 0.0, 0.0, 0.0, 0.0),
+    "realistic": (0.03, 0.03, 0.02, 0.05, 0.05),
+}
+
+
 class RobotConfig(_Strict):
     camera: CameraName | None = None  # with [[cameras]]: the image of start_px, the home camera
     start_px: PxPair | None = None
@@ -143,6 +152,25 @@ class RobotConfig(_Strict):
     max_speed_mps: SFloat = Field(0.5, ge=1e-3, le=20)
     max_turn_radps: SFloat = Field(2.0, ge=1e-3, le=100)
     max_accel_mps2: SFloat = Field(1.0, ge=1e-3, le=100)
+    # the simulated actuator (docs/scenario.md): a preset, each value overridable
+    actuator: Literal["ideal", "realistic"] = "ideal"
+    speed_scale_error: SFloat | None = Field(None, ge=-0.5, le=0.5)
+    turn_bias_radps: SFloat | None = Field(None, ge=-1, le=1)
+    speed_noise: SFloat | None = Field(None, ge=0, le=0.5)
+    turn_noise_radps: SFloat | None = Field(None, ge=0, le=10)
+    lag_s: SFloat | None = Field(None, ge=0, le=10)
+
+    def actuator_values(self) -> tuple[float, float, float, float, float]:
+        """``(speed_scale_error, turn_bias_radps, speed_noise, turn_noise_radps, lag_s)``."""
+        preset = ACTUATOR_PRESETS[self.actuator]
+        given = (
+            self.speed_scale_error,
+            self.turn_bias_radps,
+            self.speed_noise,
+            self.turn_noise_radps,
+            self.lag_s,
+        )
+        return tuple(p if g is None else g for p, g in zip(preset, given, strict=True))  # type: ignore[return-value]
 
     @model_validator(mode="after")
     def _one_start(self) -> RobotConfig:
@@ -180,13 +208,34 @@ class Figure8Config(_ReferenceBase):
 class WaypointsConfig(_Strict):
     kind: Literal["waypoints"]
     waypoints_px: list[PxPair] = Field(min_length=2, max_length=10_000)
-    speed_px_s: SFloat = Field(30.0, ge=0.01, le=1e5)
+    # the desired cruise; the speed drops below it where the limits need (docs/paths.md), and
+    # "max" runs as fast as they allow
+    speed_px_s: float | Literal["max"] = 30.0
     end: Literal["midpoint", "linear", "tangent", "min_energy"] = "midpoint"
     timing: Literal["arc_length", "parameter"] = "arc_length"
     arrive_px: SFloat = Field(3.0, gt=0, le=1e4)
     decel_px_s2: SFloat = Field(20.0, ge=0.01, le=1e7)
     # with [[cameras]]: the camera whose image the waypoints are in (one, or one per waypoint)
     camera: CameraName | list[CameraName] | None = None
+
+    @field_validator("speed_px_s", mode="before")
+    @classmethod
+    def _speed(cls, value: object) -> object:
+        if value == "max":
+            return value
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f'must be a number or "max", got {value!r:.40}')
+        if not value >= 0.01:
+            raise ValueError(f"must be >= 0.01, got {value!r}")
+        if not value <= 1e5:
+            raise ValueError(f"must be <= 1e+05, got {value!r}")
+        return float(value)
+
+    @model_validator(mode="after")
+    def _max_needs_arc_length(self) -> WaypointsConfig:
+        if self.speed_px_s == "max" and self.timing != "arc_length":
+            raise ValueError('speed_px_s = "max" needs timing = "arc_length"')
+        return self
 
 
 ReferenceConfig = Annotated[
@@ -216,11 +265,11 @@ class ObstacleConfig(_Strict):
         return np.array(self.polygon_px, dtype=np.float64)
 
 
-CONTROLLER_KINDS = ("flatness", "pure_pursuit", "stanley")
+CONTROLLER_KINDS = ("flatness", "pure_pursuit", "stanley", "rear_wheel", "lqr")
 
 
 class ControllerConfig(_Strict):
-    kind: Literal["flatness", "pure_pursuit", "stanley"] = "flatness"
+    kind: Literal["flatness", "pure_pursuit", "stanley", "rear_wheel", "lqr"] = "flatness"
     natural_freq_radps: SFloat = Field(1.5, gt=0, le=100)
     damping: SFloat = Field(1.0, gt=0, le=10)
     min_speed_mps: SFloat = Field(0.02, ge=1e-4, le=20)
@@ -231,11 +280,31 @@ class ControllerConfig(_Strict):
     cross_track_gain: SFloat = Field(4.0, gt=0, le=1e3)
     heading_gain_radps: SFloat = Field(16.0, gt=0, le=1e3)
     softening_px_s: SFloat = Field(5.0, gt=0, le=1e5)
+    rear_heading_gain_per_px: SFloat = Field(0.07, gt=0, le=1e3)
+    rear_cross_gain_per_px2: SFloat = Field(1e-3, gt=0, le=1e3)
+    lqr_cross_weight_per_px2: SFloat = Field(1e-3, gt=0, le=1e6)
+    lqr_heading_weight: SFloat = Field(0.1, gt=0, le=1e6)
 
 
 class ObserverConfig(_Strict):
+    """``[observer]``: which observer, and its noise model (``docs/scenario.md``)."""
+
+    kind: Literal["kalman", "ekf"] = "ekf"
     accel_noise_px_s2: SFloat = Field(10.0, gt=0, le=1e8)
     min_noise_px: SFloat = Field(0.1, gt=0, le=100)
+    # the EKF's (pixelpath.estimation.ekf.EkfParams); None: from the robots' actuator keys
+    heading_noise_rad: SFloat = Field(0.05, gt=0, le=10)
+    speed_noise: SFloat | None = Field(None, ge=0, le=1)
+    turn_noise_radps: SFloat | None = Field(None, ge=0, le=100)
+    position_noise_px: SFloat = Field(0.01, ge=0, le=1e4)
+    scale_walk_per_sqrt_s: SFloat = Field(0.0002, ge=0, le=10)
+    bias_walk_radps_per_sqrt_s: SFloat = Field(0.0002, ge=0, le=10)
+    scale_sigma: SFloat = Field(0.1, gt=0, le=1)
+    bias_sigma_radps: SFloat = Field(0.1, gt=0, le=10)
+    lag_s: SFloat | None = Field(None, ge=0, le=10)  # None: the robots' own actuator lag
+    gate_chi2: SFloat = Field(25.0, ge=1, le=1e6)
+    align_px: SFloat = Field(8.0, gt=0, le=1e4)
+    lead_periods: SFloat = Field(0.5, ge=0, le=2)
 
 
 class SensingConfig(_Strict):

@@ -31,6 +31,7 @@ from pixelpath._types import FloatArray
 from pixelpath.calibration import Calibration
 from pixelpath.control import ProbeConfig, RobotLimits
 from pixelpath.control.safety import SafetyFilter
+from pixelpath.estimation.ekf import EkfParams
 from pixelpath.geometry.camera import in_image
 from pixelpath.geometry.homography import Homography
 from pixelpath.geometry.image_model import ImageModel
@@ -49,11 +50,12 @@ from pixelpath.runtime import (
     Task,
     run,
 )
+from pixelpath.runtime.tasks import speed_profile
 from pixelpath.runtime.views import ViewsSpec
 from pixelpath.scenario import RobotSetup, Scenario, WaypointsConfig
 from pixelpath.scenario.schema import ControllerConfig, ObserverConfig
 from pixelpath.sim.calibration_run import ExcitationRun, calibrate_in_sim, calibration_metrics
-from pixelpath.sim.dynamics import step_unicycle
+from pixelpath.sim.dynamics import ActuatorModel, Actuators, step_unicycle
 from pixelpath.sim.network_sensing import RenderedViews, ViewSensor
 from pixelpath.sim.result import TRACE_COLUMNS, RunResult, Trace, overall_status
 from pixelpath.sim.sensing import AnalyticCamera, NetworkCameras
@@ -144,6 +146,8 @@ class SimWorld:
         (``below_radius_frames``; default twice ``body_radius_m``, i.e. contact). When it is given
         (the filter is on), robots whose episode is over are still measured, so that the filter
         keeps them as obstacles where they are (without it, as before, they are not).
+    actuators : Actuators, optional
+        What each robot does with the command it is sent (default: exactly that).
     """
 
     def __init__(
@@ -164,8 +168,10 @@ class SimWorld:
         network: NetworkSetup | None = None,
         views: ViewSensor | None = None,
         safety_radius_m: float | None = None,
+        actuators: Actuators | None = None,
     ) -> None:
         self.loop = loop
+        self.actuators = actuators
         self.safety_radius_m = 2.0 * body_radius_m if safety_radius_m is None else safety_radius_m
         self.see_ended = safety_radius_m is not None
         self.network = network
@@ -315,7 +321,11 @@ class SimWorld:
         values = output.values
         flags = output.flags
         pose_now = np.array([r.poses[-1] for r in self.robots])
-        pose_next = step_unicycle(pose_now, values[:, 0], values[:, 1], self.dt_s)
+        driven_speed, driven_turn = values[:, 0], values[:, 1]
+        if self.actuators is not None:
+            driven_speed, driven_turn = self.actuators.drive(driven_speed, driven_turn)
+        pose_next = step_unicycle(pose_now, driven_speed, driven_turn, self.dt_s)
+        driven = np.stack([driven_speed, driven_turn], axis=-1).tolist()
         safety = self.loop.safety_result if self.loop.safety is not None else None
         for i, r in enumerate(self.robots):
             if r.status is not None:
@@ -349,8 +359,8 @@ class SimWorld:
                     reference_px=ref_px,
                     measured_px=meas_px,
                 )
-            r.speeds.append(speed)
-            r.turns.append(turn)
+            r.speeds.append(driven[i][0])  # the truth: what the robot did
+            r.turns.append(driven[i][1])
             r.poses.append(pose_next[i])
             if r.ending is None and self.end_on_loss and (r.name, "lost") in events:
                 r.ending = "tracking_lost"
@@ -415,6 +425,24 @@ def network_cameras(scenario: Scenario) -> ViewSensor:
     )
 
 
+#: Floors of the EKF's actuator noise when the scenario leaves it to the robots' keys.
+MIN_SPEED_NOISE = 0.002
+MIN_TURN_NOISE_RADPS = 0.005
+
+
+def actuators_from_scenario(scenario: Scenario, dt_s: float) -> Actuators | None:
+    """The robots' simulated actuators (``[robot]``/``[[robots]]`` actuator keys); None if ideal.
+
+    The noise has its own random stream, from ``run.seed``: the sensor's noise is the same with
+    and without it.
+    """
+    models = [ActuatorModel(*r.config.actuator_values()) for r in scenario.robots]
+    if all(m.ideal for m in models):
+        return None
+    rng = np.random.default_rng([scenario.config.run.seed, 0xAC7])
+    return Actuators(models, dt_s, rng)
+
+
 def _task(robot: RobotSetup) -> Task:
     ref = robot.task
     if isinstance(ref, WaypointsConfig):
@@ -435,6 +463,48 @@ def controller_spec(c: ControllerConfig) -> ControllerSpec:
         cross_track_gain=c.cross_track_gain,
         heading_gain_radps=c.heading_gain_radps,
         softening_px_s=c.softening_px_s,
+        rear_heading_gain_per_px=c.rear_heading_gain_per_px,
+        rear_cross_gain_per_px2=c.rear_cross_gain_per_px2,
+        lqr_cross_weight_per_px2=c.lqr_cross_weight_per_px2,
+        lqr_heading_weight=c.lqr_heading_weight,
+    )
+
+
+def observer_spec(
+    o: ObserverConfig,
+    *,
+    noise_px: float,
+    latency_s: float,
+    actuators: Sequence[tuple[float, float, float, float, float]] = (),
+) -> ObserverSpec:
+    """The observer of a scenario or a live config (``[observer]``).
+
+    The EKF's actuator noise and lag default to the simulated robots' (``actuators``: each
+    robot's speed-scale error, turn bias, speed noise, turn noise and lag, as its measurement noise
+    defaults to the sensor's), with floors; the biases are always estimated, never given.
+    """
+    speed_noise = max([a[2] for a in actuators] + [MIN_SPEED_NOISE])
+    turn_noise = max([a[3] for a in actuators] + [MIN_TURN_NOISE_RADPS])
+    lag = max([a[4] for a in actuators] + [0.0])
+    return ObserverSpec(
+        o.accel_noise_px_s2,
+        max(noise_px, o.min_noise_px),
+        latency_s,
+        kind=o.kind,
+        ekf=EkfParams(
+            heading_noise_rad=o.heading_noise_rad,
+            speed_noise=speed_noise if o.speed_noise is None else o.speed_noise,
+            turn_noise_radps=turn_noise if o.turn_noise_radps is None else o.turn_noise_radps,
+            position_noise_px=o.position_noise_px,
+            scale_walk_per_sqrt_s=o.scale_walk_per_sqrt_s,
+            bias_walk_radps_per_sqrt_s=o.bias_walk_radps_per_sqrt_s,
+            scale_sigma=o.scale_sigma,
+            bias_sigma_radps=o.bias_sigma_radps,
+            lag_s=lag if o.lag_s is None else o.lag_s,
+            gate_chi2=o.gate_chi2,
+            align_px=o.align_px,
+            lead_periods=o.lead_periods,
+        ),
     )
 
 
@@ -449,14 +519,23 @@ def build_loop(
     supervisor: SupervisorConfig,
     views: ViewsSpec | None = None,
     safety: SafetyFilter | None = None,
+    actuators: Sequence[tuple[float, float, float, float, float]] = (),
 ) -> Loop:
     """The loop of a scenario or a live config: each robot's ``(name, limits, controller,
-    task)``, the camera rate, the observer's noise and latency, the supervisor's watchdogs and
-    (several cameras) the camera network. The one place that turns configuration into a
-    :class:`~pixelpath.runtime.Loop`."""
+    task)``, the camera rate, the observer (:func:`observer_spec`), the supervisor's watchdogs, the
+    safety filter and (several cameras) the camera network. The one place that turns configuration
+    into a :class:`~pixelpath.runtime.Loop`."""
     specs = [RobotSpec(name, limits, cspec, task) for name, limits, cspec, task in robots]
-    obs = ObserverSpec(observer.accel_noise_px_s2, max(noise_px, observer.min_noise_px), latency_s)
-    return Loop(specs, model, dt_s=1.0 / rate_hz, observer=obs, supervisor=supervisor, views=views)
+    obs = observer_spec(observer, noise_px=noise_px, latency_s=latency_s, actuators=actuators)
+    return Loop(
+        specs,
+        model,
+        dt_s=1.0 / rate_hz,
+        observer=obs,
+        supervisor=supervisor,
+        safety=safety,
+        views=views,
+    )
 
 
 def loop_from_scenario(scenario: Scenario, model: ImageModel) -> Loop:
@@ -487,16 +566,21 @@ def loop_from_scenario(scenario: Scenario, model: ImageModel) -> Loop:
             image_size_px=(scenario.width_px, scenario.height_px),
             obstacles_px=scenario.obstacles,
         )
+    observer = cfg.observer
+    if net is not None and "kind" not in observer.model_fields_set:
+        # the EKF's hand-off between cameras is not built yet: a network uses the linear observer
+        observer = observer.model_copy(update={"kind": "kalman"})
     return build_loop(
         robots,
         model,
         rate_hz=sens.rate_hz,
-        observer=cfg.observer,
+        observer=observer,
         noise_px=sens.noise_px,
         latency_s=sens.latency_s,
         supervisor=SupervisorConfig(lost_after_s=sens.lost_after_s),
         views=views,
         safety=safety,
+        actuators=[r.config.actuator_values() for r in scenario.robots],
     )
 
 
@@ -598,6 +682,7 @@ def prepare(
         network=scenario.network,
         views=views,
         safety_radius_m=safety.radius_m if (safety := scenario.safety_config()) else None,
+        actuators=actuators_from_scenario(scenario, dt),
     )
     return SimSetup(loop, world, SteppedClock(dt, n_steps), calibration, excitation)
 
@@ -667,6 +752,7 @@ def _robot_metrics(
         metrics["arrival_time_s"] = r.arrival_time_s
         metrics["final_goal_distance_px"] = float(math.hypot(*(final_px - goal)))
         metrics["path_length_px"] = float(setup.path.length_px)
+        metrics.update(_profile_metrics(scenario, setup))
     if scenario.obstacles:
         track = np.stack([trace["u_px"], trace["v_px"]], axis=-1)
         clearance = min(float(polygon_signed_distance(p, track).min()) for p in scenario.obstacles)
@@ -683,6 +769,32 @@ def _robot_metrics(
 
 def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
+
+
+def _profile_metrics(scenario: Scenario, setup: RobotSetup) -> dict[str, Any]:
+    """The speed profile's cruise and slowest stretch, and what limits it (docs/paths.md)."""
+    task = _task(setup)
+    rc = setup.config
+    limits = RobotLimits(
+        rc.max_speed_mps,
+        rc.max_turn_radps,
+        rc.max_accel_mps2,
+        scenario.config.controller.min_speed_mps,
+    )
+    if not isinstance(task, PathTask):
+        return {}
+    profile = speed_profile(task, scenario.exact_image_model(), limits)
+    if profile is None:
+        return {}
+    slow = profile.slowest()
+    return {
+        "cruise_speed_px_s": profile.cruise_px_s,
+        "slowest_speed_px_s": slow.speed_px_s,
+        "slowest_speed_mps": slow.speed_mps,
+        "slowest_from_arc_px": slow.from_arc_px,
+        "slowest_to_arc_px": slow.to_arc_px,
+        "slowest_limit": slow.limit,
+    }
 
 
 def _result(
