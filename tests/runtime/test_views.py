@@ -20,7 +20,14 @@ from pixelpath.geometry.network import CameraNetwork, CameraView, HandoffRule
 from pixelpath.geometry.transfer import ImageTransfer
 from pixelpath.path import QuadraticPath
 from pixelpath.records import Measurement
-from pixelpath.runtime import ControllerSpec, Loop, PathTask, RobotSpec, SupervisorConfig
+from pixelpath.runtime import (
+    ControllerSpec,
+    Loop,
+    ObserverSpec,
+    PathTask,
+    RobotSpec,
+    SupervisorConfig,
+)
 from pixelpath.runtime.views import ViewsSpec
 from pixelpath.sim.dynamics import step_unicycle
 
@@ -278,7 +285,7 @@ def test_a_network_of_one_camera_is_the_one_camera_loop() -> None:
     net = CameraNetwork((CameraView("a", 1280, 720, model),), {})
     path = QuadraticPath.from_waypoints([[200.0, 300.0], [600.0, 420.0], [1000.0, 300.0]])
     robots = [RobotSpec("r", task=PathTask(path, 40.0)), RobotSpec("q", task=PathTask(path, 30.0))]
-    plain = Loop(robots, model, dt_s=DT, batched=True)
+    plain = Loop(robots, model, dt_s=DT, batched=True, observer=ObserverSpec(kind="kalman"))
     viewed = Loop(robots, model, dt_s=DT, views=ViewsSpec(net))
     rng = np.random.default_rng(2)
     pose = np.array([cam.ground_to_image.inverse.apply(np.array([210.0, 310.0]))] * 2)

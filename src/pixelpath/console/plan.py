@@ -22,8 +22,8 @@ from pixelpath.geometry.image_model import ImageModel
 from pixelpath.records import RobotId
 from pixelpath.runtime.tasks import PathTask
 from pixelpath.scenario import Scenario, WaypointsConfig
-from pixelpath.scenario.messages import _config_error
-from pixelpath.scenario.resolve import _resolve_robot
+from pixelpath.scenario.messages import config_error
+from pixelpath.scenario.resolve import resolve_robot
 
 __all__ = ["Planner", "ScenarioPlanner"]
 
@@ -93,10 +93,10 @@ class ScenarioPlanner:
         try:
             ref = WaypointsConfig.model_validate(data)
         except ValidationError as exc:
-            raise _config_error(exc, "path") from None
+            raise config_error(exc, "path") from None
         rob = setup.config.model_copy(update={"start_px": tuple(points[0]), "start_m": None})
         try:
-            out, _ = _resolve_robot(
+            out, _ = resolve_robot(
                 self.scenario.config,
                 i,
                 "robot",

@@ -33,7 +33,8 @@ from pixelpath.errors import ConfigError
 from pixelpath.geometry.camera import PinholeCamera
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.runtime.tasks import CurveTask, PathTask, Task
-from pixelpath.scenario.messages import _describe, _short
+from pixelpath.scenario.messages import describe as _describe
+from pixelpath.scenario.messages import short as _short
 from pixelpath.scenario.schema import (
     ARUCO_DICTIONARIES,
     CameraConfig,

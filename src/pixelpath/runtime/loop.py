@@ -269,7 +269,10 @@ class Loop:
         self.robots: tuple[RobotId, ...] = tuple(names)
         self.model = model
         self.dt_s = float(dt_s)
-        obs = observer if observer is not None else ObserverSpec()
+        if observer is not None:
+            obs = observer
+        else:  # a camera network hands off the linear observer's state (not the EKF's, yet)
+            obs = ObserverSpec(kind="kalman") if views is not None else ObserverSpec()
         self.observer_spec = obs
         n = len(names)
         self._n = n

@@ -8,7 +8,7 @@ from pydantic import ValidationError
 
 from pixelpath.errors import ConfigError
 
-__all__: list[str] = []
+__all__ = ["config_error", "describe", "short"]
 
 _KINDS = {"circle", "ellipse", "figure8", "waypoints"}
 
@@ -90,3 +90,10 @@ def _config_error(exc: ValidationError, source: str) -> ConfigError:
     if not loc:  # a check of the whole scenario: its message names the fields itself
         return ConfigError(f"{source}: {_describe(first)}{more}")
     return ConfigError(f"{source}: {_field_name(loc)}: {_describe(first)}{more}")
+
+
+# The same helpers for the other config files that follow the scenario's rules (the live config,
+# the console's waypoint checks): one wording of every error.
+short = _short
+describe = _describe
+config_error = _config_error

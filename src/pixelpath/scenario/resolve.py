@@ -39,7 +39,7 @@ if TYPE_CHECKING:
     from pixelpath.control.safety import SafetyConfig
     from pixelpath.scenario.cameras import NetworkSetup
 
-__all__ = ["LandmarkSpec", "RobotSetup", "Scenario"]
+__all__ = ["LandmarkSpec", "RobotSetup", "Scenario", "resolve_robot"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -817,3 +817,7 @@ def _resolve_network(config: ScenarioConfig, source: str) -> Scenario:
         tracked_height_m=config.markers.height_m if rendered else 0.0,
         tracked_plane_to_image=first.ground_to_image if rendered else None,
     )
+
+
+#: One robot's resolution and feasibility checks, for the console's clicked waypoints.
+resolve_robot = _resolve_robot
