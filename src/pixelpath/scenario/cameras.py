@@ -25,6 +25,7 @@ from pixelpath.geometry.transfer import ImageTransfer
 from pixelpath.path.quadratic import QuadraticPath
 from pixelpath.path.references import TimedReference
 from pixelpath.scenario.schema import (
+    MIN_MARKER_PX,
     NetworkCameraConfig,
     ReferenceConfig,
     RobotConfig,
@@ -138,9 +139,6 @@ def check_marker_size(
     source: str,
 ) -> None:
     """The robot's marker is big enough for the detector in every camera that sees it."""
-    from pixelpath.scenario.resolve import _min_side_px
-    from pixelpath.scenario.schema import MIN_MARKER_PX
-
     floor = home.ground_to_image.inverse.apply(pts_px)
     for c in net.cameras:
         seen = floor[c.sees(floor)]
@@ -153,6 +151,16 @@ def check_marker_size(
                 f"camera {c.name!r}'s image on parts of the {ref_name}; the detector needs >= "
                 f"{MIN_MARKER_PX:g} px, so use at least {size_m * MIN_MARKER_PX / side:.3f} m"
             )
+
+
+def _min_side_px(plane_to_image: Homography, points_m: np.ndarray, side_m: float) -> float:
+    """Smallest image side of a ``side_m`` square at ``points_m`` (N, 2), any orientation [px]:
+    ``side_m`` times the smallest singular value of the map's Jacobian there."""
+    h = plane_to_image.matrix
+    q = np.concatenate([points_m, np.ones((len(points_m), 1))], axis=1) @ h.T
+    w = q[:, 2:3, None]
+    jac = (h[None, :2, :2] * w - q[:, :2, None] * h[None, 2:3, :2]) / w**2
+    return float(np.linalg.svd(jac, compute_uv=False)[:, -1].min() * side_m)
 
 
 def _image_grid(c: CameraSetup, n: int = 25) -> np.ndarray:
