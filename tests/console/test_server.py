@@ -238,7 +238,7 @@ def test_garbage_does_not_disturb_the_running_loop() -> None:
     thread.start()
     try:
         time.sleep(0.3)
-        steps0 = con.steps
+        steps0, t0 = con.steps, time.monotonic()
 
         async def flood() -> list[str]:
             url = f"ws://127.0.0.1:{con.server.port}/ws"
@@ -264,7 +264,8 @@ def test_garbage_does_not_disturb_the_running_loop() -> None:
         assert codes[:30].count("unknown_robot") == 10
         assert codes[-1] == "closed 1009"
         time.sleep(0.3)
-        assert con.steps > steps0 + 10
+        # the loop kept (at least half) its 30 Hz pace through the flood, whatever the machine's load
+        assert con.steps - steps0 >= 0.5 * 30 * (time.monotonic() - t0) >= 0.5 * 30 * 0.3
         assert all(o.state == ("idle",) for o in list(con.hub.trace))
         assert list(con.hub.commands) == []
         assert not con.loop._ops

@@ -174,7 +174,10 @@ class Scenario:
 
     @property
     def safety_on(self) -> bool:
-        """Whether the safety filter runs (``[safety] enabled``; default: with several robots)."""
+        """Whether the safety filter runs (``[safety] enabled``; default: with several robots, and
+        not with a camera network, which does not support it yet)."""
+        if self.network is not None:
+            return False
         return self.config.safety.is_on(len(self.robots))
 
     def safety_config(self) -> SafetyConfig | None:
@@ -726,6 +729,12 @@ def _resolve_network(config: ScenarioConfig, source: str) -> Scenario:
         (bool(config.landmarks), "landmarks", "not supported"),
         (config.calibration.source != "exact", "calibration.source", 'only "exact"'),
         (config.controller.kind != "flatness", "controller.kind", 'only "flatness"'),
+        (config.safety.enabled is True, "safety.enabled", "the safety filter is not supported"),
+        (
+            "kind" in config.observer.model_fields_set and config.observer.kind == "ekf",
+            "observer.kind",
+            'only "kalman" (the EKF\'s hand-off is not built)',
+        ),
     ]
     for bad, field, what in unsupported:
         if bad:
