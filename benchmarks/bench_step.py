@@ -154,7 +154,13 @@ def one_robot_old(repeats: int) -> float:
     return statistics.median(out)
 
 
-def many_paths(repeats: int, n: int = 100) -> float:
+def _observer(kind: str | None) -> Any:
+    from pixelpath.runtime import ObserverSpec
+
+    return ObserverSpec() if kind is None else ObserverSpec(kind=kind)  # type: ignore[arg-type]
+
+
+def many_paths(repeats: int, n: int = 100, observer: str | None = None) -> float:
     from pixelpath.control import RobotLimits
     from pixelpath.path import QuadraticPath
     from pixelpath.records import MeasurementBatch
@@ -178,7 +184,7 @@ def many_paths(repeats: int, n: int = 100) -> float:
             paths.append(p)
             tracks.append(_track(p, FRAMES, 30.0, rng))
         specs = [RobotSpec(i, RobotLimits(), task=PathTask(p, 30.0)) for i, p in enumerate(paths)]
-        loop = Loop(specs, model, dt_s=1 / 30)
+        loop = Loop(specs, model, dt_s=1 / 30, observer=_observer(observer))
         pos = np.stack(tracks, axis=1)  # (frames, n, 2)
         names = loop.robots
         batches = [MeasurementBatch(k / 30, names, pos[k]) for k in range(FRAMES)]
@@ -186,7 +192,7 @@ def many_paths(repeats: int, n: int = 100) -> float:
     return statistics.median(out) / n
 
 
-def many_curves(repeats: int, n: int = 1000) -> float:
+def many_curves(repeats: int, n: int = 1000, observer: str | None = None) -> float:
     from pixelpath.control import RobotLimits
     from pixelpath.path.references import CircleReference
     from pixelpath.records import MeasurementBatch
@@ -202,6 +208,7 @@ def many_curves(repeats: int, n: int = 1000) -> float:
             [RobotSpec(i, RobotLimits(), task=CurveTask(c)) for i, c in enumerate(refs)],
             model,
             dt_s=1 / 30,
+            observer=_observer(observer),
         )
         t = np.arange(FRAMES) / 30
         pos = np.stack([np.asarray(c.at(t).position_px) for c in refs], axis=1)
@@ -247,6 +254,8 @@ def main() -> None:
     rows["ekf_alone_us"] = 1e6 * ekf_alone(args.repeats)
     rows["paths_100_us_per_robot"] = 1e6 * many_paths(args.repeats)
     rows["curves_1000_us_per_robot"] = 1e6 * many_curves(args.repeats)
+    rows["paths_100_kalman_us_per_robot"] = 1e6 * many_paths(args.repeats, observer="kalman")
+    rows["curves_1000_kalman_us_per_robot"] = 1e6 * many_curves(args.repeats, observer="kalman")
     old = None
     if old_one:
         old = 1e6 * statistics.median(old_one)
@@ -269,6 +278,12 @@ def main() -> None:
     )
     print(
         f"{'1000 robots, curves (per robot)':<42} {rows['curves_1000_us_per_robot']:>9.3f} us {'<= 0.5 us':>10} {'-':>12}"
+    )
+    print(
+        f"{'100 robots, own paths, linear observer':<42} {rows['paths_100_kalman_us_per_robot']:>9.2f} us {'<= 3 us':>10} {'-':>12}"
+    )
+    print(
+        f"{'1000 robots, curves, linear observer':<42} {rows['curves_1000_kalman_us_per_robot']:>9.3f} us {'<= 0.5 us':>10} {'-':>12}"
     )
     if old:
         print(f"one robot: {old / rows['one_robot_us']:.1f}x faster than the baseline")

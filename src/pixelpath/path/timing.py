@@ -206,6 +206,11 @@ class SpeedProfile:
         w = w0 + f * (w1 - w0)
         return np.sqrt(w), (w1 - w0) / (2.0 * self.step_px)
 
+    @property
+    def min_speed_px_s(self) -> float:
+        """The slowest speed of the profile [px/s] (between knots it is never slower)."""
+        return float(np.sqrt(self.speed_sq.min()))
+
     def at1(self, arc_px: float) -> tuple[float, float]:
         """:meth:`at` for one arc length, in Python floats."""
         x = arc_px / self.step_px

@@ -125,7 +125,9 @@ def make_follower(
         timing=task.timing,
         decel_px_s2=task.decel_px_s2,
         end_speed_px_s=min(end_speed, cruise),
-        profile=profile,
+        # a profile that never drops below the cruise changes no frame: leave it out (exactly the
+        # same frames, without its lookup per step)
+        profile=None if profile is None or profile.min_speed_px_s >= cruise else profile,
     )
 
 
