@@ -54,16 +54,39 @@ def live_loop(
         limits = RobotLimits(r.max_speed_mps, r.max_turn_radps, r.max_accel_mps2, c.min_speed_mps)
         robots.append((r.name, limits, controller_spec(c), tasks[r.name]))
     sup = config.supervisor
+    rate_hz = live_rate_hz(config)
+    safety = None
+    if config.safety.is_on(len(robots)):  # as in scenarios: on with several robots
+        from pixelpath.control.safety import SafetyFilter
+
+        o = config.observer
+        settings = config.safety.filter_config(
+            body_radius_m=config.markers.body_radius_m,
+            max_speeds_mps=[r.max_speed_mps for r in config.robots],
+            max_accels_mps2=[r.max_accel_mps2 for r in config.robots],
+            dt_s=1.0 / rate_hz,
+            accel_noise_px_s2=o.accel_noise_px_s2,
+            meas_noise_px=o.min_noise_px,
+            latency_s=latency_s,
+        )
+        safety = SafetyFilter(
+            model,
+            settings,
+            [limits for _, limits, _, _ in robots],
+            1.0 / rate_hz,
+            image_size_px=image_size_px,
+        )
     return build_loop(
         robots,
         model,
-        rate_hz=live_rate_hz(config),
+        rate_hz=rate_hz,
         observer=config.observer,
         noise_px=0.0,
         latency_s=latency_s,
         supervisor=SupervisorConfig(
             lost_after_s=sup.lost_after_s, frame_timeout_s=sup.frame_timeout_s
         ),
+        safety=safety,
     )
 
 

@@ -46,6 +46,7 @@ from pixelpath.scenario.schema import (
     PxCoord,
     ReferenceConfig,
     RobotConfig,
+    SafetyFilterConfig,
     SBool,
     SFloat,
     SInt,
@@ -386,6 +387,7 @@ class LiveConfig(_Strict):
     observer: ObserverConfig = ObserverConfig()
     supervisor: SupervisorTimeouts = SupervisorTimeouts()
     recording: RecordingConfig = RecordingConfig()
+    safety: SafetyFilterConfig = SafetyFilterConfig()
     robots: list[LiveRobotConfig] = Field(min_length=1, max_length=200)
     lab: LabConfig | None = None
 
