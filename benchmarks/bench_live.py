@@ -193,6 +193,7 @@ def lab_drops(seconds: float) -> dict[str, Any]:
             lab_out, _ = lab.communicate(timeout=20)
         summary = run.stderr.strip().splitlines()[-1] if run.stderr.strip() else ""
         m = re.search(r"frames (\d+), frame-less ticks (\d+), dropped (\d+)", summary)
+        od = re.search(r"overdue (\d+)(?: \(longest frame gap (\d+) ms\))?", summary)
         late = re.search(r"(\d+) frames \((\d+) late\)", lab_out)
         return {
             "seconds": seconds,
@@ -200,6 +201,8 @@ def lab_drops(seconds: float) -> dict[str, Any]:
             "frames": int(m.group(1)) if m else None,
             "frameless_ticks": int(m.group(2)) if m else None,
             "dropped": int(m.group(3)) if m else None,
+            "overdue": int(od.group(1)) if od else None,
+            "longest_gap_ms": int(od.group(2)) if od and od.group(2) else None,
             "lab_frames": int(late.group(1)) if late else None,
             "lab_late": int(late.group(2)) if late else None,
             "summary": summary,
@@ -226,7 +229,8 @@ def main() -> None:
     if lab is not None:
         print(
             f"lab at 30 Hz, 1280x720, {lab['seconds']:g} s: run took {lab['frames']} frames, "
-            f"dropped {lab['dropped']}, frame-less ticks {lab['frameless_ticks']}; the lab "
+            f"dropped {lab['dropped']}, frame-less ticks {lab['frameless_ticks']}, overdue "
+            f"{lab['overdue']} (longest gap {lab['longest_gap_ms']} ms); the lab "
             f"rendered {lab['lab_frames']} ({lab['lab_late']} late)"
         )
     if args.json is not None:

@@ -154,6 +154,7 @@ EventKind = Literal[
     "lost",
     "reacquired",
     "stalled",
+    "frame_overdue",
     "resumed",
     "nonfinite_measurement",
     "nonfinite_state",

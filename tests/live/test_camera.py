@@ -129,3 +129,37 @@ def test_clocks_tick_strictly_and_replay_the_recorded_times() -> None:
     seen: list[int] = []
     assert list(ReplayClock([0.5, 1.0], on_tick=seen.append).ticks()) == [0.5, 1.0]
     assert seen == [0, 1]
+
+
+def test_a_frame_overdue_after_its_capture_time_gives_a_frameless_tick_at_the_deadline() -> None:
+    """The deadline runs from the previous frame's capture, not from when the loop asked."""
+    from types import SimpleNamespace
+
+    fake = {"now": 10.0}
+    frames = {0: 10.0, 1: 10.033}  # seq -> capture time; then the camera goes quiet until 10.3
+    asked: list[tuple[float, float]] = []
+
+    class Feed:
+        def wait_newer(self, seq: int, timeout_s: float) -> object:
+            asked.append((fake["now"], timeout_s))
+            nxt = seq + 1
+            if nxt in frames and frames[nxt] <= fake["now"] + timeout_s:
+                fake["now"] = max(fake["now"], frames[nxt]) + 0.004  # 4 ms of processing
+                return SimpleNamespace(seq=nxt, t_capture_s=frames[nxt])
+            fake["now"] += timeout_s  # waited in vain
+            if fake["now"] >= 10.3:
+                frames[nxt] = fake["now"]
+            return None
+
+    clock = FrameClock(Feed(), deadline_s=0.063, every_s=1 / 30, monotonic=lambda: fake["now"])
+    ticks = clock.ticks()
+    times = [next(ticks) for _ in range(3)]
+    assert times[:2] == pytest.approx([0.0, 0.033])
+    # the frame-less tick is at the last capture + the deadline, though the loop asked 4 ms later
+    assert times[2] == pytest.approx(0.033 + 0.063) and times[2] - times[1] >= 0.063 - 1e-9
+    assert asked[2][1] == pytest.approx(0.063 - 0.004)
+    assert clock.frame is None and clock.overdue == 1
+    more = [next(ticks) for _ in range(8)]
+    assert np.diff([times[2], *more])[:5] == pytest.approx([1 / 30] * 5)  # every period
+    assert clock.overdue == 1 and clock.frame is not None  # one episode; the camera came back
+    assert list(clock.gaps_s)[0] == pytest.approx(0.033)

@@ -245,7 +245,7 @@ def _first_zero_after(truth: dict[str, np.ndarray], t0: float) -> float:
 
 
 @contextmanager
-def _lab_here(config: Path, port: int) -> Iterator[Any]:
+def _lab_here(config: Path, port: int, *, commands_path: Path | None = None) -> Iterator[Any]:
     """The lab in this process, to stop its stream or its link from the test."""
     from pixelpath.io.live_config import read_live_config
     from pixelpath.lab.app import Lab
@@ -255,6 +255,7 @@ def _lab_here(config: Path, port: int) -> Iterator[Any]:
         base_dir=config.parent,
         port=port,
         truth_path=str(config.parent / "truth.csv"),
+        commands_path=None if commands_path is None else str(commands_path),
     )
     try:
         lab.start()
@@ -290,31 +291,83 @@ def test_a_signal_to_run_stops_the_lab_robot_within_a_camera_period(
     assert _zero_heard(truth)
 
 
+def _commands(path: Path) -> dict[str, np.ndarray]:
+    """The lab's command log: arrival time and values of every command the robot received."""
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in ("t_s", "speed_mps", "turn_radps")}
+
+
+#: What the camera-stop bound allows beyond one camera period, the default ``overdue_margin_s``
+#: (30 ms, the webcam jitter allowance) and the link's latency: the last frame's way from the
+#: lab's stream to the run's reader thread (HTTP + JPEG decoding, ~2 ms), the frame-less step and
+#: the sender thread's wake-up (~1 ms), and the scheduling of four busy processes on a shared
+#: 2-core machine (the rest). Measured total beyond period + margin: see the printed numbers.
+STOP_TOLERANCE_S = 0.025
+MARGIN_S = 0.03  # [supervisor] overdue_margin_s's default
+
+
 @pytest.mark.slow
-def test_a_stopped_camera_stream_stops_the_robot(tmp_path: Path) -> None:
+@pytest.mark.parametrize("kind", ["dds", "zenoh", "serial"])
+def test_a_stopped_camera_stream_stops_the_robot_within_a_period_and_tracking_resumes(
+    tmp_path: Path, kind: str
+) -> None:
+    pytest.importorskip({"dds": "cyclonedds", "zenoh": "zenoh", "serial": "serial"}[kind])
     port = _free_port()
-    config = _config(tmp_path, "dds", port=port)
-    with _lab_here(config, port) as lab:
-        run = _run(config, "--quiet", "--no-record")
+    config = _config(tmp_path, kind, port=port)
+    log = tmp_path / "commands.csv"
+    with _lab_here(config, port, commands_path=log) as lab:
+        server = lab._server
+        publish = server.publish
+        stream = {"on": True, "last_s": float("nan")}
+
+        def gated(jpeg: bytes, t_s: float) -> None:
+            if stream["on"]:
+                publish(jpeg, t_s)
+                stream["last_s"] = time.monotonic()  # the frame has left the camera
+
+        server.publish = gated
+        run = _run(config, "--quiet")
         try:
             _wait_moving(lab)
-            lab._server.publish = lambda *a, **k: None  # the stream stalls: no more frames
-            t_stop = time.monotonic()
-            time.sleep(1.5)
+            stream["on"] = False  # the stream stalls: no more frames
+            time.sleep(0.6)  # past frame_timeout_s (0.2 s): overdue, then stalled
             moving = lab.world.state("ada").speed_mps
+            t_last = stream["last_s"]  # the last frame that left before the stall
+            t_resume = time.monotonic()
+            stream["on"] = True
+            time.sleep(1.5)
             run.send_signal(signal.SIGINT)
-            run.communicate(timeout=20)
+            _, err = run.communicate(timeout=20)
         finally:
             _stop(run)
-    truth = _truth(tmp_path / "truth.csv")
-    delay = _first_zero_after(truth, t_stop) - t_stop
-    print(f"camera stopped: the lab robot had zero {1000 * delay:.0f} ms later")
-    # the supervisor's frame_timeout_s (0.2 s) plus the clock's deadline (1.5 periods) and one
-    # lab frame; the robot-side timeout (0.5 s) never fires: zero is sent, at the keep-alive rate
-    assert delay <= 0.2 + 2.5 / FPS + 0.05
+    assert run.returncode == 130, err
+    cmd = _commands(log)
+    before = cmd["speed_mps"][cmd["t_s"] <= t_last]
+    assert before.size and before[-1] > 0.05  # it was driving when the last frame left
+    zero = np.flatnonzero((cmd["t_s"] > t_last) & (cmd["speed_mps"] == 0.0))
+    assert zero.size, "the robot never heard zero"
+    delay = float(cmd["t_s"][zero[0]] - t_last)
+    # after the first zero, only zero until the frames came back (the keep-alive sends zero)
+    stalled = (cmd["t_s"] >= cmd["t_s"][zero[0]]) & (cmd["t_s"] < t_resume)
+    assert np.all(cmd["speed_mps"][stalled] == 0.0) and stalled.sum() >= 8
+    print(
+        f"camera stopped ({kind}): the lab robot heard zero {1000 * delay:.1f} ms after the "
+        f"last frame left the stream (period {1000 / FPS:.1f} ms + margin {1000 * MARGIN_S:.0f} ms "
+        f"+ {1000 * (delay - 1 / FPS - MARGIN_S):.1f} ms)"
+    )
     assert moving == 0.0
-    stalled = (truth["t_s"] > t_stop + 0.4) & (truth["t_s"] < t_stop + 1.4)
-    assert np.all(truth["speed_mps"][stalled] == 0.0) and np.all(truth["timed_out"][stalled] == 0)
+    assert delay <= 1.0 / FPS + MARGIN_S + STOP_TOLERANCE_S
+    truth = _truth(tmp_path / "truth.csv")
+    held = (truth["t_s"] > t_last + 0.1) & (truth["t_s"] < t_resume)
+    assert np.all(truth["speed_mps"][held] == 0.0) and np.all(truth["timed_out"][held] == 0)
+    assert np.any(truth["speed_mps"][truth["t_s"] > t_resume + 0.3] > 0.05)  # tracking resumed
+    from pixelpath.record.replay import read_recording
+
+    kinds = [e["kind"] for e in read_recording(tmp_path / "run.mcap").events if e["robot"] is None]
+    # (a jittery frame earlier may have been overdue too: an overdue then resumed at once)
+    stall = ["frame_overdue", "stalled", "resumed"]
+    assert any(kinds[i : i + 3] == stall for i in range(len(kinds))), kinds
 
 
 @pytest.mark.slow

@@ -133,6 +133,24 @@ def test_a_stalled_camera_stops_every_robot() -> None:
     assert any(e.kind == "stalled" for o in outs for e in o.events)
 
 
+def test_an_overdue_frame_zeroes_every_robot_in_that_step_and_tracking_resumes() -> None:
+    overdue = DT + 0.03
+    loop = _loop(2, supervisor=SupervisorConfig(frame_overdue_s=overdue))
+    world = _world(2)
+    run(loop, world, world, SteppedClock(DT, 60))
+    last = 59 * DT
+    assert np.all(speeds(world)[-1] > 0.0)
+    late = loop.step(last + DT + 0.02, frame=False)  # late, within the margin: no stop
+    assert np.all(late.command.speed_mps > 0.0) and not late.events
+    out = loop.step(last + overdue, frame=False)  # overdue: zero in this very step
+    assert out.command.speed_mps.tolist() == [0.0, 0.0] and out.halted.all()
+    assert [e.kind for e in out.events] == ["frame_overdue"]
+    run(loop, world, world, _Shifted(SteppedClock(DT, 30), last + 2 * DT + 0.04))
+    resumed = world.outputs[-30:]
+    assert [e.kind for e in resumed[0].events] == ["resumed"]
+    assert np.all(resumed[-1].command.speed_mps > 0.0)  # not latched: tracking goes on
+
+
 def test_time_must_increase_and_robots_must_be_known() -> None:
     loop = _loop()
     loop.step(0.0)

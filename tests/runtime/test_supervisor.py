@@ -90,25 +90,63 @@ def test_watchdogs_stop_lost_robots_and_stalled_cameras() -> None:
     assert kinds == ["lost", "reacquired", "stalled"]
 
 
+def test_an_overdue_frame_holds_every_robot_without_latching() -> None:
+    overdue = DT + 0.03
+    sup = Supervisor([0, 1], [LIMITS] * 2, SupervisorConfig(frame_overdue_s=overdue), DT)
+    seen = np.zeros(2)
+    expected = np.array([True, True])
+    sup.watch(0.0, seen, DT + 0.029, expected)  # late but not overdue: jitter
+    assert sup.blocked().tolist() == [False, False]
+    sup.watch(0.1, seen, overdue - 1e-9, expected)  # the clock's deadline, to rounding
+    assert sup.blocked().tolist() == [True, True] and sup.fault == [None, None]
+    v = sup.check(0.1, np.array([0.3, 0.2]), np.array([0.5, 0.0]))
+    assert v.speed_mps.tolist() == [0.0, 0.0] and v.halted.all()
+    sup.watch(0.2, seen, 0.0, expected)  # the frame came: clears by itself
+    assert sup.blocked().tolist() == [False, False]
+    sup.watch(0.3, seen, overdue, expected)
+    sup.watch(0.9, seen, 0.6, expected)  # and then the camera stalls
+    sup.watch(1.0, seen, 0.0, expected)
+    assert not sup.overdue and not sup.stalled
+    kinds = [(e.kind, e.robot) for e in sup.take_events()]
+    assert kinds == [
+        ("frame_overdue", None),
+        ("resumed", None),
+        ("frame_overdue", None),
+        ("stalled", None),
+        ("resumed", None),
+    ]
+
+
+def test_without_frame_overdue_a_late_frame_waits_for_frame_timeout() -> None:
+    sup = _sup(1)  # the simulator's supervisor
+    sup.watch(0.0, np.zeros(1), 0.3, np.array([True]))
+    assert sup.blocked().tolist() == [False] and not sup.take_events()
+
+
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf, 1e9])
 def test_config_is_checked(bad: float) -> None:
     with pytest.raises(ConfigError, match=r"supervisor\.lost_after_s"):
         SupervisorConfig(lost_after_s=bad)
+    with pytest.raises(ConfigError, match=r"supervisor\.frame_overdue_s"):
+        SupervisorConfig(frame_overdue_s=bad)
 
 
 @settings(max_examples=200, deadline=None)
 @given(
-    st.lists(st.tuples(any_float, any_float, st.booleans(), st.booleans()), min_size=1, max_size=30)
+    st.lists(
+        st.tuples(any_float, any_float, st.booleans(), st.integers(0, 3)), min_size=1, max_size=30
+    )
 )
 def test_the_one_robot_float_form_decides_as_the_array_form(
-    steps: list[tuple[float, float, bool, bool]],
+    steps: list[tuple[float, float, bool, int]],
 ) -> None:
     """check1/watch1 (the loop's one-robot path) against check/watch, step for step."""
-    a, b = _sup(), _sup()
+    config = SupervisorConfig(frame_overdue_s=DT + 0.03)
+    a, b = (Supervisor([0], [LIMITS], config, DT) for _ in range(2))
     for k, (speed, turn, seen, frame) in enumerate(steps):
         t = 0.1 * k
         since = 0.0 if seen else 1.0
-        since_frame = 0.0 if frame else 1.0
+        since_frame = (0.0, DT + 0.01, DT + 0.03, 1.0)[frame]
         a.watch(t, np.array([since]), since_frame, np.array([True]))
         blocked = b.watch1(t, since, since_frame, True)
         assert blocked == bool(a.blocked()[0])

@@ -154,7 +154,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         loop = live_loop(cfg, setup.image_model, size)
         tasks = live_tasks(cfg, size)
         period = loop.dt_s
-        clock = FrameClock(camera, deadline_s=1.5 * period)
+        # a frame not there one period + overdue_margin_s after the last one holds every robot
+        overdue_s = loop.supervisor.config.frame_overdue_s
+        clock = FrameClock(camera, deadline_s=overdue_s or 1.5 * period, every_s=period)
         source = LiveSource.build(
             clock,
             marker_ids={r.name: r.marker_id for r in cfg.robots},
@@ -246,8 +248,11 @@ def _summary(camera: Any, clock: Any, status: _Status, record: Path | None, quie
     st = camera.stats
     text = (
         f"frames {clock.frame_ticks}, frame-less ticks {clock.empty_ticks}, "
-        f"dropped {status.dropped} (while running), reconnects {st.reconnects}"
+        f"dropped {status.dropped} (while running), reconnects {st.reconnects}, "
+        f"overdue {clock.overdue}"
     )
+    if clock.gaps_s:
+        text += f" (longest frame gap {max(clock.gaps_s) * 1e3:.0f} ms)"
     if lat.size:
         text += (
             f"; capture to command: median {np.median(lat):.1f} ms, "

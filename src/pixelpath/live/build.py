@@ -84,7 +84,9 @@ def live_loop(
         noise_px=0.0,
         latency_s=latency_s,
         supervisor=SupervisorConfig(
-            lost_after_s=sup.lost_after_s, frame_timeout_s=sup.frame_timeout_s
+            lost_after_s=sup.lost_after_s,
+            frame_timeout_s=sup.frame_timeout_s,
+            frame_overdue_s=1.0 / rate_hz + sup.overdue_margin_s,
         ),
         safety=safety,
     )

@@ -295,6 +295,9 @@ class SupervisorTimeouts(_Strict):
 
     lost_after_s: SFloat = Field(0.2, gt=0.0, le=60.0)
     frame_timeout_s: SFloat = Field(0.5, gt=0.0, le=60.0)
+    #: A frame not there one camera period plus this after the previous one is overdue: every
+    #: robot is held at zero until it comes [s] (the camera's jitter allowance, ``docs/live.md``).
+    overdue_margin_s: SFloat = Field(0.03, ge=0.0, le=1.0)
 
 
 class RecordingConfig(_Strict):

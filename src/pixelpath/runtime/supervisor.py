@@ -12,6 +12,10 @@ the controllers (or the safety filter) did:
   the same step (within one camera period); no frame at all for longer than ``frame_timeout_s``
   gives every robot zero. Both clear by themselves when measurements (frames) come back; the robot
   then restarts from rest;
+* **frame overdue** — with ``frame_overdue_s`` set (the live system: one camera period plus a
+  jitter margin), a step that finds no frame for that long (the clock's frame-less tick when the
+  next frame is overdue) gives every robot zero in that step, not latched: the first frame that
+  comes back clears it;
 * **emergency stop** — latched, every robot zero at once, cleared only by :meth:`reset`.
 
 Each change of condition is a :class:`~pixelpath.records.SupervisorEvent`. The supervisor is plain
@@ -43,14 +47,22 @@ class SupervisorConfig:
         A robot with no measurement for longer than this is stopped [s] (default 0.2).
     frame_timeout_s : float
         With no frame at all for longer than this, every robot is stopped [s] (default 0.5).
+    frame_overdue_s : float or None
+        A step with no frame for this long (to 1 µs: the clock's rounding) holds every robot at
+        zero until the next frame, without latching [s]; None (the default, the simulator's)
+        leaves frame-less steps to ``frame_timeout_s``. The live system sets one camera period
+        plus ``[supervisor] overdue_margin_s`` and its clock ticks frame-less at that moment.
     """
 
     lost_after_s: float = 0.2
     frame_timeout_s: float = 0.5
+    frame_overdue_s: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ("lost_after_s", "frame_timeout_s"):
+        for name in ("lost_after_s", "frame_timeout_s", "frame_overdue_s"):
             value = getattr(self, name)
+            if value is None and name == "frame_overdue_s":
+                continue
             if not (isinstance(value, int | float) and 0.0 < value <= 60.0):
                 raise ConfigError(f"supervisor.{name}: must be in (0, 60] s, got {value!r}")
 
@@ -67,6 +79,11 @@ class SupervisorVerdict:
     turn_radps: FloatArray
     clamped: BoolArray
     halted: BoolArray
+
+
+#: A frame-less step this much before ``frame_overdue_s`` counts as overdue: the clock ticks at the
+#: deadline and the loop's times are differences of monotonic readings (rounding, not jitter) [s].
+_OVERDUE_TOL_S = 1e-6
 
 
 def _limit_arrays(limits: list[RobotLimits]) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -126,6 +143,10 @@ class Supervisor:
         self.emergency = False
         self.lost = np.zeros(n, dtype=bool)
         self.stalled = False
+        self.overdue = False  # the next frame is overdue (frame_overdue_s): every robot zero
+        self._overdue_at_s = config.frame_overdue_s
+        if self._overdue_at_s is not None:
+            self._overdue_at_s -= _OVERDUE_TOL_S
         self.applied_speed_mps: FloatArray = np.zeros(n)
         self.clamp_count = np.zeros(n, dtype=np.int64)
         for limit in (self.max_speed_mps, self.max_turn_radps, self.max_accel_mps2):
@@ -174,8 +195,8 @@ class Supervisor:
             self.record(t_s, self.robots[index], "reset", "fault cleared")
 
     def blocked(self) -> BoolArray:
-        """Robots that must be at zero now: faulted, lost, stalled or emergency-stopped."""
-        if self.stalled or self.emergency:
+        """Robots that must be at zero now: faulted, lost, stalled, frame overdue, emergency."""
+        if self.stalled or self.emergency or self.overdue:
             return np.ones(len(self.robots), dtype=bool)
         return self._faulted | self.lost
 
@@ -194,12 +215,7 @@ class Supervisor:
         no task is not lost); ``since_frame_s`` is the time since the last frame.
         """
         cfg = self.config
-        stalled = not (since_frame_s <= cfg.frame_timeout_s)
-        if stalled and not self.stalled:
-            self.record(t_s, None, "stalled", f"no camera frame for {since_frame_s:.2f} s")
-        elif self.stalled and not stalled:
-            self.record(t_s, None, "resumed", "camera frames are back")
-        self.stalled = stalled
+        self._watch_frames(t_s, since_frame_s)
         lost = expected & ~(since_measurement_s <= cfg.lost_after_s)
         for i in np.flatnonzero(lost & ~self.lost):
             gap = since_measurement_s[i]
@@ -208,6 +224,27 @@ class Supervisor:
         for i in np.flatnonzero(~lost & self.lost):
             self.record(t_s, self.robots[i], "reacquired", "seen again")
         self.lost = lost
+
+    def _watch_frames(self, t_s: float, since_frame_s: float) -> None:
+        """The frame watchdogs: overdue (not latched) and stalled; one ``resumed`` ends both."""
+        stalled = not (since_frame_s <= self.config.frame_timeout_s)
+        od = self._overdue_at_s
+        overdue = od is not None and not (since_frame_s < od)  # NaN/inf: overdue
+        if overdue and not self.overdue:
+            due = (od or 0.0) + _OVERDUE_TOL_S
+            self.record(
+                t_s,
+                None,
+                "frame_overdue",
+                f"no camera frame for {since_frame_s * 1e3:.0f} ms "
+                f"(due within {due * 1e3:.0f} ms): every robot held at zero",
+            )
+        if stalled and not self.stalled:
+            self.record(t_s, None, "stalled", f"no camera frame for {since_frame_s:.2f} s")
+        elif (self.stalled and not stalled) or (self.overdue and not overdue and not stalled):
+            self.record(t_s, None, "resumed", "camera frames are back")
+        self.stalled = stalled
+        self.overdue = overdue
 
     # ------------------------------------------------------------------ the final check
     def check(self, t_s: float, speed_mps: FloatArray, turn_radps: FloatArray) -> SupervisorVerdict:
@@ -256,12 +293,9 @@ class Supervisor:
         """:meth:`watch` for a supervisor of one robot, on floats; returns :meth:`blocked`'s value."""
         cfg = self.config
         stalled = not (since_frame_s <= cfg.frame_timeout_s)
-        if stalled != self.stalled:
-            if stalled:
-                self.record(t_s, None, "stalled", f"no camera frame for {since_frame_s:.2f} s")
-            else:
-                self.record(t_s, None, "resumed", "camera frames are back")
-            self.stalled = stalled
+        od = self._overdue_at_s
+        if stalled != self.stalled or (od is not None and (not since_frame_s < od) != self.overdue):
+            self._watch_frames(t_s, since_frame_s)
         lost = expected and not (since_measurement_s <= cfg.lost_after_s)
         if lost != self.lost.item(0):
             if lost:
@@ -271,7 +305,7 @@ class Supervisor:
             else:
                 self.record(t_s, self.robots[0], "reacquired", "seen again")
             self.lost[0] = lost
-        return self.fault[0] is not None or lost or stalled or self.emergency
+        return self.fault[0] is not None or lost or self.stalled or self.overdue or self.emergency
 
     def check1(
         self, t_s: float, speed_mps: float, turn_radps: float
@@ -287,7 +321,7 @@ class Supervisor:
                 f"command ({float(speed_mps)!r:.24}, {float(turn_radps)!r:.24}) m/s, rad/s",
             )
         halted = bad or self.fault[0] is not None or self.lost.item(0) or self.stalled
-        halted = halted or self.emergency
+        halted = halted or self.emergency or self.overdue
         prev = self.applied_speed_mps.item(0)
         step, vmax, wmax = self._one
         lo = prev - step
