@@ -162,4 +162,4 @@ def test_a_frame_overdue_after_its_capture_time_gives_a_frameless_tick_at_the_de
     more = [next(ticks) for _ in range(8)]
     assert np.diff([times[2], *more])[:5] == pytest.approx([1 / 30] * 5)  # every period
     assert clock.overdue == 1 and clock.frame is not None  # one episode; the camera came back
-    assert list(clock.gaps_s)[0] == pytest.approx(0.033)
+    assert clock.gaps_s[0] == pytest.approx(0.033)
