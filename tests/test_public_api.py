@@ -97,6 +97,8 @@ PUBLIC = {
         "LoopOutput",
         "Measurement",
         "MeasurementBatch",
+        "OperatorCall",
+        "OperatorKind",
         "RobotId",
         "RobotState",
         "SupervisorEvent",

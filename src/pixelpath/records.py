@@ -9,13 +9,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
+
+if TYPE_CHECKING:
+    from pixelpath.runtime.tasks import Task
 
 __all__ = [
     "EVENT_KINDS",
@@ -26,6 +29,8 @@ __all__ = [
     "LoopOutput",
     "Measurement",
     "MeasurementBatch",
+    "OperatorCall",
+    "OperatorKind",
     "RobotId",
     "RobotState",
     "SupervisorEvent",
@@ -190,6 +195,42 @@ class SupervisorEvent:
     t_s: float
     robot: RobotId | None
     kind: EventKind
+    reason: str = ""
+
+
+OperatorKind = Literal[
+    "set_task", "go", "pause", "stop", "emergency_stop", "reset", "link_failed"
+]  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
+class OperatorCall:
+    """One call of the loop's operator interface, as the loop applied it (recordings keep it).
+
+    The loop's operator methods (:meth:`pixelpath.runtime.Loop.set_task`, ``go``, ``pause``,
+    ``stop``, ``emergency_stop``, ``reset``, and ``link_failed`` from the driver) queue the call;
+    the next step applies the queue in order and lists what it applied in
+    :attr:`~pixelpath.runtime.Loop.operator_calls`, so a replay that makes the same calls before
+    the same step reproduces the run.
+
+    Attributes
+    ----------
+    kind : OperatorKind
+        The method.
+    robot : int or str or None
+        Its robot argument (None: every robot; always None for ``emergency_stop``).
+    task : CurveTask or PathTask or None
+        ``set_task``'s task (None: hold still).
+    start : bool
+        ``set_task``'s ``start``.
+    reason : str
+        ``stop``'s, ``emergency_stop``'s and ``link_failed``'s reason.
+    """
+
+    kind: OperatorKind
+    robot: RobotId | None = None
+    task: Task | None = None
+    start: bool = True
     reason: str = ""
 
 

@@ -59,6 +59,7 @@ def _record(path: Path, *, image: bool) -> int:
             rec,
             flaky,
             flaky,
+            loop=sim.loop,
             frame_of=(lambda: (0.0, frame, det)) if image else None,
         )
         run(

@@ -229,7 +229,9 @@ def _drive(
             return None
         return f.t_capture_s - clock.t0_s, f.image, source.last_detections
 
-    ports = RecordingPorts(recorder, source, actuator, frame_of=frame_of, then=status.on_step)
+    ports = RecordingPorts(
+        recorder, source, actuator, frame_of=frame_of, loop=loop, then=status.on_step
+    )
     run(loop, ports.source, ports.actuator, clock, until=until, on_step=ports.on_step)
     return EXIT_OK
 

@@ -16,6 +16,9 @@ topic                      schema (encoding)           one message per
 ``/pixelpath/output``      ``pixelpath.Output`` json   loop step: every robot's state, command,
                                                        estimate, reference, measurement, flags
 ``/pixelpath/event``       ``pixelpath.Event`` json    supervisor event
+``/pixelpath/operator``    ``pixelpath.Operator`` json operator call (and link failure) a step
+                                                       applied, with its step ``k``
+                                                       (:mod:`pixelpath.record.operator`)
 ``/pixelpath/detections``  ``pixelpath.Detections``    camera frame processed: marker ids and
                            json                        corners [px]
 ``/camera/image``          ``foxglove.CompressedImage``  recorded frame (JPEG; every ``image_every``-th)
@@ -44,10 +47,11 @@ import numpy as np
 
 from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError, OutputError
-from pixelpath.records import LoopOutput, Measurement, RobotId, SupervisorEvent
+from pixelpath.records import LoopOutput, Measurement, OperatorCall, RobotId, SupervisorEvent
 
 __all__ = [
     "CHANNELS",
+    "FORMAT",
     "INSTALL_HINT",
     "Recorder",
     "decode_floats",
@@ -55,6 +59,10 @@ __all__ = [
     "jnum",
     "num",
 ]
+
+#: The recording's format: 2 carries ``/pixelpath/operator`` (operator calls and link failures,
+#: which a replay re-applies from there); 1 (before it) only the link failures in the ticks.
+FORMAT = 2
 
 INSTALL_HINT = 'recordings need foxglove-sdk and mcap: pip install "pixelpath[record]"'
 
@@ -64,6 +72,7 @@ CHANNELS: dict[str, str] = {
     "/pixelpath/tick": "pixelpath.Tick",
     "/pixelpath/output": "pixelpath.Output",
     "/pixelpath/event": "pixelpath.Event",
+    "/pixelpath/operator": "pixelpath.Operator",
     "/pixelpath/detections": "pixelpath.Detections",
     "/camera/image": "foxglove.CompressedImage",
     "/camera/annotations": "foxglove.ImageAnnotations",
@@ -140,6 +149,29 @@ _SCHEMAS: dict[str, dict[str, Any]] = {
             "robot": {"type": ["string", "integer", "null"]},
             "kind": {"type": "string"},
             "reason": {"type": "string"},
+        },
+    },
+    "pixelpath.Operator": {
+        "type": "object",
+        "properties": {
+            "k": {"type": "integer"},
+            "t_s": _NUMBER,
+            "call": {
+                "type": "string",
+                "enum": [
+                    "set_task",
+                    "go",
+                    "pause",
+                    "stop",
+                    "emergency_stop",
+                    "reset",
+                    "link_failed",
+                ],
+            },
+            "robot": {"type": ["string", "integer", "null"]},
+            "start": {"type": "boolean"},
+            "reason": {"type": "string"},
+            "task": {"type": ["object", "null"]},
         },
     },
     "pixelpath.Detections": {
@@ -284,7 +316,7 @@ class Recorder:
         self._log(
             "/pixelpath/config",
             {
-                "format": 1,
+                "format": FORMAT,
                 "pixelpath_version": _version(),
                 "config_path": config_path,
                 "config_toml": config_toml,
@@ -304,10 +336,17 @@ class Recorder:
         measurements: Sequence[Measurement] | None,
         failures: Iterable[tuple[RobotId, str]],
         output: LoopOutput,
+        calls: Sequence[OperatorCall] = (),
     ) -> None:
-        """Record one loop step: what it consumed and what it produced."""
+        """Record one loop step: what it consumed (with the operator calls it applied first,
+        :attr:`pixelpath.runtime.Loop.operator_calls`) and what it produced."""
         k = self._k
         self._k += 1
+        if calls:
+            from pixelpath.record.operator import encode_call
+
+            for call in calls:
+                self._log("/pixelpath/operator", encode_call(k, t_s, call))
         self._log(
             "/pixelpath/tick",
             {

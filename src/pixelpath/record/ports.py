@@ -3,8 +3,9 @@
 :class:`RecordingPorts` puts itself between :func:`pixelpath.runtime.run` and the real ports: the
 source's reading and the actuator's failures of each step are kept as they pass, and
 :meth:`RecordingPorts.on_step` writes them with the step's output (``/pixelpath/tick``,
-``/pixelpath/output``, ``/pixelpath/event``), and the frame the step used (``/camera/image``,
-``/camera/annotations``, ``/pixelpath/detections``) when ``frame_of`` gives one.
+``/pixelpath/output``, ``/pixelpath/event``, and the ``loop``'s ``/pixelpath/operator``), and
+the frame the step used (``/camera/image``, ``/camera/annotations``, ``/pixelpath/detections``)
+when ``frame_of`` gives one.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pixelpath._types import FloatArray
 from pixelpath.record.mcap import Recorder
 from pixelpath.records import LoopOutput, Measurement, RobotId
 from pixelpath.runtime.driver import Actuator, MeasurementSource
+from pixelpath.runtime.loop import Loop
 
 __all__ = ["RecordingPorts"]
 
@@ -61,6 +63,10 @@ class RecordingPorts:
         live source's); None for sources without images.
     then : callable, optional
         Called with each output after it is recorded (the status line, a stop condition's state).
+    loop : Loop
+        The loop being driven: the operator calls each step applied
+        (:attr:`~pixelpath.runtime.Loop.operator_calls`) go to ``/pixelpath/operator``, so the
+        recording replays with them (a replay takes the link failures from there too).
     """
 
     def __init__(
@@ -70,9 +76,11 @@ class RecordingPorts:
         actuator: Actuator,
         *,
         frame_of: Callable[[], tuple[float, Any, Any] | None] | None = None,
+        loop: Loop,
         then: Callable[[LoopOutput], None] | None = None,
     ) -> None:
         self.recorder = recorder
+        self.loop = loop
         self.source = _Source(self, source)
         self.actuator = _Actuator(self, actuator)
         self.frame_of = frame_of
@@ -82,7 +90,8 @@ class RecordingPorts:
 
     def on_step(self, output: LoopOutput) -> None:
         """Write the step (its inputs as read, its output); then ``then(output)``."""
-        self.recorder.tick(output.t_s, self.reading, self.failed, output)
+        calls = self.loop.operator_calls
+        self.recorder.tick(output.t_s, self.reading, self.failed, output, calls)
         self.failed = []
         if self.frame_of is not None and self.reading is not None:
             frame = self.frame_of()

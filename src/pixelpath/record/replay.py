@@ -4,8 +4,11 @@
 :func:`replay` drives a loop (built from the recorded config by the caller, with the same code)
 through :func:`pixelpath.runtime.run` with three replay ports: :class:`RecordedSource` (the recorded
 measurements of each step, None where no frame came), :class:`CollectingActuator` (keeps the
-commands, sends nothing; reports the recorded link failures at their step) and a
-:class:`~pixelpath.runtime.clocks.ReplayClock` with the recorded loop times. The loop is
+commands, sends nothing) and a :class:`~pixelpath.runtime.clocks.ReplayClock` with the recorded loop
+times. Before each step the recorded operator calls of that step (``/pixelpath/operator``: tasks,
+go, pause, stop, emergency stop, reset, and the link failures, in the order the run applied them)
+are made again on the loop (:func:`pixelpath.record.operator.apply_call`); a format-1 recording
+(without that channel) has its link failures reported by the actuator at their step. The loop is
 deterministic, so the commands come out bit for bit as recorded (:attr:`ReplayResult.identical`
 compares the float64 bytes).
 """
@@ -14,7 +17,7 @@ from __future__ import annotations
 
 import json
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +25,7 @@ import numpy as np
 
 from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError
-from pixelpath.record.mcap import INSTALL_HINT, decode_floats, jnum
+from pixelpath.record.mcap import FORMAT, INSTALL_HINT, decode_floats, jnum
 from pixelpath.records import LoopOutput, Measurement, RobotId
 from pixelpath.runtime.clocks import ReplayClock
 from pixelpath.runtime.driver import run
@@ -52,6 +55,8 @@ class Recording:
         The ``/pixelpath/event`` messages.
     topics : dict
         topic -> (schema name, schema encoding, message encoding, message count) of every channel.
+    operator : list of dict
+        The ``/pixelpath/operator`` messages, in the order they were applied.
     """
 
     config: dict[str, Any]
@@ -59,6 +64,12 @@ class Recording:
     outputs: list[dict[str, Any]]
     events: list[dict[str, Any]]
     topics: dict[str, tuple[str, str, str, int]]
+    operator: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def format(self) -> int:
+        """The recording's format (``/pixelpath/config``'s ``format``)."""
+        return int(self.config.get("format", 1))
 
     def recorded_values(self) -> FloatArray:
         """The recorded packed outputs, shape (K, R, 11) (float64, as the loop produced them)."""
@@ -92,8 +103,15 @@ def read_recording(path: str | Path) -> Recording:
     ticks: list[dict[str, Any]] = []
     outputs: list[dict[str, Any]] = []
     events: list[dict[str, Any]] = []
+    operator: list[dict[str, Any]] = []
     counts: dict[str, list[Any]] = {}
-    want = {"/pixelpath/config", "/pixelpath/tick", "/pixelpath/output", "/pixelpath/event"}
+    want = {
+        "/pixelpath/config",
+        "/pixelpath/tick",
+        "/pixelpath/output",
+        "/pixelpath/event",
+        "/pixelpath/operator",
+    }
     with p.open("rb") as f:
         try:
             reader = make_reader(f)
@@ -117,6 +135,8 @@ def read_recording(path: str | Path) -> Recording:
                     ticks.append(doc)
                 elif channel.topic == "/pixelpath/output":
                     outputs.append(doc)
+                elif channel.topic == "/pixelpath/operator":
+                    operator.append(doc)
                 else:
                     events.append(doc)
         except (McapError, ValueError, EOFError, struct.error) as exc:
@@ -128,7 +148,12 @@ def read_recording(path: str | Path) -> Recording:
     if [d["k"] for d in ticks] != [d["k"] for d in outputs]:
         raise ConfigError(f"{p}: the tick and output channels do not match (a truncated file?)")
     topics = {k: (v[0], v[1], v[2], int(v[3])) for k, v in counts.items()}
-    return Recording(config, ticks, outputs, events, topics)
+    if int(config.get("format", 1)) > FORMAT:
+        raise ConfigError(
+            f"{p}: recording format {config.get('format')!r}; this pixelpath reads up to {FORMAT}"
+        )
+    operator.sort(key=lambda d: int(d["k"]))  # stable: the order within a step is kept
+    return Recording(config, ticks, outputs, events, topics, operator)
 
 
 def _robot(r: Any) -> RobotId:
@@ -167,10 +192,12 @@ class RecordedSource:
 
 
 class CollectingActuator:
-    """Sends nothing: keeps every step's packed output; reports the recorded link failures."""
+    """Sends nothing: keeps every step's packed output; reports the recorded link failures of a
+    format-1 recording (a later one has them in ``/pixelpath/operator``)."""
 
     def __init__(self, recording: Recording | None = None, cursor: _Cursor | None = None) -> None:
-        self._ticks = recording.ticks if recording is not None else []
+        old = recording is not None and recording.format < 2
+        self._ticks = recording.ticks if recording is not None and old else []
         self._cursor = cursor
         self.values: list[FloatArray] = []
         self.stops = 0
@@ -182,7 +209,7 @@ class CollectingActuator:
         self.stops += 1
 
     def failures(self) -> list[tuple[RobotId, str]]:
-        if self._cursor is None or self._cursor.k < 0:
+        if self._cursor is None or self._cursor.k < 0 or not self._ticks:
             return []
         return [(_robot(r), str(why)) for r, why in self._ticks[self._cursor.k]["failures"]]
 
@@ -208,13 +235,24 @@ class ReplayResult:
 
 def replay(recording: Recording, loop: Loop) -> ReplayResult:
     """Re-run ``loop`` (built from ``recording.config``) on the recorded measurements."""
+    from pixelpath.record.operator import apply_call, decode_call
+
     cursor = _Cursor()
     source = RecordedSource(recording, cursor)
     actuator = CollectingActuator(recording, cursor)
     times = [jnum(d["t_s"]) for d in recording.ticks]
     if not times:
         raise ConfigError("recording: no loop steps to replay")
-    run(loop, source, actuator, ReplayClock(times, on_tick=cursor.at))
+    calls: dict[int, list[Any]] = {}
+    for doc in recording.operator:
+        calls.setdefault(int(doc["k"]), []).append(decode_call(doc))
+
+    def on_tick(k: int) -> None:
+        cursor.at(k)
+        for call in calls.get(k, ()):  # queued now, applied by step k first, as in the run
+            apply_call(loop, call)
+
+    run(loop, source, actuator, ReplayClock(times, on_tick=on_tick))
     recorded_all = recording.recorded_values()
     replayed_all = np.stack(actuator.values)
     if replayed_all.shape != recorded_all.shape:

@@ -58,6 +58,7 @@ from pixelpath.records import (
     LoopOutput,
     Measurement,
     MeasurementBatch,
+    OperatorCall,
     RobotId,
     RobotState,
 )
@@ -332,7 +333,9 @@ class Loop:
         self._floor = np.array([s.limits.min_speed_mps for s in robots])
         self._groups: list[_Group] = []
         self._group_of: list[tuple[int, int]] = [(0, 0)] * n  # (group, position in group)
-        self._ops: deque[Callable[[float], None]] = deque()
+        self._ops: deque[tuple[OperatorCall, Callable[[float], None]]] = deque()
+        #: The operator calls the last step applied (before anything else), in order.
+        self.operator_calls: tuple[OperatorCall, ...] = ()
         self._last_frame_t: float | None = None
         self._t: float | None = None
         # the batched references, rebuilt when a task changes
@@ -397,36 +400,41 @@ class Loop:
         spec = self.specs[i].controller
         if task is not None and spec.kind != "flatness" and not isinstance(task, PathTask):
             raise ConfigError(f"task: robot {robot!r} uses {spec.kind}, which follows paths only")
-        self._ops.append(lambda t: self._assign(t, i, task, start))
+        call = OperatorCall("set_task", robot, task, start)
+        self._ops.append((call, lambda t: self._assign(t, i, task, start)))
 
     def go(self, robot: RobotId | None = None) -> None:
         """Start (or resume) the task of one robot, or of every robot that has one."""
         which = self._select(robot)
-        self._ops.append(lambda t: self._go(t, which))
+        self._ops.append((OperatorCall("go", robot), lambda t: self._go(t, which)))
 
     def pause(self, robot: RobotId | None = None) -> None:
         """Brake to a stop and hold, keeping the task and its progress (:meth:`go` resumes)."""
         which = self._select(robot)
-        self._ops.append(lambda t: self._pause(t, which))
+        self._ops.append((OperatorCall("pause", robot), lambda t: self._pause(t, which)))
 
     def stop(self, robot: RobotId, reason: str = "stopped by the operator") -> None:
         """Zero ``robot`` at once and latch it (until :meth:`reset`)."""
         i = self.index(robot)
-        self._ops.append(lambda t: self.supervisor.latch(t, i, "stopped", reason))
+        call = OperatorCall("stop", robot, reason=reason)
+        self._ops.append((call, lambda t: self.supervisor.latch(t, i, "stopped", reason)))
 
     def link_failed(self, robot: RobotId, reason: str) -> None:
         """``robot``'s link failed: zero it at once and latch it (until :meth:`reset`)."""
         i = self.index(robot)
-        self._ops.append(lambda t: self.supervisor.latch(t, i, "link_failed", f"link: {reason}"))
+        call = OperatorCall("link_failed", robot, reason=reason)
+        latch = self.supervisor.latch
+        self._ops.append((call, lambda t: latch(t, i, "link_failed", f"link: {reason}")))
 
     def emergency_stop(self, reason: str = "emergency stop") -> None:
         """Every robot zero at once, latched until :meth:`reset`."""
-        self._ops.append(lambda t: self.supervisor.emergency_stop(t, reason))
+        call = OperatorCall("emergency_stop", reason=reason)
+        self._ops.append((call, lambda t: self.supervisor.emergency_stop(t, reason)))
 
     def reset(self, robot: RobotId | None = None) -> None:
         """Clear latched faults (one robot's, or all and the emergency stop)."""
         i = None if robot is None else self.index(robot)
-        self._ops.append(lambda t: self.supervisor.reset(t, i))
+        self._ops.append((OperatorCall("reset", robot), lambda t: self.supervisor.reset(t, i)))
 
     def _select(self, robot: RobotId | None) -> list[int]:
         return list(range(self._n)) if robot is None else [self.index(robot)]
@@ -531,8 +539,15 @@ class Loop:
         if not math.isfinite(t) or (self._t is not None and not t > self._t):
             raise ConfigError(f"loop.step: t_s must increase, got {t_s!r:.40} after {self._t!r}")
         self._t = t
-        while self._ops:
-            self._ops.popleft()(t)
+        if self._ops:  # the operator's calls since the last step, in order (thread-safe deque)
+            applied = []
+            while self._ops:
+                call, apply = self._ops.popleft()
+                apply(t)
+                applied.append(call)
+            self.operator_calls = tuple(applied)
+        elif self.operator_calls:
+            self.operator_calls = ()
         if frame:
             self._last_frame_t = t
         if self._one:
