@@ -16,8 +16,8 @@ topic                      schema (encoding)           one message per
 ``/pixelpath/output``      ``pixelpath.Output`` json   loop step: every robot's state, command,
                                                        estimate, reference, measurement, flags
 ``/pixelpath/event``       ``pixelpath.Event`` json    supervisor event
-``/pixelpath/operator``    ``pixelpath.Operator`` json operator call (and link failure) a step
-                                                       applied, with its step ``k``
+``/pixelpath/operator``    ``pixelpath.Operator``      operator call (and link failure) a step
+                           json                        applied, with that step's ``k``
                                                        (:mod:`pixelpath.record.operator`)
 ``/pixelpath/detections``  ``pixelpath.Detections``    camera frame processed: marker ids and
                            json                        corners [px]
