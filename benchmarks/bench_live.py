@@ -1,6 +1,7 @@
 """The live system's own processing per frame, and the frames it drops in the lab.
 
-    python benchmarks/bench_live.py [--frames 300] [--lab-seconds 60] [--json out.json]
+    python benchmarks/bench_live.py [--frames 300] [--lab-seconds 60] [--lab-size 1280x720]
+                                    [--capture | --no-capture] [--json out.json]
 
 1. **Capture to command sent** at 1280x720, 1 and 20 robots: pre-rendered camera frames (the
    simulator's renderer, robots moving along their waypoint tasks) are handed to
@@ -14,7 +15,11 @@
    median <= 8 ms (1 robot), <= 15 ms (20 robots).
 2. **Frames dropped in the lab**: ``pixelpath lab`` serving 30 Hz MJPEG at 1280x720 and
    ``pixelpath run`` on it (DDS link, one robot holding still) for ``--lab-seconds``; the count is
-   the run's own (frames replaced before the loop took them, while running).
+   the run's own (frames replaced before the loop took them, while running). With them, the
+   frames that were *overdue* (no frame one period + ``overdue_margin_s``, 63 ms, after the last:
+   each one stops every robot for a moment, a false stop when the stream is merely jittery), the
+   longest gap, and the frames the lab itself rendered late (its own jitter, on a loaded machine
+   the main cause of the others). ``--lab-size 640x480`` renders less per frame.
 
 The machine is shared (2 cores, other work running): quote medians and say so.
 """
@@ -162,7 +167,7 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def lab_drops(seconds: float) -> dict[str, Any]:
+def lab_drops(seconds: float, size: tuple[int, int] = (1280, 720)) -> dict[str, Any]:
     env = {**os.environ, "PYTHONPATH": SRC}
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
@@ -172,7 +177,7 @@ def lab_drops(seconds: float) -> dict[str, Any]:
             '[calibration]\nsource = "lab"\n[markers]\nsize_m = 0.15\nbody_radius_m = 0.16\n[recording]\nenabled = false\n'
             '[[robots]]\nname = "ada"\nmarker_id = 1\n'
             f'link = {{ kind = "dds", namespace = "ada", domain_id = {random.randint(1, 200)} }}\n'
-            "[lab]\nfps = 30.0\n[lab.camera]\nwidth_px = 1280\nheight_px = 720\n"
+            f"[lab]\nfps = 30.0\n[lab.camera]\nwidth_px = {size[0]}\nheight_px = {size[1]}\n"
         )
         lab = subprocess.Popen(
             [sys.executable, "-m", "pixelpath.cli", "lab", str(tmp / "lab.toml"), "--port",
@@ -197,6 +202,7 @@ def lab_drops(seconds: float) -> dict[str, Any]:
         late = re.search(r"(\d+) frames \((\d+) late\)", lab_out)
         return {
             "seconds": seconds,
+            "size": f"{size[0]}x{size[1]}",
             "exit_code": run.returncode,
             "frames": int(m.group(1)) if m else None,
             "frameless_ticks": int(m.group(2)) if m else None,
@@ -213,22 +219,30 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--lab-seconds", type=float, default=60.0)
+    parser.add_argument("--lab-size", default="1280x720", metavar="WxH")
+    parser.add_argument(
+        "--capture", action=argparse.BooleanOptionalAction, default=True, help="part 1"
+    )
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     sys.path.insert(0, SRC)
-    rows = [capture_to_command(n, args.frames) for n in (1, 20)]
-    print("capture to command sent, 1280x720 (pixelpath's own processing; loaded shared machine)")
-    print(f"{'robots':>6} {'median':>9} {'p99':>9} {'target':>8} {'detect':>9} {'decode':>9} seen")
-    for r, target in zip(rows, (8.0, 15.0), strict=True):
+    rows = [capture_to_command(n, args.frames) for n in (1, 20)] if args.capture else []
+    if rows:
+        print("capture to command sent, 1280x720 (own processing; loaded shared machine)")
+        print(
+            f"{'robots':>6} {'median':>9} {'p99':>9} {'target':>8} {'detect':>9} {'decode':>9} seen"
+        )
+    for r, target in zip(rows, (8.0, 15.0), strict=False):
         print(
             f"{r['robots']:>6} {r['median_ms']:>7.2f}ms {r['p99_ms']:>7.2f}ms {target:>6.0f}ms "
             f"{r['detection_median_ms']:>7.2f}ms {r['jpeg_decode_median_ms']:>7.2f}ms "
             f"{r['seen_fraction']:.2f}"
         )
-    lab = lab_drops(args.lab_seconds) if args.lab_seconds > 0 else None
+    w, h = (int(x) for x in args.lab_size.lower().split("x"))
+    lab = lab_drops(args.lab_seconds, (w, h)) if args.lab_seconds > 0 else None
     if lab is not None:
         print(
-            f"lab at 30 Hz, 1280x720, {lab['seconds']:g} s: run took {lab['frames']} frames, "
+            f"lab at 30 Hz, {lab['size']}, {lab['seconds']:g} s: run took {lab['frames']} frames, "
             f"dropped {lab['dropped']}, frame-less ticks {lab['frameless_ticks']}, overdue "
             f"{lab['overdue']} (longest gap {lab['longest_gap_ms']} ms); the lab "
             f"rendered {lab['lab_frames']} ({lab['lab_late']} late)"

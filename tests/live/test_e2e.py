@@ -154,6 +154,13 @@ def _truth(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in keys}
 
 
+def _commands(path: Path) -> dict[str, np.ndarray]:
+    """The lab's command log: arrival time and values of every command the robot received."""
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in ("t_s", "speed_mps", "turn_radps")}
+
+
 def _live_path() -> Any:
     from pixelpath.live.config import task_from_config
     from pixelpath.scenario.schema import WaypointsConfig
@@ -271,7 +278,8 @@ def test_a_signal_to_run_stops_the_lab_robot_within_a_camera_period(
 ) -> None:
     port = _free_port()
     config = _config(tmp_path, "dds", port=port)
-    with _lab_here(config, port) as lab:
+    log = tmp_path / "commands.csv"
+    with _lab_here(config, port, commands_path=log) as lab:
         run = _run(config, "--quiet", "--no-record")
         try:
             _wait_moving(lab)
@@ -284,18 +292,19 @@ def test_a_signal_to_run_stops_the_lab_robot_within_a_camera_period(
     assert run.returncode == code, err
     truth = _truth(tmp_path / "truth.csv")
     assert truth["speed_mps"][truth["t_s"] < t_sig][-1] > 0.05  # it was driving
-    delay = _first_zero_after(truth, t_sig) - t_sig
-    print(f"{sig.name}: the lab robot had zero {1000 * delay:.0f} ms after the signal")
-    # one camera period plus the link's latency, plus one lab frame (the truth is logged per frame)
-    assert delay <= 2.0 / FPS + 0.05
+    applied = _first_zero_after(truth, t_sig) - t_sig
+    cmd = _commands(log)
+    zero = np.flatnonzero((cmd["t_s"] > t_sig) & (cmd["speed_mps"] == 0.0))
+    assert zero.size and cmd["speed_mps"][cmd["t_s"] <= t_sig][-1] > 0.05
+    heard = float(cmd["t_s"][zero[0]] - t_sig)
+    print(
+        f"{sig.name}: the lab robot heard zero {1000 * heard:.1f} ms after the signal "
+        f"(applied by the next lab frame, {1000 * applied:.0f} ms)"
+    )
+    # within one camera period plus the link's latency (the signal needs no frame to act on)
+    assert heard <= 1.0 / FPS + 0.01
+    assert applied <= 2.0 / FPS + 0.05  # and the truth, logged per lab frame, shows it
     assert _zero_heard(truth)
-
-
-def _commands(path: Path) -> dict[str, np.ndarray]:
-    """The lab's command log: arrival time and values of every command the robot received."""
-    with path.open() as f:
-        rows = list(csv.DictReader(f))
-    return {k: np.array([float(r[k]) for r in rows]) for k in ("t_s", "speed_mps", "turn_radps")}
 
 
 #: What the camera-stop bound allows beyond one camera period, the default ``overdue_margin_s``

@@ -63,7 +63,8 @@ STARTS_PX = [(300.0, 300.0), (300.0, 500.0)]
 
 
 class _World:
-    """Exact unicycles on the markers' plane of the lab camera; a link failure of bob at step 75."""
+    """Exact unicycles on the markers' plane of the lab camera, two frames missing every 29 steps,
+    a link failure of bob at step 75."""
 
     def __init__(self, model: object) -> None:
         self.model = model
@@ -73,8 +74,8 @@ class _World:
 
     def read(self, t_s: float, predicted_px: np.ndarray) -> list[Measurement] | None:
         self.k += 1
-        if self.k % 11 == 0:
-            return None  # a frame-less step now and then
+        if self.k % 29 in (0, 1):
+            return None  # two frames missing now and then: the second is overdue
         px = self.model.to_image(self.poses[:, :2])  # type: ignore[attr-defined]
         return [Measurement(t_s, r, p) for r, p in zip(("ada", "bob"), px, strict=True)]
 
@@ -173,6 +174,7 @@ def test_a_run_with_operator_calls_replays_bit_for_bit(recorded: Path) -> None:
     assert np.any(v[:, 1, 0] > 0.05) and np.any(v[:, 0, 0] > 0.05)  # both drove
     kinds = {e["kind"] for e in recording.events}
     assert {"paused", "stopped", "link_failed", "emergency_stop", "reset"} <= kinds
+    assert "frame_overdue" in kinds
 
 
 def test_without_its_operator_calls_the_same_recording_does_not_replay(recorded: Path) -> None:
