@@ -167,6 +167,19 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+#: The overdue margins the lab run's frame gaps are counted against [s] (0.03: the default).
+MARGINS_S = (0.01, 0.02, 0.03, 0.05, 0.1)
+
+
+def _frame_gaps_s(path: Path) -> Any:
+    """The capture-time gaps between the frames a recorded run ticked on [s]."""
+    from pixelpath.record.mcap import jnum
+    from pixelpath.record.replay import read_recording
+
+    t = np.array([jnum(d["t_s"]) for d in read_recording(path).ticks if d["frame"]])
+    return np.diff(t)
+
+
 def lab_drops(seconds: float, size: tuple[int, int] = (1280, 720)) -> dict[str, Any]:
     env = {**os.environ, "PYTHONPATH": SRC}
     with tempfile.TemporaryDirectory() as tmp_name:
@@ -174,7 +187,8 @@ def lab_drops(seconds: float, size: tuple[int, int] = (1280, 720)) -> dict[str, 
         port = _free_port()
         (tmp / "lab.toml").write_text(
             f'[camera]\nsource = "http://127.0.0.1:{port}/stream.mjpg"\nfps = 30.0\n'
-            '[calibration]\nsource = "lab"\n[markers]\nsize_m = 0.15\nbody_radius_m = 0.16\n[recording]\nenabled = false\n'
+            '[calibration]\nsource = "lab"\n[markers]\nsize_m = 0.15\nbody_radius_m = 0.16\n'
+            '[recording]\npath = "run.mcap"\nframe_every = 10000\n'
             '[[robots]]\nname = "ada"\nmarker_id = 1\n'
             f'link = {{ kind = "dds", namespace = "ada", domain_id = {random.randint(1, 200)} }}\n'
             f"[lab]\nfps = 30.0\n[lab.camera]\nwidth_px = {size[0]}\nheight_px = {size[1]}\n"
@@ -197,6 +211,7 @@ def lab_drops(seconds: float, size: tuple[int, int] = (1280, 720)) -> dict[str, 
             lab.terminate()
             lab_out, _ = lab.communicate(timeout=20)
         summary = run.stderr.strip().splitlines()[-1] if run.stderr.strip() else ""
+        gaps = _frame_gaps_s(tmp / "run.mcap") if (tmp / "run.mcap").exists() else np.zeros(0)
         m = re.search(r"frames (\d+), frame-less ticks (\d+), dropped (\d+)", summary)
         od = re.search(r"overdue (\d+)(?: \(longest frame gap (\d+) ms\))?", summary)
         late = re.search(r"(\d+) frames \((\d+) late\)", lab_out)
@@ -212,6 +227,14 @@ def lab_drops(seconds: float, size: tuple[int, int] = (1280, 720)) -> dict[str, 
             "lab_frames": int(late.group(1)) if late else None,
             "lab_late": int(late.group(2)) if late else None,
             "summary": summary,
+            "gap_ms": {
+                q: float(np.percentile(gaps, p) * 1e3) if gaps.size else None
+                for q, p in (("median", 50), ("p99", 99), ("p99.9", 99.9), ("max", 100))
+            },
+            # frames that would have been overdue with each margin (each one: a stop)
+            "overdue_by_margin": {
+                f"{m * 1e3:.0f} ms": int(np.sum(gaps >= 1 / 30 + m)) for m in MARGINS_S
+            },
         }
 
 
@@ -247,6 +270,13 @@ def main() -> None:
             f"{lab['overdue']} (longest gap {lab['longest_gap_ms']} ms); the lab "
             f"rendered {lab['lab_frames']} ({lab['lab_late']} late)"
         )
+        g = lab["gap_ms"]
+        if g["median"] is not None:
+            print(
+                f"  frame gaps: median {g['median']:.1f} ms, p99 {g['p99']:.1f} ms, "
+                f"p99.9 {g['p99.9']:.1f} ms, max {g['max']:.1f} ms; overdue with a margin of "
+                + ", ".join(f"{k}: {v}" for k, v in lab["overdue_by_margin"].items())
+            )
     if args.json is not None:
         args.json.write_text(json.dumps({"capture_to_command": rows, "lab": lab}, indent=2))
 
