@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from pixelpath import __version__
 from pixelpath.cli._console import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OK
 from pixelpath.cli.calibrate import add_calibrate_parser
+from pixelpath.cli.camera_node import add_camera_node_parser
 from pixelpath.cli.export import add_export_parser
 from pixelpath.cli.lab import add_lab_parser
 from pixelpath.cli.replay import add_replay_parser
@@ -49,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_calibrate_parser(sub)
     add_lab_parser(sub)
     add_run_parser(sub)
+    add_camera_node_parser(sub)
     add_replay_parser(sub)
     add_export_parser(sub)
     return parser

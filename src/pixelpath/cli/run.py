@@ -35,7 +35,9 @@ def add_run_parser(sub: Any) -> None:
     p = sub.add_parser(
         "run",
         help="drive robots from a camera (a live config file)",
-        description="Drive the robots of LIVE.toml from its camera until Ctrl-C (docs/live.md). "
+        description="Drive the robots of LIVE.toml from its camera until Ctrl-C (docs/live.md); "
+        "with [[cameras]], from the measurements its camera nodes publish ('pixelpath "
+        "camera-node'). "
         "Exit codes: 0 clean stop, 2 bad input, 130 SIGINT, 143 SIGTERM, 1 internal error.",
     )
     p.add_argument("config", metavar="LIVE.toml", help="the live config file")
@@ -140,6 +142,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     setup = load_live_config(args.config)
     cfg = setup.config
+    if cfg.cameras:  # a camera network: the controller of the camera nodes (cli/run_network.py)
+        from pixelpath.cli.run_network import run_network
+
+        return run_network(args, setup)
     record_path: Path | None = None
     if not args.no_record and (args.record is not None or cfg.recording.enabled):
         record_path = Path(args.record) if args.record else setup.resolve(cfg.recording.path)

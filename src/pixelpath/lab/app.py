@@ -10,6 +10,10 @@ robot-side timeout itself. A virtual overhead camera (``[lab.camera]``, drawn by
 the pty devices, the truth file) and prints the stream URL; the ground truth (time, each robot's
 true pose, its marker in the image and the command it applies) goes to ``[lab] truth_path``.
 
+With a camera network (``[[cameras]]`` and ``[[lab.cameras]]``) every camera is rendered from its
+own pose at the same instant and served as its own stream, ``/<name>/stream.mjpg`` (the ready file's
+``streams``); the truth's image position is then in each robot's home camera's image.
+
 Threads: a physics thread steps the world at ``physics_hz``, a render thread draws and publishes
 frames at ``fps``; the listeners run in their middleware's threads. :meth:`Lab.close` stops them all.
 """
@@ -86,6 +90,8 @@ class LabReady:
     truth_path: str | None
     started_s: float
     commands_path: str | None = None
+    #: With a camera network: each camera's stream URL, by name.
+    streams: dict[str, str] = field(default_factory=dict)
 
     def to_json(self) -> str:
         return json.dumps(
@@ -97,6 +103,7 @@ class LabReady:
                 "truth_path": self.truth_path,
                 "commands_path": self.commands_path,
                 "started_s": self.started_s,
+                "streams": self.streams,
             },
             indent=2,
         )
@@ -148,26 +155,32 @@ def read_ready_file(path: str | os.PathLike[str], *, timeout_s: float = 30.0) ->
             truth_path=doc["truth_path"],
             started_s=float(doc["started_s"]),
             commands_path=doc.get("commands_path"),
+            streams={str(k): str(v) for k, v in dict(doc.get("streams") or {}).items()},
         )
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise TransportError(f"lab: {p}: not a lab ready file ({exc})"[:300]) from None
 
 
-def lab_start_poses(config: LiveConfig, camera: PinholeCamera) -> FloatArray:
+def lab_start_poses(
+    config: LiveConfig, camera: PinholeCamera, homes: dict[str, PinholeCamera] | None = None
+) -> FloatArray:
     """Each robot's start pose ``[x_m, y_m, heading_rad]`` on the floor, shape (R, 3).
 
-    From ``[[lab.robots]]`` by name (``start_px`` is where the *marker* is seen in the image);
-    a robot without an entry starts at the image centre, the next ones 0.4 m apart along x.
+    From ``[[lab.robots]]`` by name (``start_px`` is where the *marker* is seen in the image: of
+    ``camera``, or of the robot's home camera in ``homes``); a robot without an entry starts at the
+    image centre, the next ones 0.4 m apart along x.
     """
     lab = config.lab
     assert lab is not None
     by_name = {r.name: r for r in lab.robots}
-    marker_plane = camera.plane_to_image(config.markers.height_m)
-    w, h = camera.width_px, camera.height_px
-    centre = marker_plane.inverse.apply(np.array([(w - 1) / 2.0, (h - 1) / 2.0]))
     poses = []
     unnamed = 0
     for r in config.robots:
+        if homes is not None:
+            camera = homes[r.name]
+        marker_plane = camera.plane_to_image(config.markers.height_m)
+        w, h = camera.width_px, camera.height_px
+        centre = marker_plane.inverse.apply(np.array([(w - 1) / 2.0, (h - 1) / 2.0]))
         entry = by_name.get(r.name)
         if entry is None:
             xy = centre + np.array([0.4 * unnamed, 0.0])
@@ -230,13 +243,35 @@ class Lab:
         self.commands_path = self._path(
             commands_path if commands_path is not None else self.lab.commands_path
         )
-        self.camera = lab_camera(self.lab)
-        self.marker_plane = self.camera.plane_to_image(config.markers.height_m)
         self.names = [r.name for r in config.robots]
         self.marker_ids = [r.marker_id for r in config.robots]
+        #: The rendered cameras: ``(name, camera)``; one unnamed camera without a network.
+        self.cameras: list[tuple[str | None, PinholeCamera]]
+        homes: dict[str, PinholeCamera] | None = None
+        if config.cameras:
+            from pixelpath.live.network import lab_network
+
+            net = lab_network(config, marker_plane=False)
+            self.cameras = [(c.name, c.camera) for c in net.cameras if c.camera is not None]
+            by_name = dict(self.cameras)
+            first = config.cameras[0].name
+            homes = {r.name: by_name[r.camera or first] for r in config.robots}
+        else:
+            self.cameras = [(None, lab_camera(self.lab))]
+        self.camera = self.cameras[0][1]
+        self.marker_plane = self.camera.plane_to_image(config.markers.height_m)
+        # the truth's image position: in each robot's home camera (the one camera without a network)
+        self._truth_planes = [
+            (
+                self.marker_plane
+                if homes is None
+                else homes[n].plane_to_image(config.markers.height_m)
+            )
+            for n in self.names
+        ]
         self.world = LabWorld(
             self.names,
-            lab_start_poses(config, self.camera),
+            lab_start_poses(config, self.camera, homes),
             timeout_s=self.lab.robot_timeout_s,
             on_command=self._log_command,
         )
@@ -272,20 +307,23 @@ class Lab:
         from pixelpath.sim.render import Renderer
 
         mk = self.config.markers
-        self._renderer = Renderer(
-            self.camera.width_px,
-            self.camera.height_px,
-            marker_dictionary=mk.dictionary,
-            marker_size_m=mk.size_m,
-            marker_height_m=mk.height_m,
-            body_radius_m=mk.body_radius_m,
-            blur_px=self.lab.blur_px,
-            noise_sigma=0.0,  # added from the pool below
-            jpeg_quality=100,  # the stream's own JPEG is the only compression
-        )
-        self._noise = _noise_pool(
-            self.camera.width_px, self.camera.height_px, self.lab.image_noise_grey, self.lab.seed
-        )
+        self._renderers = [
+            Renderer(
+                cam.width_px,
+                cam.height_px,
+                marker_dictionary=mk.dictionary,
+                marker_size_m=mk.size_m,
+                marker_height_m=mk.height_m,
+                body_radius_m=mk.body_radius_m,
+                blur_px=self.lab.blur_px,
+                noise_sigma=0.0,  # added from the pool below
+                jpeg_quality=100,  # the stream's own JPEG is the only compression
+            )
+            for _, cam in self.cameras
+        ]
+        w_max = max(cam.width_px for _, cam in self.cameras)
+        h_max = max(cam.height_px for _, cam in self.cameras)
+        self._noise = _noise_pool(w_max, h_max, self.lab.image_noise_grey, self.lab.seed)
         for r in self.config.robots:
             self._listen(r.name, r.link)
         if self.truth_path is not None:
@@ -298,7 +336,8 @@ class Lab:
             stream = self.commands_path.open("w", encoding="utf-8", newline="")
             stream.write(",".join(COMMAND_COLUMNS) + "\n")
             self._commands = _Truth(stream)
-        self._server = MjpegServer(self.lab.host, self.port)
+        channels = [n for n, _ in self.cameras if n is not None]
+        self._server = MjpegServer(self.lab.host, self.port, channels=channels)
         self._render_once(time.monotonic())  # a frame is there before anyone is told to look
         for target, name in ((self._physics, "lab-physics"), (self._render_loop, "lab-render")):
             t = threading.Thread(target=target, name=name, daemon=True)
@@ -312,6 +351,7 @@ class Lab:
             truth_path=None if self.truth_path is None else str(self.truth_path),
             commands_path=None if self.commands_path is None else str(self.commands_path),
             started_s=time.monotonic(),
+            streams={n: self._server.channel_url(n) for n in channels},
         )
         if self.ready_file is not None:
             from pixelpath.io.atomic import atomic_write_text
@@ -436,21 +476,26 @@ class Lab:
         states = self.world.states()
         poses = np.array([s.pose for s in states])
         rng = np.random.default_rng([self.lab.seed, self.frames_rendered])
-        frame = self._renderer.render(self.camera.world_to_image, poses, self.marker_ids, rng)
-        image: Any = frame.image
-        if self._noise is not None:
-            h, w = image.shape
-            k, dy, dx = (
-                int(x) for x in rng.integers(0, [len(self._noise), NOISE_MARGIN, NOISE_MARGIN])
-            )
-            image = cv2.add(image, self._noise[k, dy : dy + h, dx : dx + w], dtype=cv2.CV_8U)
-        ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.lab.jpeg_quality])
-        if not ok:  # pragma: no cover - OpenCV's JPEG encoder does not fail on a grey image
-            return
+        jpegs = []
+        for (name, camera), renderer in zip(self.cameras, self._renderers, strict=True):
+            frame = renderer.render(camera.world_to_image, poses, self.marker_ids, rng)
+            image: Any = frame.image
+            if self._noise is not None:
+                h, w = image.shape
+                k, dy, dx = (
+                    int(x) for x in rng.integers(0, [len(self._noise), NOISE_MARGIN, NOISE_MARGIN])
+                )
+                image = cv2.add(image, self._noise[k, dy : dy + h, dx : dx + w], dtype=cv2.CV_8U)
+            q = [cv2.IMWRITE_JPEG_QUALITY, self.lab.jpeg_quality]
+            ok, buf = cv2.imencode(".jpg", image, q)
+            if not ok:  # pragma: no cover - OpenCV's JPEG encoder does not fail on a grey image
+                return
+            jpegs.append((name, buf.tobytes()))
         n = self.frames_rendered
         self.frames_rendered += 1
         if self._server is not None:
-            self._server.publish(buf.tobytes(), t_s)
+            for name, jpeg in jpegs:
+                self._server.publish(jpeg, t_s, name)
         self._log_truth(t_s, n, states)
 
     def _log_command(self, t_s: float, name: str, speed_mps: float, turn_radps: float) -> None:
@@ -469,8 +514,8 @@ class Lab:
             if stream is None:
                 return
             xy = np.array([s.pose[:2] for s in states])
-            px = self.marker_plane.apply(xy)
-            for s, (u, v) in zip(states, px.tolist(), strict=True):
+            px = [g.apply(p).tolist() for g, p in zip(self._truth_planes, xy, strict=True)]
+            for s, (u, v) in zip(states, px, strict=True):
                 x, y, th = s.pose
                 stream.write(
                     f"{t_s:.6f},{frame},{s.name},{x:.6f},{y:.6f},{th:.6f},{u:.3f},{v:.3f},"

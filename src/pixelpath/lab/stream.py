@@ -4,7 +4,8 @@
 (the format of IP cameras and ``mjpg-streamer``), which ``cv2.VideoCapture(url)`` opens with its
 FFmpeg backend and browsers show in an ``<img>``; ``GET /frame.jpg`` is the newest frame alone.
 Each part carries ``X-Timestamp`` (the frame's monotonic render time [s]) and ``X-Frame`` (its
-number). A slow client skips frames instead of queueing them: each client is sent the newest frame
+number). A server may carry several named streams (one per camera of a network): ``GET
+/<name>/stream.mjpg`` and ``/<name>/frame.jpg``; the plain paths are the first stream's. A slow client skips frames instead of queueing them: each client is sent the newest frame
 whenever it is ready for one.
 """
 
@@ -39,8 +40,12 @@ class _Handler(BaseHTTPRequestHandler):
         pass
 
     def do_GET(self) -> None:
-        frames = self.server.frames
         path = self.path.split("?", 1)[0]
+        channels = self.server.channels
+        frames = self.server.frames
+        head, _, tail = path.lstrip("/").partition("/")
+        if tail and head in channels:
+            frames, path = channels[head], "/" + tail
         if path == "/stream.mjpg":
             self._stream(frames)
         elif path == "/frame.jpg":
@@ -98,6 +103,7 @@ class _Server(ThreadingHTTPServer):
     daemon_threads = True
     allow_reuse_address = True
     frames: _Frames
+    channels: dict[str, _Frames]
 
 
 class MjpegServer:
@@ -109,16 +115,27 @@ class MjpegServer:
     >>> server.url.startswith("http://127.0.0.1:") and server.url.endswith("/stream.mjpg")
     True
     >>> server.close()
+
+    ``channels`` names several streams (``/<name>/stream.mjpg``; the first is also the plain one):
+
+    >>> server = MjpegServer("127.0.0.1", 0, channels=["left", "right"])
+    >>> server.channel_url("right").endswith("/right/stream.mjpg")
+    True
+    >>> server.close()
     """
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
+    def __init__(
+        self, host: str = "127.0.0.1", port: int = 0, *, channels: list[str] | tuple[str, ...] = ()
+    ) -> None:
         try:
             self._server = _Server((host, port), _Handler)
         except OSError as exc:
             raise TransportError(
                 f"lab stream: cannot listen on {host}:{port}: {exc.strerror or exc}"
             ) from None
-        self._server.frames = _Frames()
+        named = {str(c): _Frames() for c in channels}
+        self._server.channels = named
+        self._server.frames = next(iter(named.values())) if named else _Frames()
         self.host = host
         self.port = int(self._server.server_address[1])
         self._thread = threading.Thread(
@@ -135,13 +152,17 @@ class MjpegServer:
     def frame_url(self) -> str:
         return f"http://{self.host}:{self.port}/frame.jpg"
 
+    def channel_url(self, channel: str) -> str:
+        """The stream URL of a named channel (``http://HOST:PORT/<channel>/stream.mjpg``)."""
+        return f"http://{self.host}:{self.port}/{channel}/stream.mjpg"
+
     @property
     def frames_published(self) -> int:
         return self._server.frames.number
 
-    def publish(self, jpeg: bytes, t_s: float) -> None:
-        """Make ``jpeg`` the newest frame (every client gets it when it is ready)."""
-        frames = self._server.frames
+    def publish(self, jpeg: bytes, t_s: float, channel: str | None = None) -> None:
+        """Make ``jpeg`` the newest frame (of ``channel``; every client gets it when it is ready)."""
+        frames = self._server.frames if channel is None else self._server.channels[channel]
         with frames.cond:
             frames.jpeg = jpeg
             frames.t_s = t_s
@@ -150,10 +171,12 @@ class MjpegServer:
 
     def close(self) -> None:
         """Stop serving; open streams end."""
-        frames = self._server.frames
-        with frames.cond:
-            frames.closed = True
-            frames.cond.notify_all()
+        for frames in {
+            id(f): f for f in [self._server.frames, *self._server.channels.values()]
+        }.values():
+            with frames.cond:
+                frames.closed = True
+                frames.cond.notify_all()
         self._server.shutdown()
         self._server.server_close()
         self._thread.join(timeout=2.0)

@@ -40,8 +40,10 @@ from pixelpath.scenario.schema import (
     CameraConfig,
     ControllerConfig,
     DetectorOptionsConfig,
+    HandoffConfig,
     MarkersConfig,
     MCoord,
+    NetworkCameraConfig,
     ObserverConfig,
     PxCoord,
     ReferenceConfig,
@@ -56,6 +58,7 @@ from pixelpath.scenario.schema import (
 
 __all__ = [
     "LINK_KINDS",
+    "CameraBusConfig",
     "DdsLinkConfig",
     "LabConfig",
     "LabRobotConfig",
@@ -63,6 +66,7 @@ __all__ = [
     "LiveCalibrationConfig",
     "LiveCameraConfig",
     "LiveConfig",
+    "LiveNetworkCameraConfig",
     "LiveRobotConfig",
     "LogLinkConfig",
     "NoLinkConfig",
@@ -272,6 +276,38 @@ class LiveCameraConfig(_Strict):
         return self
 
 
+class LiveNetworkCameraConfig(LiveCameraConfig):
+    """``[[cameras]]``: one camera of a network, read by its own ``pixelpath camera-node``
+    (``docs/live.md``, "Several cameras, several processes")."""
+
+    name: Name
+    #: Its calibration.json (``pixelpath calibrate``); not given with ``[calibration] source =
+    #: "lab"`` (the model of the ``[[lab.cameras]]`` entry of the same name).
+    calibration: SStr | None = Field(None, min_length=1, max_length=4096)
+
+
+class CameraBusConfig(_Strict):
+    """``[network]``: the Zenoh session between the camera nodes and the controller."""
+
+    #: The controller listens here, every camera node connects here (``tcp/HOST:PORT``).
+    endpoint: Endpoint
+    #: Keys are ``<key_prefix>/camera/<name>/frames``.
+    key_prefix: SStr = Field("pixelpath", min_length=1, max_length=200)
+    #: A camera whose frames stop for this long is lost (the loop's steps stop waiting for it) [s].
+    camera_timeout_s: SFloat = Field(0.25, gt=0.0, le=60.0)
+    #: How long a step waits, after a camera's frame, for the other live cameras' frames [s];
+    #: default half a camera period.
+    gather_s: SFloat | None = Field(None, gt=0.0, le=10.0)
+    #: ``pixelpath calibrate network``'s network.json (the pair homographies), with calibration
+    #: files; not given with ``[calibration] source = "lab"``.
+    homographies: SStr | None = Field(None, min_length=1, max_length=4096)
+
+    @model_validator(mode="after")
+    def _names(self) -> CameraBusConfig:
+        _check_namespace(self.key_prefix, "key_prefix")
+        return self
+
+
 class LiveCalibrationConfig(_Strict):
     """``[calibration]``: the image model (calibration.json of ``pixelpath calibrate``).
 
@@ -312,6 +348,8 @@ class LiveRobotConfig(_Strict):
 
     name: Name
     marker_id: SInt = Field(ge=0, le=100_000)
+    #: With ``[[cameras]]``: the home camera, whose image its task is in (default the first).
+    camera: Name | None = None
     max_speed_mps: SFloat = Field(0.5, ge=1e-3, le=20)
     max_turn_radps: SFloat = Field(2.0, ge=1e-3, le=100)
     max_accel_mps2: SFloat = Field(1.0, ge=1e-3, le=100)
@@ -339,6 +377,9 @@ class LabConfig(_Strict):
     """``[lab]``: the virtual world of ``pixelpath lab`` (``docs/live.md``)."""
 
     camera: CameraConfig = CameraConfig()
+    #: With ``[[cameras]]``: each camera's pose and optics (the scenario's ``[[cameras]]`` table),
+    #: by the name of a ``[[cameras]]`` entry; the lab serves one stream per camera.
+    cameras: list[NetworkCameraConfig] = Field(default_factory=list, max_length=16)
     robots: list[LabRobotConfig] = Field(default_factory=list, max_length=200)
     host: SStr = Field("127.0.0.1", min_length=1, max_length=200)
     #: TCP port of the MJPEG stream; 0 picks a free one (written to ``ready_file``).
@@ -369,6 +410,12 @@ class LabConfig(_Strict):
             )
         if self.camera.motion is not None:
             raise ValueError("camera.motion: the lab's camera is fixed")
+        for k, c in enumerate(self.cameras):
+            if c.ground_to_image is not None or c.motion is not None:
+                raise ValueError(
+                    f"cameras[{k}]: the lab renders fixed physical cameras (focal_px, height_m, "
+                    "tilt_deg, origin_m, ...): no ground_to_image, no motion"
+                )
         names = [r.name for r in self.robots]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
@@ -390,6 +437,25 @@ class LiveConfig(_Strict):
     safety: SafetyFilterConfig = SafetyFilterConfig()
     robots: list[LiveRobotConfig] = Field(min_length=1, max_length=200)
     lab: LabConfig | None = None
+    #: A camera network (``docs/live.md``, "Several cameras, several processes").
+    cameras: list[LiveNetworkCameraConfig] = Field(default_factory=list, max_length=16)
+    network: CameraBusConfig | None = None
+    handoff: HandoffConfig | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _first_camera(cls, data: Any) -> Any:
+        """With ``[[cameras]]``, ``[camera]`` and ``[calibration]`` default to the first camera's."""
+        from pixelpath.live.network_schema import network_defaults
+
+        return network_defaults(data)
+
+    @model_validator(mode="after")
+    def _network(self) -> LiveConfig:
+        from pixelpath.live.network_schema import check_network_config
+
+        check_network_config(self)
+        return self
 
     @model_validator(mode="after")
     def _consistent(self) -> LiveConfig:
