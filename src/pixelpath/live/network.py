@@ -188,8 +188,8 @@ def network_tasks(config: LiveConfig, net: LiveNetwork) -> dict[str, Task | None
             q = np.array(p, dtype=np.float64)
             if not (0.0 <= q[0] <= v.width_px - 1 and 0.0 <= q[1] <= v.height_px - 1):
                 raise ConfigError(
-                    f"{where}.waypoints_px[{k}]: [{q[0]:g}, {q[1]:g}] is outside camera "
-                    f"{cam!r}'s {v.width_px}x{v.height_px} image"
+                    f"{where}.waypoints_px[{k}]: [{q[0]:g}, {q[1]:g}] is outside the "
+                    f"{v.width_px}x{v.height_px} image of camera {cam!r}"
                 )
             h = network.transfer(cam, home).position(q)
             if cam != home and not bool(hv.model.sees_ground(h)):
