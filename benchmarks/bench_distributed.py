@@ -127,7 +127,7 @@ def one_process(duration_s: float, rate_hz: float) -> dict[str, Any]:
     setup, net, seen = _setup()
     loop = network_loop(setup.config, net)
     feed = NetworkFeed(net.names, camera_timeout_s=1.0, log=None)
-    clock = NetworkClock(feed, deadline_s=1.0, gather_s=0.01)
+    clock = NetworkClock(feed, deadline_s=1.0, gather_s=0.01, instant_s=0.5 / rate_hz)
     source = NetworkSource(clock, loop.robots)
     ready: list[float] = []
 
@@ -185,7 +185,9 @@ def three_processes(duration_s: float, rate_hz: float) -> dict[str, Any]:
     loop = network_loop(setup.config, net)
     period = loop.dt_s if rate_hz <= 0 else 1.0 / rate_hz
     feed = NetworkFeed(net.names, camera_timeout_s=0.25, log=None)
-    clock = NetworkClock(feed, deadline_s=1.5 * period, gather_s=0.5 * period)
+    clock = NetworkClock(
+        feed, deadline_s=1.5 * period, gather_s=0.5 * period, instant_s=0.5 * period
+    )
     source = NetworkSource(clock, loop.robots)
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     sub = FrameSubscriber(endpoint, "bench", net.names, feed.on_frame)

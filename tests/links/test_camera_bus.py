@@ -160,3 +160,39 @@ def test_frames_cross_loopback_and_a_bad_sample_is_counted_not_fatal() -> None:
     assert all(m.node == got[0][0].node and m.camera == "left" for m, _ in got)
     assert all(arr >= m.t_sent_s for m, arr in got)  # one machine: one monotonic clock
     assert sub.rejected == 2 and sub.last_error is not None
+
+
+def test_a_node_started_before_the_controller_joins_it_and_rejoins_a_restarted_one() -> None:
+    pytest.importorskip("zenoh")
+    from pixelpath.links.camera_bus import FramePublisher, FrameSubscriber
+
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    pub = FramePublisher(endpoint, "test", "left")  # nobody listens yet: Zenoh keeps trying
+    stop = threading.Event()
+
+    def frames() -> None:
+        while not stop.is_set():
+            pub.publish(time.monotonic(), (640, 360), ())
+            time.sleep(0.02)
+
+    thread = threading.Thread(target=frames, daemon=True)
+    thread.start()
+    waits = []
+    try:
+        for _ in range(2):  # the controller starts, then restarts
+            got = threading.Event()
+            sub = FrameSubscriber(endpoint, "test", ["left"], lambda m, a, e=got: e.set())
+            started = time.monotonic()
+            try:
+                assert got.wait(20), "no frame reached the controller"
+                waits.append(time.monotonic() - started)
+            finally:
+                sub.close()
+            time.sleep(0.3)
+    finally:
+        stop.set()
+        thread.join(timeout=2)
+        pub.close()
+    print(
+        f"first frame after the controller started: {waits[0]:.2f} s, restarted: {waits[1]:.2f} s"
+    )

@@ -21,6 +21,11 @@ def _msg(camera: str, seq: int, t_s: float, robots: dict[str, tuple[float, float
     return CameraFrameMessage(camera, f"node-{camera}", seq, t_s, t_s + 0.002, (640, 360), marks)
 
 
+def _put(feed: NetworkFeed, msg: Any) -> None:
+    """The sample arrives 1 ms after it was sent (consistent clocks: offset 1 ms)."""
+    feed.on_frame(msg, msg.t_sent_s + 0.001)
+
+
 def _feed(**kw: Any) -> tuple[NetworkFeed, list[str]]:
     lines: list[str] = []
     feed = NetworkFeed(["a", "b"], camera_timeout_s=kw.pop("timeout", 0.15), log=lines.append)
@@ -36,73 +41,94 @@ def _later(delay_s: float, fn: Any, *args: Any) -> threading.Timer:
 def test_a_step_gathers_every_live_cameras_frame() -> None:
     feed, lines = _feed()
     now = time.monotonic()
-    feed.on_frame(_msg("a", 0, now, {"ada": (1.0, 2.0)}), now + 0.003)
-    feed.on_frame(_msg("b", 0, now, {}), now + 0.003)
+    _put(feed, _msg("a", 0, now, {"ada": (1.0, 2.0)}))
+    _put(feed, _msg("b", 0, now, {}))
     assert lines == ["pixelpath run: camera a joined", "pixelpath run: camera b joined"]
-    assert feed.take(0.1, 0.05) is not None  # both fresh: at once
-    t1 = time.monotonic()
-    feed.on_frame(_msg("a", 1, t1, {"ada": (1.5, 2.0)}), t1)
-    timer = _later(0.02, feed.on_frame, _msg("b", 1, t1 + 0.001, {}), t1 + 0.02)
-    frames = feed.take(0.5, 0.2)
+    assert feed.take(0.1, 0.05, 0.025) is not None  # both fresh: at once
+    t1 = now + 0.05  # the next instant
+    _put(feed, _msg("a", 1, t1, {"ada": (1.5, 2.0)}))
+    timer = _later(0.02, _put, feed, _msg("b", 1, t1 + 0.001, {}))
+    frames = feed.take(0.5, 0.2, 0.025)
     timer.join()
     assert frames is not None and [p.message.camera for p in frames] == ["a", "b"]
-    assert time.monotonic() - t1 < 0.15  # it did not wait the whole gather time
+    assert time.monotonic() - now < 0.15  # it did not wait the whole gather time
 
 
 def test_a_lost_camera_no_longer_delays_the_steps_and_is_back_with_its_next_frame() -> None:
     feed, lines = _feed(timeout=0.1)
     now = time.monotonic()
-    feed.on_frame(_msg("a", 0, now, {}), now)
-    feed.on_frame(_msg("b", 0, now, {}), now)
-    feed.take(0.1, 0.05)
+    _put(feed, _msg("a", 0, now, {}))
+    _put(feed, _msg("b", 0, now, {}))
+    feed.take(0.1, 0.05, 0.025)
     time.sleep(0.12)  # b falls silent
     t = time.monotonic()
-    feed.on_frame(_msg("a", 1, t, {}), t)
-    frames = feed.take(0.5, 0.3)  # b is lost by now: no wait for it
+    _put(feed, _msg("a", 1, t, {}))
+    frames = feed.take(0.5, 0.3, 0.025)  # b is lost by now: no wait for it
     assert frames is not None and [p.message.camera for p in frames] == ["a"]
     assert time.monotonic() - t < 0.1
     assert feed.alive() == ("a",) and feed.cameras["b"].lost == 1
     assert lines[-1] == "pixelpath run: camera b lost (no frame for 0.1 s)"
     t = time.monotonic()
-    feed.on_frame(_msg("b", 1, t, {}), t)
+    _put(feed, _msg("b", 1, t, {}))
     assert lines[-1] == "pixelpath run: camera b back" and feed.alive() == ("a", "b")
 
 
 def test_no_frame_within_the_deadline_is_a_frame_less_tick() -> None:
     feed, _ = _feed()
     started = time.monotonic()
-    assert feed.take(0.05, 0.02) is None
+    assert feed.take(0.05, 0.02, 0.025) is None
     assert 0.04 < time.monotonic() - started < 0.5
 
 
-def test_an_unread_frame_replaced_by_a_newer_one_is_dropped_and_a_new_node_is_a_rejoin() -> None:
+def test_the_two_newest_unused_frames_wait_and_a_new_node_is_a_rejoin() -> None:
     feed, _ = _feed()
     now = time.monotonic()
-    feed.on_frame(_msg("a", 0, now, {}), now)
-    feed.on_frame(_msg("a", 1, now + 0.05, {}), now + 0.05)
+    _put(feed, _msg("a", 0, now, {}))
+    _put(feed, _msg("a", 1, now + 0.05, {}))
     restarted = CameraFrameMessage("a", "other-node", 0, now + 0.1, now + 0.1, (640, 360), ())
-    feed.on_frame(restarted, now + 0.1)
-    feed.on_frame(_msg("zz", 0, now, {}), now)
+    feed.on_frame(restarted, now + 0.101)
+    _put(feed, _msg("zz", 0, now, {}))
     a = feed.cameras["a"]
-    assert (a.frames, a.dropped, a.rejoined, feed.ignored) == (3, 2, 1, 1)
+    assert (a.frames, a.dropped, a.rejoined, feed.ignored) == (3, 1, 1, 1)
+    first = feed.take(0.1, 0.01, 0.025)  # one instant per step: the older frame first
+    second = feed.take(0.1, 0.01, 0.025)
+    assert first is not None and second is not None
+    assert [p.message.node for p in first + second] == ["node-a", "other-node"]
+
+
+def test_a_frame_of_an_instant_already_stepped_is_late_and_never_used() -> None:
+    feed, _ = _feed(timeout=1.0)
+    now = time.monotonic()
+    for cam in ("a", "b"):
+        _put(feed, _msg(cam, 0, now, {}))
+    feed.take(0.1, 0.01, 0.025)
+    t1 = now + 0.05
+    _put(feed, _msg("a", 1, t1, {"ada": (1.0, 1.0)}))
+    step = feed.take(0.1, 0.01, 0.025)  # b's frame of t1 is more than gather_s late
+    assert step is not None and [p.message.camera for p in step] == ["a"]
+    _put(feed, _msg("b", 1, t1 + 0.001, {"ada": (2.0, 2.0)}))  # too late
+    t2 = t1 + 0.05
+    _put(feed, _msg("a", 2, t2, {}))
+    _put(feed, _msg("b", 2, t2, {}))
+    step = feed.take(0.1, 0.01, 0.025)
+    assert step is not None and [(p.message.camera, p.message.seq) for p in step] == [
+        ("a", 2),
+        ("b", 2),
+    ]
+    assert feed.cameras["b"].late == 1 and feed.cameras["a"].late == 0
 
 
 def test_the_clock_ticks_at_the_newest_capture_and_the_source_tags_each_measurement() -> None:
     feed, _ = _feed()
-    clock = NetworkClock(feed, deadline_s=0.2, gather_s=0.05)
+    clock = NetworkClock(feed, deadline_s=0.2, gather_s=0.05, instant_s=0.025)
     source = NetworkSource(clock, ["ada", "bob"])
     now = time.monotonic()
     for cam in ("a", "b"):  # both cameras have joined
-        feed.on_frame(_msg(cam, 0, now, {}), now)
-    feed.take(0.1, 0.05)
+        _put(feed, _msg(cam, 0, now, {}))
+    feed.take(0.1, 0.05, 0.025)
     ticks = clock.ticks()
-    t0 = time.monotonic()
-
-    def arrive(msg: Any) -> None:
-        feed.on_frame(msg, time.monotonic())
-
-    _later(0.01, arrive, _msg("a", 1, t0 + 0.005, {"ada": (1.0, 2.0), "eve": (0, 0)}))
-    _later(0.02, arrive, _msg("b", 1, t0 + 0.008, {"ada": (3.0, 4.0)}))
+    _later(0.01, _put, feed, _msg("a", 1, now + 0.05, {"ada": (1.0, 2.0), "eve": (0, 0)}))
+    _later(0.02, _put, feed, _msg("b", 1, now + 0.053, {"ada": (3.0, 4.0)}))
     t = next(ticks)
     meas = source.read(t, np.full((2, 2), np.nan))
     assert meas is not None
@@ -133,7 +159,9 @@ def test_a_robot_only_a_stopped_camera_sees_is_stopped_after_lost_after_s_and_re
     loop = network_loop(setup.config, net)
     period = loop.dt_s
     feed = NetworkFeed(net.names, camera_timeout_s=0.1, log=None)
-    clock = NetworkClock(feed, deadline_s=1.5 * period, gather_s=0.5 * period)
+    clock = NetworkClock(
+        feed, deadline_s=1.5 * period, gather_s=0.5 * period, instant_s=0.5 * period
+    )
     source = NetworkSource(clock, loop.robots)
     # the robot stands still where only the middle camera sees it; start its task at its start
     start_mid = net.network.transfer("left", "middle").position(np.array([133.7, 175.5]))
@@ -147,10 +175,10 @@ def test_a_robot_only_a_stopped_camera_sees_is_stopped_after_lost_after_s_and_re
             t = t_start + k * period
             time.sleep(max(0.0, t - time.monotonic()))
             now = time.monotonic()
-            feed.on_frame(_msg("left", k, now, {}), now)
-            feed.on_frame(_msg("right", k, now, {}), now)
+            _put(feed, _msg("left", k, now, {}))
+            _put(feed, _msg("right", k, now, {}))
             if not gap[0] <= now - t_start < gap[1]:
-                feed.on_frame(_msg("middle", k, now, {"ada": tuple(start_mid)}), now)
+                _put(feed, _msg("middle", k, now, {"ada": tuple(start_mid)}))
             k += 1
 
     class Collect:

@@ -72,7 +72,8 @@ class _NetStatus:
         clock, feed = self.clock, self.feed
         text = f"frames {source.frames} from {len(feed.cameras)} cameras in {clock.frame_ticks} steps, frame-less ticks {clock.empty_ticks}"
         per = ", ".join(
-            f"{n} {c.frames} (dropped {c.dropped}, lost {c.lost}x)" for n, c in feed.cameras.items()
+            f"{n} {c.frames} (late {c.late}, dropped {c.dropped}, lost {c.lost}x)"
+            for n, c in feed.cameras.items()
         )
         text += f"; {per}"
         if subscriber is not None and subscriber.rejected:
@@ -113,6 +114,7 @@ def run_network(args: argparse.Namespace, setup: Any) -> int:
         feed,
         deadline_s=1.5 * period,
         gather_s=bus.gather_s if bus.gather_s is not None else 0.5 * period,
+        instant_s=0.5 * period,
     )
     source = NetworkSource(clock, loop.robots)
     status = _NetStatus(feed, clock, args.status_every, args.quiet)

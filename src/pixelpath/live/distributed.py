@@ -4,16 +4,19 @@ steps, with a liveness watchdog per camera.
 The camera nodes (:mod:`pixelpath.live.camera_node`) publish one sample per frame on the camera
 bus (:mod:`pixelpath.links.camera_bus`). On the controller:
 
-* :class:`NetworkFeed` keeps, per camera, the newest frame not yet used (an older one replaced
-  unread is counted as dropped) with its capture time on the controller's clock, and the camera's
+* :class:`NetworkFeed` keeps, per camera, the frames not yet used (the two newest) with their
+  capture times on the controller's clock, and the camera's
   liveness: a camera that has sent nothing for ``camera_timeout_s`` is **lost** (said once on
   stderr), and is **back** with its next frame;
 * :class:`NetworkClock` (the loop's clock port) ticks when frames arrive: after the first new frame
-  of any camera it waits, at most ``gather_s``, until every live camera has a new frame, then
-  ticks once with all of them — so a step holds the frames of one instant, merged by capture time,
-  and a lost camera does not delay the steps. The tick's loop time is the newest capture time of
-  its frames (seconds since the clock started). Without any frame for ``deadline_s`` it ticks
-  anyway, frame-less (the supervisor's ``frame_timeout_s`` then stops every robot);
+  of any camera it waits, at most ``gather_s``, until every live camera has a frame of that
+  instant, then ticks once with them — the frames captured within ``instant_s`` (half a period) of
+  the oldest — so a step holds the frames of one instant, merged by capture time, and a lost camera
+  does not delay the steps. A frame of an instant that was already stepped without it (it came
+  more than ``gather_s`` late) is dropped, never used as the measurement of a later instant. The
+  tick's loop time is the newest capture time of its frames (seconds since the clock started).
+  Without any frame for ``deadline_s`` it ticks anyway, frame-less (the supervisor's
+  ``frame_timeout_s`` then stops every robot);
 * :class:`NetworkSource` (the loop's measurement source port) hands the loop the tick's
   measurements, each tagged with its camera (:attr:`~pixelpath.records.Measurement.camera`): the
   loop's camera network (:mod:`pixelpath.runtime.views`) moves them into each robot's controlling
@@ -64,7 +67,8 @@ class CameraLiveness:
     last_arrival_s: float = -math.inf
     node: str | None = None
     frames: int = 0
-    dropped: int = 0
+    dropped: int = 0  # frames that waited while two newer ones of the camera came
+    late: int = 0  # frames of an instant already stepped (arrived after the step went without them)
     lost: int = 0  # times it was declared lost
     rejoined: int = 0  # times a new node process took over the camera
     offset: ClockOffset = field(default_factory=ClockOffset)
@@ -100,7 +104,8 @@ class NetworkFeed:
         self.names = tuple(cameras)
         self.timeout_s = float(camera_timeout_s)
         self.cameras = {n: CameraLiveness(n) for n in self.names}
-        self._pending: dict[str, PendingFrame] = {}
+        self._pending: dict[str, list[PendingFrame]] = {}
+        self._last_t = -math.inf  # the newest capture time of the last step
         self._cond = threading.Condition()
         self._log = log
         self._now = monotonic
@@ -120,14 +125,18 @@ class NetworkFeed:
                 cam.node = msg.node
                 cam.offset.reset()  # a new process: perhaps a new machine's clock
             cam.offset.add(sent_s=msg.t_sent_s, arrival_s=arrival_s)
-            if msg.camera in self._pending:
-                cam.dropped += 1
-            self._pending[msg.camera] = PendingFrame(
-                msg,
-                arrival_s,
-                cam.offset.to_local(msg.t_capture_s),
-                cam.offset.to_local(msg.t_sent_s),
+            queue = self._pending.setdefault(msg.camera, [])
+            queue.append(
+                PendingFrame(
+                    msg,
+                    arrival_s,
+                    cam.offset.to_local(msg.t_capture_s),
+                    cam.offset.to_local(msg.t_sent_s),
+                )
             )
+            if len(queue) > 2:  # the steps fell behind: keep the two newest
+                del queue[0]
+                cam.dropped += 1
             cam.frames += 1
             cam.last_arrival_s = arrival_s
             if not cam.alive:
@@ -158,35 +167,64 @@ class NetworkFeed:
         with self._cond:
             return tuple(n for n, c in self.cameras.items() if c.alive)
 
-    def take(self, timeout_s: float, gather_s: float) -> list[PendingFrame] | None:
-        """The frames of the next step: waits up to ``timeout_s`` for a first new frame, then up
-        to ``gather_s`` more for one of every other live camera; None when no frame came."""
+    def take(
+        self, timeout_s: float, gather_s: float, instant_s: float
+    ) -> list[PendingFrame] | None:
+        """The frames of the next step; None when no frame came within ``timeout_s``.
+
+        Waits up to ``timeout_s`` for a first new frame, then up to ``gather_s`` more until every
+        live camera has a frame of the same instant: the step's frames are those captured within
+        ``instant_s`` of its oldest one (one per camera; newer ones wait for the next step). A
+        frame captured within ``instant_s`` after the previous step's newest (its instant was
+        stepped without it: it came too late) is dropped and counted in ``late``.
+        """
         now = self._now
         deadline = now() + timeout_s
         with self._cond:
-            while not self._pending:
+            while True:
+                self._check_locked()
+                self._drop_late_locked(instant_s)
+                if self._pending:
+                    break
                 remaining = deadline - now()
                 if remaining <= 0:
-                    break
+                    return None
                 self._cond.wait(min(remaining, self.timeout_s))
-                self._check_locked()
-            self._check_locked()
-            if not self._pending:
-                return None
-            first = min(p.arrival_s for p in self._pending.values())
+            first = min(q[0].arrival_s for q in self._pending.values())
             until = max(first + gather_s, now())
             while True:
+                self._drop_late_locked(instant_s)
+                base = min(q[0].t_capture_s for q in self._pending.values())
                 alive = [n for n, c in self.cameras.items() if c.alive]
-                if all(n in self._pending for n in alive):
+                if all(
+                    n in self._pending and self._pending[n][0].t_capture_s < base + instant_s
+                    for n in alive
+                ):
                     break
                 remaining = until - now()
                 if remaining <= 0:
                     break
                 self._cond.wait(remaining)
                 self._check_locked()
-            frames = sorted(self._pending.values(), key=lambda p: p.t_capture_s)
-            self._pending = {}
-            return frames
+            frames = []
+            for name in list(self._pending):
+                queue = self._pending[name]
+                if queue[0].t_capture_s < base + instant_s:
+                    frames.append(queue.pop(0))
+                if not queue:
+                    del self._pending[name]
+            self._last_t = max(p.t_capture_s for p in frames)
+            order = {n: k for k, n in enumerate(self.names)}
+            return sorted(frames, key=lambda p: (p.t_capture_s, order[p.message.camera]))
+
+    def _drop_late_locked(self, instant_s: float) -> None:
+        for name in list(self._pending):
+            queue = self._pending[name]
+            while queue and queue[0].t_capture_s < self._last_t + instant_s:
+                queue.pop(0)
+                self.cameras[name].late += 1
+            if not queue:
+                del self._pending[name]
 
     def _check_locked(self) -> None:
         now = self._now()
@@ -218,16 +256,22 @@ class NetworkClock:
         *,
         deadline_s: float,
         gather_s: float,
+        instant_s: float,
         latency_s: float = 0.0,
         stop: threading.Event | None = None,
         monotonic: Callable[[], float] = time.monotonic,
     ) -> None:
-        for name, v in (("deadline_s", deadline_s), ("gather_s", gather_s)):
+        for name, v in (
+            ("deadline_s", deadline_s),
+            ("gather_s", gather_s),
+            ("instant_s", instant_s),
+        ):
             if not (math.isfinite(v) and v > 0.0):
                 raise ConfigError(f"clock: {name} must be a finite number > 0, got {v!r}")
         self.feed = feed
         self.deadline_s = float(deadline_s)
         self.gather_s = float(gather_s)
+        self.instant_s = float(instant_s)
         self.latency_s = float(latency_s)
         self.stop = stop if stop is not None else threading.Event()
         self._now = monotonic
@@ -241,7 +285,7 @@ class NetworkClock:
         self.t0_s = t0 = self._now()
         last = -math.inf
         while not self.stop.is_set():
-            frames = self.feed.take(self.deadline_s, self.gather_s)
+            frames = self.feed.take(self.deadline_s, self.gather_s, self.instant_s)
             if self.stop.is_set():
                 return
             if frames is None:
