@@ -1,6 +1,6 @@
 """Detections to command, across processes (3 camera nodes -> controller over Zenoh) vs in one.
 
-    python benchmarks/bench_distributed.py [--duration 15] [--rate 20] [--json out.json]
+    python benchmarks/bench_distributed.py [--duration 15] [--rate 20] [--rounds 3] [--json out.json]
 
 The loop is the controller's of ``examples/lab/lab_network.toml`` (three cameras, the robot in the
 overlap of ``left`` and ``middle``, so two cameras measure it every frame), its commands go to a
@@ -20,7 +20,8 @@ one clock for every process):
   ``t_sent_s``).
 
 Detection itself (~2-3 ms per 640x360 frame in the lab) happens before ``t_sent_s`` in both designs
-and is not part of either number. Medians and 99th percentiles; the machine's load is printed.
+and is not part of either number. The two cases alternate in ``--rounds`` rounds (the machine's
+load drifts). Medians and 99th percentiles; the machine's load is printed.
 """
 
 from __future__ import annotations
@@ -267,6 +268,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=15.0)
     ap.add_argument("--rate", type=float, default=20.0)
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="alternate the two cases this many times (load drifts)",
+    )
     ap.add_argument("--json", metavar="PATH")
     ap.add_argument("--publisher", help=argparse.SUPPRESS)
     ap.add_argument("--endpoint", help=argparse.SUPPRESS)
@@ -275,12 +282,21 @@ def main() -> None:
         publisher(args)
         return
     load = os.getloadavg()[0]
-    one = one_process(args.duration, args.rate)
-    three = three_processes(args.duration, args.rate)
+    keys = ("last_ms", "first_ms", "transport_ms")
+    one: dict[str, Any] = {"steps": 0, **{k: [] for k in keys}}
+    three: dict[str, Any] = {"steps": 0, **{k: [] for k in keys}}
+    part = args.duration / args.rounds
+    for _ in range(args.rounds):
+        for into, case in ((one, one_process), (three, three_processes)):
+            r = case(part, args.rate)
+            into["steps"] += r["steps"]
+            for k in keys:
+                into[k] += r[k]
     load = max(load, os.getloadavg()[0])
     print(
-        f"detections to command sent, {args.rate:g} Hz, {args.duration:g} s, loop of "
-        f"examples/lab/lab_network.toml (medians and p99 [ms])"
+        f"detections to command sent, {args.rate:g} Hz, {args.duration:g} s per case in "
+        f"{args.rounds} alternating rounds, loop of examples/lab/lab_network.toml "
+        "(medians and p99 [ms])"
     )
     print(f"{'':<44} {'steps':>6} {'median':>8} {'p99':>8}")
     rows = [
