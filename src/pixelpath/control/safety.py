@@ -468,6 +468,9 @@ class SafetyFilter:
     commands it returned since) for the braking segments and the right-hand rule.
     """
 
+    #: :meth:`filter` takes ``desired_velocity_px_s`` (the loop passes its tasks' directions).
+    takes_desired = True
+
     def __init__(
         self,
         model: ImageModel,
@@ -569,6 +572,7 @@ class SafetyFilter:
         *,
         active: ArrayLike,
         heading_img_rad: ArrayLike | None = None,
+        desired_velocity_px_s: ArrayLike | None = None,
     ) -> SafetyResult:
         """Filter one period's nominal commands.
 
@@ -588,6 +592,11 @@ class SafetyFilter:
             The markers' image headings [rad] (``atan2(dv, du)``); without them the heading comes
             from the image velocity when it is fast enough, else from memory, else it is unknown (the
             robot is then treated as able to move in any direction).
+        desired_velocity_px_s : array_like, shape (R, 2), optional
+            The image velocity each robot's task asks for now [px/s] (NaN: none), e.g. the
+            reference's velocity plus a pull towards the reference point. A robot blocked by close
+            neighbours steers along them in this direction, keeping them on its left (the slide
+            rule, docs/safety.md §6); without it (or where it is NaN) the right-hand rule applies.
 
         Returns
         -------
@@ -614,6 +623,11 @@ class SafetyFilter:
             heading = None
             if heading_img_rad is not None:
                 heading = np.broadcast_to(np.asarray(heading_img_rad, dtype=np.float64), (n,))
+            desired = None
+            if desired_velocity_px_s is not None:
+                desired = np.broadcast_to(
+                    np.asarray(desired_velocity_px_s, dtype=np.float64), (n, 2)
+                )
         except ValueError as exc:
             raise ConfigError(
                 f"safety.filter: per-robot inputs must have shape ({n},): {exc}"
@@ -623,7 +637,9 @@ class SafetyFilter:
             return SafetyResult(Command(nom_speed, nom_turn), none, none.copy(), np.zeros(n))
         vmax, wmax, amax = _limits_arrays(self._limits, n)
         with np.errstate(all="ignore"):
-            return self._filter(c, cd, prev, nom_speed, nom_turn, act, heading, vmax, wmax, amax)
+            return self._filter(
+                c, cd, prev, nom_speed, nom_turn, act, heading, desired, vmax, wmax, amax
+            )
 
     def _headings(
         self, c: FloatArray, xi: FloatArray, heading_img: FloatArray | None, usable: BoolArray
@@ -659,6 +675,53 @@ class SafetyFilter:
         known = usable & np.all(np.isfinite(e), axis=1)
         return np.where(known[:, None], e, 0.0), known
 
+    def _slide(
+        self,
+        c: FloatArray,
+        w: FloatArray,
+        e: FloatArray,
+        able: BoolArray,
+        desired_img: FloatArray,
+        h_pair: FloatArray,
+        cen: FloatArray,
+        own: NDArray[np.intp],
+        npair: int,
+        v_nom: FloatArray,
+        w_obj: FloatArray,
+        wmax: FloatArray,
+    ) -> tuple[FloatArray, FloatArray]:
+        """The slide rule's objective turn rate and speed (docs/safety.md §6).
+
+        With ``d`` the unit desired direction on the floor and, per close neighbour ``k`` (barrier
+        below one radius), ``n_k`` the unit direction towards it and ``b_k = (d . n_k)^+ (1 -
+        h_k / radius)`` how much it blocks: ``s = d - sum b_k n_k + sum b_k n_k^right``, ``n^right``
+        ``n`` turned 90 deg clockwise. The robot turns towards ``s`` (3 rad/s per rad of heading
+        error, within its turn limit) and its target speed is the nominal times the error's cosine
+        (none beyond 90 deg: it turns in place). Only the objective changes, never a row.
+        """
+        cfg = self.config
+        n = w.shape[0]
+        xi_d = self.model.ground_velocity(c, np.where(np.isfinite(desired_img), desired_img, 0.0))
+        dn = np.hypot(xi_d[:, 0], xi_d[:, 1])
+        has_d = able & np.all(np.isfinite(desired_img), axis=1) & (dn > 1e-9)
+        d = xi_d / np.where(has_d, dn, 1.0)[:, None]
+        to_o = np.concatenate([-cen, cen])  # per row: from the owner towards the other robot
+        h_rows = np.concatenate([h_pair, h_pair])
+        along = _dot(d[own], to_o)
+        weight = np.clip(1.0 - h_rows / cfg.radius_m, 0.0, 1.0) * np.maximum(along, 0.0)
+        weight = np.where(has_d[own], weight, 0.0)
+        right = np.stack([to_o[:, 1], -to_o[:, 0]], axis=-1)
+        push = np.zeros((n, 2))
+        np.add.at(push, own, weight[:, None] * (right - to_o))
+        blocked = np.zeros(n, dtype=bool)
+        blocked[own[weight > 0]] = True
+        s = d + push
+        err = np.arctan2(e[:, 0] * s[:, 1] - e[:, 1] * s[:, 0], _dot(e, s))
+        turn = np.clip(3.0 * err, -wmax, wmax)
+        w_new = np.where(blocked, turn, w_obj)
+        v_new = np.where(blocked, v_nom * np.maximum(np.cos(err), 0.0), v_nom)
+        return w_new, v_new
+
     def _filter(
         self,
         c_in: FloatArray,
@@ -668,6 +731,7 @@ class SafetyFilter:
         nom_turn: FloatArray,
         act: BoolArray,
         heading_img: FloatArray | None,
+        desired_img: FloatArray | None,
         vmax: FloatArray,
         wmax: FloatArray,
         amax: FloatArray,
@@ -820,10 +884,18 @@ class SafetyFilter:
             conflict[own[hit]] = True
             bias = np.minimum(cfg.deadlock_turn_radps, wmax)
             w_obj = np.where(conflict, -bias, w_obj)
+        # ---- slide rule (objective only): a robot whose desired direction runs into close
+        # neighbours steers along them instead, keeping them on its left
+        v_obj = v_nom
+        if desired_img is not None and cfg.deadlock_turn_radps > 0 and npair:
+            w_obj, v_obj = self._slide(
+                c, w, e, known & decision, desired_img, h_pair, cen, own, npair, v_nom, w_obj, wmax
+            )
         # ---- deadlock by priority (objective only): a robot held at rest for deadlock_wait_s next
         # to a held robot of higher priority (lower index) backs away from its close neighbours for
         # deadlock_yield_s, so that the other can pass
         v_nom0 = v_nom
+        v_nom = v_obj
         yielding = np.zeros(n, dtype=bool)
         if cfg.deadlock_wait_s > 0:
             if self._stuck_s is None or self._stuck_s.shape[0] != n:

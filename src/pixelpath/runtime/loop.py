@@ -29,7 +29,7 @@ import math
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -63,7 +63,7 @@ from pixelpath.records import (
 )
 from pixelpath.runtime.specs import ControllerSpec, ObserverSpec, RobotSpec
 from pixelpath.runtime.supervisor import Supervisor, SupervisorConfig
-from pixelpath.runtime.tasks import CurveTask, PathTask, Task, make_follower
+from pixelpath.runtime.tasks import REAPPROACHES, CurveTask, PathTask, Task, make_follower
 from pixelpath.runtime.views import LoopViews, ViewsSpec
 
 __all__ = ["STATES", "CommandFilter", "Loop", "SafetyStep"]
@@ -79,6 +79,10 @@ for _key in itertools.product((False, True), repeat=4):
     _FLAGS1[_key] = np.array([_key], dtype=bool)
     _FLAGS1[_key].setflags(write=False)
 del _key
+
+
+#: The slide rule's pull towards the reference point [1/s] (docs/safety.md §6).
+_PULL_PER_S = 1.0
 
 
 class FilterResult(Protocol):
@@ -109,6 +113,21 @@ class CommandFilter(Protocol):
         nominal: Command,
         *,
         active: BoolArray,
+    ) -> FilterResult: ...
+
+
+class _DirectedFilter(Protocol):
+    """A filter that also takes each task's desired velocity (``takes_desired = True``)."""
+
+    def filter(
+        self,
+        position_px: FloatArray,
+        velocity_px_s: FloatArray,
+        prev_speed_mps: FloatArray,
+        nominal: Command,
+        *,
+        active: BoolArray,
+        desired_velocity_px_s: FloatArray,
     ) -> FilterResult: ...
 
 
@@ -318,6 +337,8 @@ class Loop:
         #: The safety filter's last step (None before the first one, or without a filter).
         self.safety_result: SafetyStep | None = None
         self._safety_infeasible = np.zeros(n, dtype=bool)
+        self._reapproaches = np.zeros(n, dtype=np.intp)  # per robot, since its task was given
+        self._fresh: set[int] = set()  # robots given a task since the references were rebuilt
         self._one = n == 1 and not batched and self.views is None
         self._index = {name: i for i, name in enumerate(names)}
         self._batch_index: dict[int, IntArray] = {}
@@ -438,6 +459,8 @@ class Loop:
         self.tasks[i] = task
         self._follower[i] = None
         self._dirty = True
+        self._fresh.add(i)
+        self._reapproaches[i] = 0
         if task is None:
             self._code[i] = _IDLE
             self.supervisor.record(t_s, self.robots[i], "task", "no task: holding still")
@@ -483,8 +506,9 @@ class Loop:
             s_old = old.s_px
             for k, i in enumerate(old_idx.tolist()):
                 follower = self._follower[i]
-                if follower is not None and math.isfinite(s_old[k]):
+                if follower is not None and math.isfinite(s_old[k]) and i not in self._fresh:
                     kept[i] = float(s_old[k])
+        self._fresh.clear()  # a robot given a new path since the last rebuild starts it afresh
         path = [i for i, f in enumerate(self._follower) if f is not None]
         self._path_idx = np.array(path, dtype=np.intp)
         followers = [f for f in self._follower if f is not None]
@@ -654,8 +678,10 @@ class Loop:
             )
         rearm: BoolArray | None = None
         if self.safety is not None:
+            # what each task asks for now: the reference's velocity and a pull towards it
+            desired = refs.velocity_px_s + _PULL_PER_S * (refs.position_px - est.position_px)
             speed, turn, flat_accel, rearm = self._filter(
-                t, est, moving & ~blocked, speed, turn, flat_accel
+                t, est, moving & ~blocked, speed, turn, flat_accel, desired
             )
         prev = sup.applied_speed_mps
         if ekf is not None:  # what to send so that the robot does what was asked (before limits)
@@ -680,6 +706,8 @@ class Loop:
         arrived = (self._code == _BRAKING) & (verdict.speed_mps == 0.0) & ~blocked
         if arrived.any():
             for i in np.flatnonzero(arrived):
+                if self.safety is not None and self._reapproach(t, int(i), est):
+                    continue
                 self._code[i] = _ARRIVED
                 sup.record(t, self.robots[i], "arrived", "stopped at the goal")
         has_ref = ~np.isnan(refs.progress_px) | self._curve_mask(moving | (code == _PAUSED))
@@ -856,6 +884,7 @@ class Loop:
         speed: FloatArray,
         turn: FloatArray,
         flat_accel: FloatArray,
+        desired: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray]:
         """The safety filter between the controllers and the supervisor (docs/safety.md).
 
@@ -864,19 +893,30 @@ class Loop:
         and which robots the filter slowed (their probe is re-armed if they end below the speed
         floor). The result is kept in :attr:`safety_result` for the recorders. A filter that raises
         (a bug) stops the active robots and is reported as ``safety_infeasible``: never an exception
-        in the loop.
+        in the loop. ``desired`` (R, 2): the image velocity each task asks for (the slide rule's
+        direction, docs/safety.md §6), passed to filters that take ``desired_velocity_px_s``.
         """
         assert self.safety is not None
         n = self._n
         sup = self.supervisor
         try:
-            res = self.safety.filter(
-                est.position_px,
-                est.velocity_px_s,
-                sup.applied_speed_mps,
-                Command(speed, turn),
-                active=active,
-            )
+            if desired is not None and getattr(self.safety, "takes_desired", False):
+                res = cast(_DirectedFilter, self.safety).filter(
+                    est.position_px,
+                    est.velocity_px_s,
+                    sup.applied_speed_mps,
+                    Command(speed, turn),
+                    active=active,
+                    desired_velocity_px_s=desired,
+                )
+            else:
+                res = self.safety.filter(
+                    est.position_px,
+                    est.velocity_px_s,
+                    sup.applied_speed_mps,
+                    Command(speed, turn),
+                    active=active,
+                )
             safe_speed = np.where(active, res.command.speed_mps, speed)
             safe_turn = np.where(active, res.command.turn_radps, turn)
             infeasible = np.asarray(res.infeasible, dtype=bool) & active
@@ -907,6 +947,31 @@ class Loop:
         if changed.any():
             flat_accel = self._implied(flat_accel, est, changed, safe_speed, safe_turn)
         return safe_speed, safe_turn, flat_accel, active & (safe_speed < speed)
+
+    def _reapproach(self, t: float, i: int, est: FlatState) -> bool:
+        """A robot the filter pushed aside came to rest off its goal: drive again, straight to it.
+
+        Only for a :class:`PathTask` with ``arrive_px``, at most ``REAPPROACHES`` times per
+        task given (docs/safety.md §6). Returns whether it got the new path.
+        """
+        task = self.tasks[i]
+        if not isinstance(task, PathTask) or task.arrive_px is None:
+            return False
+        if self._reapproaches[i] >= REAPPROACHES:
+            return False
+        u, v = est.position_px[i].tolist()
+        if not (math.isfinite(u) and math.isfinite(v)):
+            return False
+        new = task.reapproach((u, v))
+        if new is None:
+            return False
+        count = int(self._reapproaches[i])
+        self.supervisor.record(
+            t, self.robots[i], "task", f"re-approach: stopped {u:.1f}, {v:.1f} px, off the goal"
+        )
+        self._assign(t, i, new, True)
+        self._reapproaches[i] = count + 1
+        return True
 
     def _rearm(self, which: BoolArray) -> None:
         """Re-arm the start-up probe of robots the filter slowed below the speed floor.

@@ -60,12 +60,17 @@ class PathTask:
     timing : {"arc_length", "parameter"}
     decel_px_s2 : float
         Image deceleration of the stopping ramp before the goal [px/s²].
+    arrive_px : float, optional
+        With a safety filter in the loop: a robot that comes to rest farther than half of this
+        from the goal (the filter pushed it aside) drives a new straight path from where it is to it,
+        at most :data:`REAPPROACHES` times (docs/safety.md §6). None: it stops where it is.
     """
 
     path: QuadraticPath
     speed_px_s: float | Literal["max"] = 30.0
     timing: Timing = "arc_length"
     decel_px_s2: float = 20.0
+    arrive_px: float | None = None
 
     def __post_init__(self) -> None:
         if self.speed_px_s == "max":
@@ -81,6 +86,25 @@ class PathTask:
             raise ConfigError(
                 f"task.decel_px_s2: must be a finite number > 0, got {self.decel_px_s2!r}"
             )
+        if self.arrive_px is not None and not (
+            isinstance(self.arrive_px, (int, float))
+            and math.isfinite(self.arrive_px)
+            and self.arrive_px > 0
+        ):
+            raise ConfigError(
+                f"task.arrive_px: must be a finite number > 0 or None, got {self.arrive_px!r}"
+            )
+
+    def reapproach(self, position_px: tuple[float, float]) -> PathTask | None:
+        """The straight path from ``position_px`` (an estimate) to the goal, with this task's
+        settings; None when the robot is within half of ``arrive_px`` of the goal (half: the rest is
+        left for the estimate's error), or ``arrive_px`` is None."""
+        goal = self.path.waypoints_px[-1]
+        gap = math.hypot(position_px[0] - goal[0], position_px[1] - goal[1])
+        if self.arrive_px is None or not gap > 0.5 * self.arrive_px:
+            return None
+        path = QuadraticPath.from_waypoints([position_px, (float(goal[0]), float(goal[1]))])
+        return PathTask(path, self.speed_px_s, self.timing, self.decel_px_s2, self.arrive_px)
 
     @property
     def goal_px(self) -> tuple[float, float]:
@@ -90,6 +114,9 @@ class PathTask:
 
 
 Task = CurveTask | PathTask
+
+#: How many times a robot pushed off its goal drives a new path to it (:attr:`PathTask.arrive_px`).
+REAPPROACHES = 5
 
 
 def speed_profile(task: PathTask, model: ImageModel, limits: RobotLimits) -> SpeedProfile | None:

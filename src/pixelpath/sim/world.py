@@ -447,7 +447,7 @@ def _task(robot: RobotSetup) -> Task:
     ref = robot.task
     if isinstance(ref, WaypointsConfig):
         assert robot.path is not None
-        return PathTask(robot.path, ref.speed_px_s, ref.timing, ref.decel_px_s2)
+        return PathTask(robot.path, ref.speed_px_s, ref.timing, ref.decel_px_s2, ref.arrive_px)
     assert robot.reference is not None
     return CurveTask(robot.reference)
 
