@@ -287,6 +287,66 @@ def test_the_estimate_margins_and_the_priority_rule_keep_the_guarantee(
         assert not res.infeasible.any()
 
 
+@settings(max_examples=100, deadline=None)
+@given(_scenes(), st.integers(0, 2**31 - 1), st.booleans())
+def test_the_slide_rule_keeps_the_guarantee(
+    scene: tuple[np.ndarray, np.ndarray, Command], seed: int, engaged: bool
+) -> None:
+    # random desired directions; ``engaged``: every robot was intervened on in the last period, so
+    # the slide rule steers every robot with a close neighbour (it changes only the objective)
+    pose, prev, nominal = scene
+    n = pose.shape[0]
+    rng = np.random.default_rng(seed)
+    f = _filter()
+    if engaged:
+        f._changed = np.ones(n, dtype=bool)
+    c, cd, heading = _image_state(pose, prev)
+    desired = rng.normal(0.0, 40.0, (n, 2))
+    res = f.filter(
+        c,
+        cd,
+        prev,
+        nominal,
+        active=np.ones(n, bool),
+        heading_img_rad=heading,
+        desired_velocity_px_s=desired,
+    )
+    v, w = np.asarray(res.command.speed_mps), np.asarray(res.command.turn_radps)
+    assert np.all(v >= np.maximum(prev - LIMITS.max_accel_mps2 * DT, 0.0))
+    assert np.all(v <= np.minimum(prev + LIMITS.max_accel_mps2 * DT, LIMITS.max_speed_mps))
+    assert np.all(np.abs(w) <= LIMITS.max_turn_radps)
+    margins = _barrier_margins(pose, prev, res.command, skip=res.infeasible)
+    assert min(margins, default=0.0) >= -1e-9
+    if min(_barrier_margins(pose, prev, None), default=0.0) >= 0:
+        assert not res.infeasible.any()
+
+
+def test_a_blocked_robot_slides_along_its_neighbour_keeping_it_on_its_left() -> None:
+    # robot 0 drives at robot 1, which stands still right in its way; its task points through it
+    pose = np.array([[-0.25, 0.3, 0.0], [0.2, 0.3, np.pi / 2]])
+    prev = np.array([0.2, 0.0])
+    nominal = Command(np.array([0.2, 0.0]), np.array([0.0, 0.0]))
+    c, cd, heading = _image_state(pose, prev)
+    towards = MODEL.image_velocity(c, np.array([[1.0, 0.0], [0.0, 0.0]]))
+    f = _filter()
+    res = f.filter(
+        c,
+        cd,
+        prev,
+        nominal,
+        active=np.array([True, False]),
+        heading_img_rad=heading,
+        desired_velocity_px_s=np.array([towards[0] * 30.0, [np.nan, np.nan]]),
+    )
+    assert res.intervened[0] and not res.infeasible[0]
+    assert res.command.turn_radps[0] < -1.0  # steers right, hard: the neighbour on its left
+    # without a desired direction the right-hand rule turns it at deadlock_turn_radps
+    plain = _filter().filter(
+        c, cd, prev, nominal, active=np.array([True, False]), heading_img_rad=heading
+    )
+    assert plain.command.turn_radps[0] == pytest.approx(-CONFIG.deadlock_turn_radps)
+
+
 def test_estimate_margin_matches_the_riccati_solution() -> None:
     scipy_linalg = pytest.importorskip("scipy.linalg")
     from pixelpath.control.safety import estimate_margin_px
@@ -305,14 +365,24 @@ def test_estimate_margin_matches_the_riccati_solution() -> None:
 
 
 @settings(max_examples=100, deadline=None)
-@given(_scenes())
+@given(_scenes(), st.booleans())
 def test_nominal_passes_unchanged_when_no_constraint_binds(
-    scene: tuple[np.ndarray, np.ndarray, Command],
+    scene: tuple[np.ndarray, np.ndarray, Command], directed: bool
 ) -> None:
+    # ``directed``: with desired directions too (the slide rule engages only where a row binds)
     pose, prev, nominal = scene
     n = pose.shape[0]
     c, cd, heading = _image_state(pose, prev)
-    res = _filter().filter(c, cd, prev, nominal, active=np.ones(n, bool), heading_img_rad=heading)
+    desired = np.tile([25.0, -10.0], (n, 1)) if directed else None
+    res = _filter().filter(
+        c,
+        cd,
+        prev,
+        nominal,
+        active=np.ones(n, bool),
+        heading_img_rad=heading,
+        desired_velocity_px_s=desired,
+    )
     if min(_barrier_margins(pose, prev, nominal)) > 5e-3:
         # the nominal is safe with margin on the exact geometry, hence on the filter's linear bound
         # (below the exact one by at most a second-order term, ~1e-3 m here): nothing may change

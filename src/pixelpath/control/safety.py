@@ -62,6 +62,8 @@ _TOL = 1e-12  # feasibility slack of a row [m]
 _BEARING_RIGHT_RAD = math.radians(10.0)
 _HELD_MPS = 0.035  # held: kept below this (near the speed floor, 0.02 by default) while the nominal is faster
 _YIELD_SPEED = 0.25  # the speed of a robot that backs away (deadlock), times its max speed
+_SLIDE_RADII = 2.0  # the slide rule counts neighbours whose barrier is below this many radii
+_SLIDE_GAIN_PER_S = 3.0  # its turn rate per rad of heading error [1/s]
 
 
 @dataclass(frozen=True, slots=True)
@@ -555,12 +557,14 @@ class SafetyFilter:
         self._heading: FloatArray | None = None  # (R, 2) unit, virtual ground frame
         self._stuck_s: FloatArray | None = None  # (R,) how long each robot has been held at rest
         self._yield_s: FloatArray | None = None  # (R,) how long it still backs away
+        self._changed: BoolArray | None = None  # (R,) the filter changed the command last period
         self._image_to_ground = model.image_to_ground  # built once (the property inverts a matrix)
 
     def reset(self) -> None:
-        """Forget the remembered headings and the deadlock timers."""
+        """Forget the remembered headings, the deadlock timers and the last interventions."""
         self._heading = None
         self._stuck_s = self._yield_s = None
+        self._changed = None
 
     # ------------------------------------------------------------------ the step
     def filter(
@@ -685,7 +689,6 @@ class SafetyFilter:
         h_pair: FloatArray,
         cen: FloatArray,
         own: NDArray[np.intp],
-        npair: int,
         v_nom: FloatArray,
         w_obj: FloatArray,
         wmax: FloatArray,
@@ -693,8 +696,8 @@ class SafetyFilter:
         """The slide rule's objective turn rate and speed (docs/safety.md §6).
 
         With ``d`` the unit desired direction on the floor and, per close neighbour ``k`` (barrier
-        below one radius), ``n_k`` the unit direction towards it and ``b_k = (d . n_k)^+ (1 -
-        h_k / radius)`` how much it blocks: ``s = d - sum b_k n_k + sum b_k n_k^right``, ``n^right``
+        below two radii), ``n_k`` the unit direction towards it and ``b_k = (d . n_k)^+ (1 -
+        h_k / (2 radius))`` how much it blocks: ``s = d - sum b_k n_k + sum b_k n_k^right``, ``n^right``
         ``n`` turned 90 deg clockwise. The robot turns towards ``s`` (3 rad/s per rad of heading
         error, within its turn limit) and its target speed is the nominal times the error's cosine
         (none beyond 90 deg: it turns in place). Only the objective changes, never a row.
@@ -708,7 +711,8 @@ class SafetyFilter:
         to_o = np.concatenate([-cen, cen])  # per row: from the owner towards the other robot
         h_rows = np.concatenate([h_pair, h_pair])
         along = _dot(d[own], to_o)
-        weight = np.clip(1.0 - h_rows / cfg.radius_m, 0.0, 1.0) * np.maximum(along, 0.0)
+        act = _SLIDE_RADII * cfg.radius_m
+        weight = np.clip(1.0 - h_rows / act, 0.0, 1.0) * np.maximum(along, 0.0)
         weight = np.where(has_d[own], weight, 0.0)
         right = np.stack([to_o[:, 1], -to_o[:, 0]], axis=-1)
         push = np.zeros((n, 2))
@@ -717,7 +721,7 @@ class SafetyFilter:
         blocked[own[weight > 0]] = True
         s = d + push
         err = np.arctan2(e[:, 0] * s[:, 1] - e[:, 1] * s[:, 0], _dot(e, s))
-        turn = np.clip(3.0 * err, -wmax, wmax)
+        turn = np.clip(_SLIDE_GAIN_PER_S * err, -wmax, wmax)
         w_new = np.where(blocked, turn, w_obj)
         v_new = np.where(blocked, v_nom * np.maximum(np.cos(err), 0.0), v_nom)
         return w_new, v_new
@@ -862,6 +866,7 @@ class SafetyFilter:
 
         # ---- right-hand rule (objective only)
         w_obj = np.clip(w_nom, -wmax, wmax)
+        violated = np.zeros(n, dtype=bool)  # a pair row of the robot's is violated at the nominal
         if cfg.deadlock_turn_radps > 0 and npair:
             v_guess = np.where(decision, v_nom, s_lo)  # the others brake
             l_guess = pair_terms(np.where(decision, w_obj, 0.0)).at(v_guess[own])
@@ -879,17 +884,33 @@ class SafetyFilter:
                 & (bearing >= -_BEARING_RIGHT_RAD)
                 & (bearing <= math.radians(cfg.deadlock_angle_deg))
             )
-            hit = ahead & (np.concatenate([deficit, deficit]) > 0) & decision[own]
+            short = (np.concatenate([deficit, deficit]) > 0) & decision[own]
+            hit = ahead & short
             conflict = np.zeros(n, dtype=bool)
             conflict[own[hit]] = True
+            violated[own[short]] = True
             bias = np.minimum(cfg.deadlock_turn_radps, wmax)
             w_obj = np.where(conflict, -bias, w_obj)
         # ---- slide rule (objective only): a robot whose desired direction runs into close
         # neighbours steers along them instead, keeping them on its left
         v_obj = v_nom
         if desired_img is not None and cfg.deadlock_turn_radps > 0 and npair:
+            # engaged where the filter must intervene anyway, and while it did in the last period
+            engaged = violated.copy()
+            if self._changed is not None and self._changed.shape == (n,):
+                engaged |= self._changed
             w_obj, v_obj = self._slide(
-                c, w, e, known & decision, desired_img, h_pair, cen, own, npair, v_nom, w_obj, wmax
+                c,
+                w,
+                e,
+                known & decision & engaged,
+                desired_img,
+                h_pair,
+                cen,
+                own,
+                v_nom,
+                w_obj,
+                wmax,
             )
         # ---- deadlock by priority (objective only): a robot held at rest for deadlock_wait_s next
         # to a held robot of higher priority (lower index) backs away from its close neighbours for
@@ -1020,6 +1041,7 @@ class SafetyFilter:
         # remember the headings, turned by the returned command
         turned = _rotate(e, np.where(act, turn, 0.0) * dt)
         self._heading = np.where(known[:, None], turned, np.nan)
+        self._changed = changed & decision
         if cfg.deadlock_wait_s > 0 and self._stuck_s is not None and self._yield_s is not None:
             held_now = decision & ~yielding & (speed < _HELD_MPS) & (v_nom0 > speed + 1e-3)
             self._stuck_s = np.where(held_now, self._stuck_s + dt, 0.0)
