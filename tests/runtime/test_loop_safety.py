@@ -134,3 +134,58 @@ def test_the_real_filter_keeps_one_robot_off_the_border() -> None:
     final_v = float(world.image_px()[0, 1])
     assert final_v <= size[1] - 0.5 - cfg.border_margin_px + 2.0  # within the estimate's error
     assert final_v > 600.0  # it did drive towards the border
+
+
+@pytest.mark.parametrize("filtered", [True, False])
+def test_a_robot_that_stops_off_its_goal_drives_to_it_again(filtered: bool) -> None:
+    # the robot starts 30 px beside the end of its path: its progress is at the end at once, so it
+    # stops where it is; with a filter in the loop (one that changes nothing here) and arrive_px it
+    # drives a new straight path to the goal (docs/safety.md §6), without one it stays off it
+    goal = np.array([600.0, 400.0])
+    path = QuadraticPath.from_waypoints([[300.0, 400.0], goal])
+    task = PathTask(path, 30.0, arrive_px=10.0)
+    filt = _Scripted("scale", after=10**9) if filtered else None
+    loop = Loop([RobotSpec("r0", LIMITS, task=task)], MODEL, dt_s=DT, safety=filt)  # type: ignore[arg-type]
+    world = World(["r0"], [(590.0, 430.0)], 0.0)
+    run(loop, world, world, SteppedClock(DT, 900), until=lambda o: o.state[0] == "arrived")
+    gap = float(np.hypot(*(world.image_px()[0] - goal)))
+    events = [e.reason for o in world.outputs for e in o.events if e.kind == "task"]
+    assert loop.state == ["arrived"]
+    if filtered:
+        assert gap <= 10.0, gap
+        assert any(r.startswith("re-approach") for r in events)
+        assert isinstance(loop.tasks[0], PathTask) and loop.tasks[0].arrive_px == 10.0
+    else:
+        assert gap > 20.0
+        assert not any(r.startswith("re-approach") for r in events)
+
+
+def test_a_new_path_starts_from_its_own_beginning() -> None:
+    # a task given while another path ran: the new path's progress starts afresh (it had kept the
+    # old path's progress, so a shorter new path was over at once)
+    loop = Loop([RobotSpec("r0", LIMITS, task=PathTask(PATH, 30.0))], MODEL, dt_s=DT, batched=True)
+    world = World(["r0"], [(300.0, 400.0)], 0.0)
+
+    def swap_task(out: object) -> None:
+        if len(world.outputs) == 200:
+            here = world.image_px()[0]
+            loop.set_task(
+                "r0", PathTask(QuadraticPath.from_waypoints([here, here + np.array([60.0, 0.0])]))
+            )
+
+    run(loop, world, world, SteppedClock(DT, 206), on_step=swap_task)
+    assert loop.state == ["running"]
+    assert world.outputs[-1].values[0, 10] < 10.0  # the arc length along the new path
+
+
+def test_path_task_checks_arrive_px() -> None:
+    from pixelpath.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="arrive_px"):
+        PathTask(PATH, 30.0, arrive_px=0.0)
+    task = PathTask(PATH, 30.0, arrive_px=4.0)
+    goal = PATH.waypoints_px[-1]
+    assert task.reapproach((float(goal[0]) + 3.0, float(goal[1]))) is None  # within it
+    again = task.reapproach((float(goal[0]) - 40.0, float(goal[1]) + 10.0))
+    assert again is not None and again.arrive_px == 4.0 and again.speed_px_s == 30.0
+    np.testing.assert_allclose(again.path.waypoints_px[-1], goal)

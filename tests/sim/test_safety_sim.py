@@ -66,10 +66,11 @@ def test_swap_4_rendered() -> None:
 
 
 def test_crossing_keeps_the_robots_apart() -> None:
-    m, _, _ = _run(crossing_toml())
+    m, _, statuses = _run(crossing_toml())
     assert m["collisions"] == []
     assert m["min_separation_m"] >= m["safety"]["radius_m"]
     assert m["safety"]["interventions"] > 0
+    assert all(s == "arrived" for s in statuses.values()), statuses  # none left beside its goal
 
 
 def load_example_text(name: str) -> str:

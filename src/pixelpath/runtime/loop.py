@@ -706,7 +706,9 @@ class Loop:
         arrived = (self._code == _BRAKING) & (verdict.speed_mps == 0.0) & ~blocked
         if arrived.any():
             for i in np.flatnonzero(arrived):
-                if self.safety is not None and self._reapproach(t, int(i), est):
+                if self.safety is not None and self._reapproach(
+                    t, int(i), tuple(est.position_px[i].tolist())
+                ):
                     continue
                 self._code[i] = _ARRIVED
                 sup.record(t, self.robots[i], "arrived", "stopped at the goal")
@@ -948,7 +950,7 @@ class Loop:
             flat_accel = self._implied(flat_accel, est, changed, safe_speed, safe_turn)
         return safe_speed, safe_turn, flat_accel, active & (safe_speed < speed)
 
-    def _reapproach(self, t: float, i: int, est: FlatState) -> bool:
+    def _reapproach(self, t: float, i: int, position_px: tuple[float, ...]) -> bool:
         """A robot the filter pushed aside came to rest off its goal: drive again, straight to it.
 
         Only for a :class:`PathTask` with ``arrive_px``, at most ``REAPPROACHES`` times per
@@ -959,7 +961,7 @@ class Loop:
             return False
         if self._reapproaches[i] >= REAPPROACHES:
             return False
-        u, v = est.position_px[i].tolist()
+        u, v = position_px
         if not (math.isfinite(u) and math.isfinite(v)):
             return False
         new = task.reapproach((u, v))
@@ -1133,7 +1135,12 @@ class Loop:
             ctrl.speed_mps[0] = s
         if rearm1 and s < self._floor[0]:
             self._rearm(np.array([True]))
-        if code == _BRAKING and s == 0.0 and not blocked:
+        if (
+            code == _BRAKING
+            and s == 0.0
+            and not blocked
+            and (self.safety is None or not self._reapproach(t, 0, (pu, pv)))
+        ):
             self._code[0] = _ARRIVED
             sup.record(t, self.robots[0], "arrived", "stopped at the goal")
         flags = _FLAGS1[(sat and not halted, probe and not halted, clamped, halted)]

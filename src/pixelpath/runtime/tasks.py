@@ -61,8 +61,8 @@ class PathTask:
     decel_px_s2 : float
         Image deceleration of the stopping ramp before the goal [px/s²].
     arrive_px : float, optional
-        With a safety filter in the loop: a robot that comes to rest farther than half of this
-        from the goal (the filter pushed it aside) drives a new straight path from where it is to it,
+        With a safety filter in the loop: a robot that comes to rest farther than this from the
+        goal (the filter pushed it aside) drives a new straight path from where it is to the goal,
         at most :data:`REAPPROACHES` times (docs/safety.md §6). None: it stops where it is.
     """
 
@@ -96,12 +96,11 @@ class PathTask:
             )
 
     def reapproach(self, position_px: tuple[float, float]) -> PathTask | None:
-        """The straight path from ``position_px`` (an estimate) to the goal, with this task's
-        settings; None when the robot is within half of ``arrive_px`` of the goal (half: the rest is
-        left for the estimate's error), or ``arrive_px`` is None."""
+        """The straight path from ``position_px`` to the goal, with this task's settings; None
+        when the robot is within ``arrive_px`` of the goal, or ``arrive_px`` is None."""
         goal = self.path.waypoints_px[-1]
         gap = math.hypot(position_px[0] - goal[0], position_px[1] - goal[1])
-        if self.arrive_px is None or not gap > 0.5 * self.arrive_px:
+        if self.arrive_px is None or not gap > self.arrive_px:
             return None
         path = QuadraticPath.from_waypoints([position_px, (float(goal[0]), float(goal[1]))])
         return PathTask(path, self.speed_px_s, self.timing, self.decel_px_s2, self.arrive_px)
