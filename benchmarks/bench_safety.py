@@ -225,10 +225,11 @@ def record_states(n: int, steps: int, every: int) -> list[tuple[Any, ...]]:
     def rec(
         c: np.ndarray, cd: np.ndarray, prev: np.ndarray, nom: Command, act: np.ndarray
     ) -> Command:
+        desired = H.DESIRED[0].copy()
         if count[0] % every == 0:
-            states.append((c.copy(), cd.copy(), prev.copy(), nom, act.copy()))
+            states.append((c.copy(), cd.copy(), prev.copy(), nom, act.copy(), desired))
         count[0] += 1
-        return sf.filter(c, cd, prev, nom, active=act).command
+        return sf.filter(c, cd, prev, nom, active=act, desired_velocity_px_s=desired).command
 
     H.run_swap(n, safety=rec, horizon_s=steps * H.DT_S)
     return states
@@ -246,16 +247,16 @@ def time_on_states(n: int, states: list[tuple[Any, ...]], robotarium_states: int
     t_ours: list[float] = []
     cpu_ours: list[float] = []
     infeasible = 0
-    for c, cd, prev, nom, act in states:
+    for c, cd, prev, nom, act, desired in states:
         t0, c0 = time.perf_counter(), time.thread_time()
-        res = ours.filter(c, cd, prev, nom, active=act)
+        res = ours.filter(c, cd, prev, nom, active=act, desired_velocity_px_s=desired)
         t_ours.append(time.perf_counter() - t0)
         cpu_ours.append(time.thread_time() - c0)
         infeasible += int(res.infeasible.sum())
     rob = RobotariumInHarness(radius)
     pick = np.linspace(0, len(states) - 1, min(robotarium_states, len(states))).round().astype(int)
     for k in pick:
-        c, cd, prev, nom, act = states[k]
+        c, cd, prev, nom, act, _ = states[k]
         rob(c, cd, prev, nom, act)
     return {
         "n": n,
@@ -322,6 +323,7 @@ def sim_swap(n: int, *, seed: int = 0, duration_s: float | None = None) -> dict[
             "last_arrival_s": max(a for a in arrivals if a is not None) if any(arrivals) else None,
             "sim_duration_s": m["duration_s"],
             "wall_s": time.perf_counter() - t0,
+            "frames": round(m["duration_s"] * doc["sensing"]["rate_hz"]),
             "interventions": m.get("safety", {}).get("interventions"),
         }
     return out
@@ -394,7 +396,8 @@ def main() -> None:
             print(
                 f"{n:>4} {name:>5}: {d['min_separation_over_radius']:.3f}, collided {d['collided']}, "
                 f"arrived {d['arrived']}/{n}, last arrival {d['last_arrival_s']} s of "
-                f"{d['sim_duration_s']:.0f} s, wall {d['wall_s']:.1f} s",
+                f"{d['sim_duration_s']:.0f} s, wall {d['wall_s']:.1f} s "
+                f"({1e3 * d['wall_s'] / max(d['frames'], 1):.2f} ms per frame)",
                 flush=True,
             )
     if args.json:

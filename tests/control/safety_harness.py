@@ -45,6 +45,11 @@ def camera_model() -> ImageModel:
 # the filter's own wrapper signature: (position_px, velocity_px_s, prev_speed, nominal, active) -> command
 FilterFn = Callable[[FloatArray, FloatArray, FloatArray, Command, NDArray[np.bool_]], Command]
 
+#: The image velocity each robot's reference asks for in the current step (as the runtime loop
+#: passes it to the filter: the reference's velocity plus a 1/s pull towards it); filter functions
+#: may read ``DESIRED[0]``.
+DESIRED: list[FloatArray] = [np.zeros((0, 2))]
+
 
 @dataclass
 class SwapRun:
@@ -131,7 +136,7 @@ def run_swap(
         def filt(
             c: FloatArray, cd: FloatArray, prev: FloatArray, nom: Command, act: NDArray[np.bool_]
         ) -> Command:
-            res = sf.filter(c, cd, prev, nom, active=act)
+            res = sf.filter(c, cd, prev, nom, active=act, desired_velocity_px_s=DESIRED[0])
             run.interventions += int(res.intervened.sum())
             run.infeasible += int(res.infeasible.sum())
             return res.command
@@ -183,6 +188,7 @@ def run_swap(
             np.where(done, 0.0, out.command.turn_radps),
         )
         if filt is not None:
+            DESIRED[0] = np.where(done[:, None], np.nan, cdes_dot + (cdes - est.position_px))
             act = obs.tracked & ~done
             tf = time.perf_counter()
             cmd = filt(est.position_px, est.velocity_px_s, prev, cmd, act)

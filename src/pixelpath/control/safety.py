@@ -715,10 +715,15 @@ class SafetyFilter:
         weight = np.clip(1.0 - h_rows / act, 0.0, 1.0) * np.maximum(along, 0.0)
         weight = np.where(has_d[own], weight, 0.0)
         right = np.stack([to_o[:, 1], -to_o[:, 0]], axis=-1)
-        push = np.zeros((n, 2))
-        np.add.at(push, own, weight[:, None] * (right - to_o))
-        blocked = np.zeros(n, dtype=bool)
-        blocked[own[weight > 0]] = True
+        side = weight[:, None] * (right - to_o)
+        push = np.stack(
+            [
+                np.bincount(own, weights=side[:, 0], minlength=n),
+                np.bincount(own, weights=side[:, 1], minlength=n),
+            ],
+            axis=-1,
+        )
+        blocked = np.bincount(own, weights=weight, minlength=n) > 0
         s = d + push
         err = np.arctan2(e[:, 0] * s[:, 1] - e[:, 1] * s[:, 0], _dot(e, s))
         turn = np.clip(_SLIDE_GAIN_PER_S * err, -wmax, wmax)
@@ -894,11 +899,11 @@ class SafetyFilter:
         # ---- slide rule (objective only): a robot whose desired direction runs into close
         # neighbours steers along them instead, keeping them on its left
         v_obj = v_nom
-        if desired_img is not None and cfg.deadlock_turn_radps > 0 and npair:
-            # engaged where the filter must intervene anyway, and while it did in the last period
-            engaged = violated.copy()
-            if self._changed is not None and self._changed.shape == (n,):
-                engaged |= self._changed
+        # engaged where the filter must intervene anyway, and while it did in the last period
+        engaged = violated.copy()
+        if self._changed is not None and self._changed.shape == (n,):
+            engaged |= self._changed
+        if desired_img is not None and cfg.deadlock_turn_radps > 0 and npair and engaged.any():
             w_obj, v_obj = self._slide(
                 c,
                 w,
