@@ -299,7 +299,9 @@ def closed_loop(n: int, horizon_s: float) -> dict[str, Any]:
 
 
 def sim_swap(n: int, *, seed: int = 0, duration_s: float | None = None) -> dict[str, Any]:
-    """The swap example of n robots through the simulator (the shared loop), with and without."""
+    """The swap example of n robots through the simulator (the shared loop): without the filter
+    (the robots collide), with it, and without it as "ghosts" (bodies of 1 mm, so that the referee
+    lets them drive through each other: the swap's run time and cost with nothing in the way)."""
     import tomllib
 
     from pixelpath.scenario import parse_scenario
@@ -307,9 +309,11 @@ def sim_swap(n: int, *, seed: int = 0, duration_s: float | None = None) -> dict[
     from pixelpath.sim.world import simulate
 
     out: dict[str, Any] = {"n": n, "seed": seed}
-    for name, on in (("none", False), ("ours", True)):
+    for name, on in (("none", False), ("ours", True), ("ghosts", False)):
         doc = tomllib.loads(swap_toml(n, seed=seed, duration_s=duration_s))
         doc["safety"]["enabled"] = on
+        if name == "ghosts":
+            doc["markers"] = {"size_m": 0.001, "body_radius_m": 0.001}
         t0 = time.perf_counter()
         res = simulate(parse_scenario(doc, f"swap {n}"))
         m = res.metrics
@@ -391,10 +395,10 @@ def main() -> None:
     for n in args.sim:
         row = sim_swap(n, duration_s=args.sim_duration)
         report["sim"].append(row)
-        for name in ("none", "ours"):
+        for name in ("none", "ours", "ghosts"):
             d = row[name]
             print(
-                f"{n:>4} {name:>5}: {d['min_separation_over_radius']:.3f}, collided {d['collided']}, "
+                f"{n:>4} {name:>6}: {d['min_separation_over_radius']:.3f}, collided {d['collided']}, "
                 f"arrived {d['arrived']}/{n}, last arrival {d['last_arrival_s']} s of "
                 f"{d['sim_duration_s']:.0f} s, wall {d['wall_s']:.1f} s "
                 f"({1e3 * d['wall_s'] / max(d['frames'], 1):.2f} ms per frame)",

@@ -25,10 +25,11 @@ image point stays ``border_margin_px`` inside the image. docs/safety.md has the 
   not a decision variable (inactive, or fallen back to braking) has its part fixed and the other
   carries the rest. Each robot then solves ``min |nu - nu_nom|`` over the speeds that satisfy its
   rows: a union of intervals whose end points are the rows' roots, enumerated exactly.
-* Deadlock: while a robot is in a pair conflict at the nominal with the other robot ahead (bearing
-  within ``[-10 deg, deadlock_angle_deg]``, left positive), it turns clockwise at
-  ``deadlock_turn_radps`` (a right-hand rule: both swerve right and pass left to left). This
-  changes only the objective, never a constraint, so the guarantee stands.
+* Deadlock (docs/safety.md §6), objective only, so the guarantee stands: given each task's desired
+  direction, a robot whose rows bind steers along its close neighbours in that direction, keeping
+  them on its left (the slide rule); without one, a robot in a pair conflict with the other robot
+  ahead turns clockwise at ``deadlock_turn_radps`` (the right-hand rule); a robot held next to a
+  held robot of higher priority (lower index) backs away for a while (the priority rule).
 """
 
 from __future__ import annotations
