@@ -300,7 +300,7 @@ def closed_loop(n: int, horizon_s: float) -> dict[str, Any]:
 
 def sim_swap(n: int, *, seed: int = 0, duration_s: float | None = None) -> dict[str, Any]:
     """The swap example of n robots through the simulator (the shared loop): without the filter
-    (the robots collide), with it, and without it as "ghosts" (bodies of 1 mm, so that the referee
+    (the robots collide), with it, and without it as "ghosts" (bodies of 0.01 mm, so that the referee
     lets them drive through each other: the swap's run time and cost with nothing in the way)."""
     import tomllib
 
@@ -313,7 +313,7 @@ def sim_swap(n: int, *, seed: int = 0, duration_s: float | None = None) -> dict[
         doc = tomllib.loads(swap_toml(n, seed=seed, duration_s=duration_s))
         doc["safety"]["enabled"] = on
         if name == "ghosts":
-            doc["markers"] = {"size_m": 0.001, "body_radius_m": 0.001}
+            doc["markers"] = {"size_m": 1e-5, "body_radius_m": 1e-5}
         t0 = time.perf_counter()
         res = simulate(parse_scenario(doc, f"swap {n}"))
         m = res.metrics
