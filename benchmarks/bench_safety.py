@@ -314,8 +314,9 @@ def sim_swap(n: int, *, seed: int = 0, duration_s: float | None = None) -> dict[
         doc["safety"]["enabled"] = on
         if name == "ghosts":
             doc["markers"] = {"size_m": 1e-5, "body_radius_m": 1e-5}
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = simulate(parse_scenario(doc, f"swap {n}"))
+        cpu = time.process_time() - c0
         m = res.metrics
         radius = parse_scenario(tomllib.loads(swap_toml(n))).safety_config()
         assert radius is not None
@@ -327,6 +328,7 @@ def sim_swap(n: int, *, seed: int = 0, duration_s: float | None = None) -> dict[
             "last_arrival_s": max(a for a in arrivals if a is not None) if any(arrivals) else None,
             "sim_duration_s": m["duration_s"],
             "wall_s": time.perf_counter() - t0,
+            "cpu_s": cpu,  # the process's CPU time: robust to a loaded machine's descheduling
             "frames": round(m["duration_s"] * doc["sensing"]["rate_hz"]),
             "interventions": m.get("safety", {}).get("interventions"),
         }
@@ -400,8 +402,8 @@ def main() -> None:
             print(
                 f"{n:>4} {name:>6}: {d['min_separation_over_radius']:.3f}, collided {d['collided']}, "
                 f"arrived {d['arrived']}/{n}, last arrival {d['last_arrival_s']} s of "
-                f"{d['sim_duration_s']:.0f} s, wall {d['wall_s']:.1f} s "
-                f"({1e3 * d['wall_s'] / max(d['frames'], 1):.2f} ms per frame)",
+                f"{d['sim_duration_s']:.0f} s, wall {d['wall_s']:.1f} s, CPU {d['cpu_s']:.1f} s "
+                f"({1e3 * d['cpu_s'] / max(d['frames'], 1):.2f} ms CPU per frame)",
                 flush=True,
             )
     if args.json:

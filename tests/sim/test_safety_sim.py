@@ -4,7 +4,7 @@ N robots on a circle drive to the opposite points (``pixelpath.scenarios.make.sw
 0.5 px noise and 2 frames of latency. Must hold: no collision, the true separation never below the
 safety radius, every robot arrives; without the filter the same scenario collides. N = 2, 4, 8 here,
 rendered sensing with N = 4 marked slow; N = 16 and 40 (minutes each) run in
-``benchmarks/bench_safety.py --sim 16 40 --sim-duration 300``.
+``benchmarks/bench_safety.py --sim 16 40 --sim-duration 300`` (docs/safety.md §6 has the numbers).
 """
 
 from __future__ import annotations
