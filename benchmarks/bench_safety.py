@@ -225,10 +225,11 @@ def record_states(n: int, steps: int, every: int) -> list[tuple[Any, ...]]:
     def rec(
         c: np.ndarray, cd: np.ndarray, prev: np.ndarray, nom: Command, act: np.ndarray
     ) -> Command:
+        desired = H.DESIRED[0].copy()
         if count[0] % every == 0:
-            states.append((c.copy(), cd.copy(), prev.copy(), nom, act.copy()))
+            states.append((c.copy(), cd.copy(), prev.copy(), nom, act.copy(), desired))
         count[0] += 1
-        return sf.filter(c, cd, prev, nom, active=act).command
+        return sf.filter(c, cd, prev, nom, active=act, desired_velocity_px_s=desired).command
 
     H.run_swap(n, safety=rec, horizon_s=steps * H.DT_S)
     return states
@@ -246,16 +247,16 @@ def time_on_states(n: int, states: list[tuple[Any, ...]], robotarium_states: int
     t_ours: list[float] = []
     cpu_ours: list[float] = []
     infeasible = 0
-    for c, cd, prev, nom, act in states:
+    for c, cd, prev, nom, act, desired in states:
         t0, c0 = time.perf_counter(), time.thread_time()
-        res = ours.filter(c, cd, prev, nom, active=act)
+        res = ours.filter(c, cd, prev, nom, active=act, desired_velocity_px_s=desired)
         t_ours.append(time.perf_counter() - t0)
         cpu_ours.append(time.thread_time() - c0)
         infeasible += int(res.infeasible.sum())
     rob = RobotariumInHarness(radius)
     pick = np.linspace(0, len(states) - 1, min(robotarium_states, len(states))).round().astype(int)
     for k in pick:
-        c, cd, prev, nom, act = states[k]
+        c, cd, prev, nom, act, _ = states[k]
         rob(c, cd, prev, nom, act)
     return {
         "n": n,
@@ -298,7 +299,9 @@ def closed_loop(n: int, horizon_s: float) -> dict[str, Any]:
 
 
 def sim_swap(n: int, *, seed: int = 0, duration_s: float | None = None) -> dict[str, Any]:
-    """The swap example of n robots through the simulator (the shared loop), with and without."""
+    """The swap example of n robots through the simulator (the shared loop): without the filter
+    (the robots collide), with it, and without it as "ghosts" (bodies of 0.01 mm, so that the referee
+    lets them drive through each other: the swap's run time and cost with nothing in the way)."""
     import tomllib
 
     from pixelpath.scenario import parse_scenario
@@ -306,11 +309,14 @@ def sim_swap(n: int, *, seed: int = 0, duration_s: float | None = None) -> dict[
     from pixelpath.sim.world import simulate
 
     out: dict[str, Any] = {"n": n, "seed": seed}
-    for name, on in (("none", False), ("ours", True)):
+    for name, on in (("none", False), ("ours", True), ("ghosts", False)):
         doc = tomllib.loads(swap_toml(n, seed=seed, duration_s=duration_s))
         doc["safety"]["enabled"] = on
-        t0 = time.perf_counter()
+        if name == "ghosts":
+            doc["markers"] = {"size_m": 1e-5, "body_radius_m": 1e-5}
+        t0, c0 = time.perf_counter(), time.process_time()
         res = simulate(parse_scenario(doc, f"swap {n}"))
+        cpu = time.process_time() - c0
         m = res.metrics
         radius = parse_scenario(tomllib.loads(swap_toml(n))).safety_config()
         assert radius is not None
@@ -322,6 +328,8 @@ def sim_swap(n: int, *, seed: int = 0, duration_s: float | None = None) -> dict[
             "last_arrival_s": max(a for a in arrivals if a is not None) if any(arrivals) else None,
             "sim_duration_s": m["duration_s"],
             "wall_s": time.perf_counter() - t0,
+            "cpu_s": cpu,  # the process's CPU time: robust to a loaded machine's descheduling
+            "frames": round(m["duration_s"] * doc["sensing"]["rate_hz"]),
             "interventions": m.get("safety", {}).get("interventions"),
         }
     return out
@@ -389,12 +397,13 @@ def main() -> None:
     for n in args.sim:
         row = sim_swap(n, duration_s=args.sim_duration)
         report["sim"].append(row)
-        for name in ("none", "ours"):
+        for name in ("none", "ours", "ghosts"):
             d = row[name]
             print(
-                f"{n:>4} {name:>5}: {d['min_separation_over_radius']:.3f}, collided {d['collided']}, "
+                f"{n:>4} {name:>6}: {d['min_separation_over_radius']:.3f}, collided {d['collided']}, "
                 f"arrived {d['arrived']}/{n}, last arrival {d['last_arrival_s']} s of "
-                f"{d['sim_duration_s']:.0f} s, wall {d['wall_s']:.1f} s",
+                f"{d['sim_duration_s']:.0f} s, wall {d['wall_s']:.1f} s, CPU {d['cpu_s']:.1f} s "
+                f"({1e3 * d['cpu_s'] / max(d['frames'], 1):.2f} ms CPU per frame)",
                 flush=True,
             )
     if args.json:

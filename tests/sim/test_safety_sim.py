@@ -4,7 +4,7 @@ N robots on a circle drive to the opposite points (``pixelpath.scenarios.make.sw
 0.5 px noise and 2 frames of latency. Must hold: no collision, the true separation never below the
 safety radius, every robot arrives; without the filter the same scenario collides. N = 2, 4, 8 here,
 rendered sensing with N = 4 marked slow; N = 16 and 40 (minutes each) run in
-``benchmarks/bench_safety.py --sim 16 40 --sim-duration 300``.
+``benchmarks/bench_safety.py --sim 16 40 --sim-duration 300`` (docs/safety.md §6 has the numbers).
 """
 
 from __future__ import annotations
@@ -66,10 +66,11 @@ def test_swap_4_rendered() -> None:
 
 
 def test_crossing_keeps_the_robots_apart() -> None:
-    m, _, _ = _run(crossing_toml())
+    m, _, statuses = _run(crossing_toml())
     assert m["collisions"] == []
     assert m["min_separation_m"] >= m["safety"]["radius_m"]
     assert m["safety"]["interventions"] > 0
+    assert all(s == "arrived" for s in statuses.values()), statuses  # none left beside its goal
 
 
 def load_example_text(name: str) -> str:

@@ -25,10 +25,11 @@ image point stays ``border_margin_px`` inside the image. docs/safety.md has the 
   not a decision variable (inactive, or fallen back to braking) has its part fixed and the other
   carries the rest. Each robot then solves ``min |nu - nu_nom|`` over the speeds that satisfy its
   rows: a union of intervals whose end points are the rows' roots, enumerated exactly.
-* Deadlock: while a robot is in a pair conflict at the nominal with the other robot ahead (bearing
-  within ``[-10 deg, deadlock_angle_deg]``, left positive), it turns clockwise at
-  ``deadlock_turn_radps`` (a right-hand rule: both swerve right and pass left to left). This
-  changes only the objective, never a constraint, so the guarantee stands.
+* Deadlock (docs/safety.md §6), objective only, so the guarantee stands: given each task's desired
+  direction, a robot whose rows bind steers along its close neighbours in that direction, keeping
+  them on its left (the slide rule); without one, a robot in a pair conflict with the other robot
+  ahead turns clockwise at ``deadlock_turn_radps`` (the right-hand rule); a robot held next to a
+  held robot of higher priority (lower index) backs away for a while (the priority rule).
 """
 
 from __future__ import annotations
@@ -62,6 +63,8 @@ _TOL = 1e-12  # feasibility slack of a row [m]
 _BEARING_RIGHT_RAD = math.radians(10.0)
 _HELD_MPS = 0.035  # held: kept below this (near the speed floor, 0.02 by default) while the nominal is faster
 _YIELD_SPEED = 0.25  # the speed of a robot that backs away (deadlock), times its max speed
+_SLIDE_RADII = 2.0  # the slide rule counts neighbours whose barrier is below this many radii
+_SLIDE_GAIN_PER_S = 3.0  # its turn rate per rad of heading error [1/s]
 
 
 @dataclass(frozen=True, slots=True)
@@ -468,6 +471,9 @@ class SafetyFilter:
     commands it returned since) for the braking segments and the right-hand rule.
     """
 
+    #: :meth:`filter` takes ``desired_velocity_px_s`` (the loop passes its tasks' directions).
+    takes_desired = True
+
     def __init__(
         self,
         model: ImageModel,
@@ -552,12 +558,14 @@ class SafetyFilter:
         self._heading: FloatArray | None = None  # (R, 2) unit, virtual ground frame
         self._stuck_s: FloatArray | None = None  # (R,) how long each robot has been held at rest
         self._yield_s: FloatArray | None = None  # (R,) how long it still backs away
+        self._changed: BoolArray | None = None  # (R,) the filter changed the command last period
         self._image_to_ground = model.image_to_ground  # built once (the property inverts a matrix)
 
     def reset(self) -> None:
-        """Forget the remembered headings and the deadlock timers."""
+        """Forget the remembered headings, the deadlock timers and the last interventions."""
         self._heading = None
         self._stuck_s = self._yield_s = None
+        self._changed = None
 
     # ------------------------------------------------------------------ the step
     def filter(
@@ -569,6 +577,7 @@ class SafetyFilter:
         *,
         active: ArrayLike,
         heading_img_rad: ArrayLike | None = None,
+        desired_velocity_px_s: ArrayLike | None = None,
     ) -> SafetyResult:
         """Filter one period's nominal commands.
 
@@ -588,6 +597,11 @@ class SafetyFilter:
             The markers' image headings [rad] (``atan2(dv, du)``); without them the heading comes
             from the image velocity when it is fast enough, else from memory, else it is unknown (the
             robot is then treated as able to move in any direction).
+        desired_velocity_px_s : array_like, shape (R, 2), optional
+            The image velocity each robot's task asks for now [px/s] (NaN: none), e.g. the
+            reference's velocity plus a pull towards the reference point. A robot blocked by close
+            neighbours steers along them in this direction, keeping them on its left (the slide
+            rule, docs/safety.md §6); without it (or where it is NaN) the right-hand rule applies.
 
         Returns
         -------
@@ -614,6 +628,11 @@ class SafetyFilter:
             heading = None
             if heading_img_rad is not None:
                 heading = np.broadcast_to(np.asarray(heading_img_rad, dtype=np.float64), (n,))
+            desired = None
+            if desired_velocity_px_s is not None:
+                desired = np.broadcast_to(
+                    np.asarray(desired_velocity_px_s, dtype=np.float64), (n, 2)
+                )
         except ValueError as exc:
             raise ConfigError(
                 f"safety.filter: per-robot inputs must have shape ({n},): {exc}"
@@ -623,7 +642,9 @@ class SafetyFilter:
             return SafetyResult(Command(nom_speed, nom_turn), none, none.copy(), np.zeros(n))
         vmax, wmax, amax = _limits_arrays(self._limits, n)
         with np.errstate(all="ignore"):
-            return self._filter(c, cd, prev, nom_speed, nom_turn, act, heading, vmax, wmax, amax)
+            return self._filter(
+                c, cd, prev, nom_speed, nom_turn, act, heading, desired, vmax, wmax, amax
+            )
 
     def _headings(
         self, c: FloatArray, xi: FloatArray, heading_img: FloatArray | None, usable: BoolArray
@@ -659,6 +680,58 @@ class SafetyFilter:
         known = usable & np.all(np.isfinite(e), axis=1)
         return np.where(known[:, None], e, 0.0), known
 
+    def _slide(
+        self,
+        c: FloatArray,
+        w: FloatArray,
+        e: FloatArray,
+        able: BoolArray,
+        desired_img: FloatArray,
+        h_pair: FloatArray,
+        cen: FloatArray,
+        own: NDArray[np.intp],
+        v_nom: FloatArray,
+        w_obj: FloatArray,
+        wmax: FloatArray,
+    ) -> tuple[FloatArray, FloatArray]:
+        """The slide rule's objective turn rate and speed (docs/safety.md §6).
+
+        With ``d`` the unit desired direction on the floor and, per close neighbour ``k`` (barrier
+        below two radii), ``n_k`` the unit direction towards it and ``b_k = (d . n_k)^+ (1 -
+        h_k / (2 radius))`` how much it blocks: ``s = d - sum b_k n_k + sum b_k n_k^right``, ``n^right``
+        ``n`` turned 90 deg clockwise. The robot turns towards ``s`` (3 rad/s per rad of heading
+        error, within its turn limit) and its target speed is the nominal times the error's cosine
+        (none beyond 90 deg: it turns in place). Only the objective changes, never a row.
+        """
+        cfg = self.config
+        n = w.shape[0]
+        xi_d = self.model.ground_velocity(c, np.where(np.isfinite(desired_img), desired_img, 0.0))
+        dn = np.hypot(xi_d[:, 0], xi_d[:, 1])
+        has_d = able & np.all(np.isfinite(desired_img), axis=1) & (dn > 1e-9)
+        d = xi_d / np.where(has_d, dn, 1.0)[:, None]
+        to_o = np.concatenate([-cen, cen])  # per row: from the owner towards the other robot
+        h_rows = np.concatenate([h_pair, h_pair])
+        along = _dot(d[own], to_o)
+        act = _SLIDE_RADII * cfg.radius_m
+        weight = np.clip(1.0 - h_rows / act, 0.0, 1.0) * np.maximum(along, 0.0)
+        weight = np.where(has_d[own], weight, 0.0)
+        right = np.stack([to_o[:, 1], -to_o[:, 0]], axis=-1)
+        side = weight[:, None] * (right - to_o)
+        push = np.stack(
+            [
+                np.bincount(own, weights=side[:, 0], minlength=n),
+                np.bincount(own, weights=side[:, 1], minlength=n),
+            ],
+            axis=-1,
+        )
+        blocked = np.bincount(own, weights=weight, minlength=n) > 0
+        s = d + push
+        err = np.arctan2(e[:, 0] * s[:, 1] - e[:, 1] * s[:, 0], _dot(e, s))
+        turn = np.clip(_SLIDE_GAIN_PER_S * err, -wmax, wmax)
+        w_new = np.where(blocked, turn, w_obj)
+        v_new = np.where(blocked, v_nom * np.maximum(np.cos(err), 0.0), v_nom)
+        return w_new, v_new
+
     def _filter(
         self,
         c_in: FloatArray,
@@ -668,6 +741,7 @@ class SafetyFilter:
         nom_turn: FloatArray,
         act: BoolArray,
         heading_img: FloatArray | None,
+        desired_img: FloatArray | None,
         vmax: FloatArray,
         wmax: FloatArray,
         amax: FloatArray,
@@ -798,6 +872,7 @@ class SafetyFilter:
 
         # ---- right-hand rule (objective only)
         w_obj = np.clip(w_nom, -wmax, wmax)
+        violated = np.zeros(n, dtype=bool)  # a pair row of the robot's is violated at the nominal
         if cfg.deadlock_turn_radps > 0 and npair:
             v_guess = np.where(decision, v_nom, s_lo)  # the others brake
             l_guess = pair_terms(np.where(decision, w_obj, 0.0)).at(v_guess[own])
@@ -815,15 +890,39 @@ class SafetyFilter:
                 & (bearing >= -_BEARING_RIGHT_RAD)
                 & (bearing <= math.radians(cfg.deadlock_angle_deg))
             )
-            hit = ahead & (np.concatenate([deficit, deficit]) > 0) & decision[own]
+            short = (np.concatenate([deficit, deficit]) > 0) & decision[own]
+            hit = ahead & short
             conflict = np.zeros(n, dtype=bool)
             conflict[own[hit]] = True
+            violated[own[short]] = True
             bias = np.minimum(cfg.deadlock_turn_radps, wmax)
             w_obj = np.where(conflict, -bias, w_obj)
+        # ---- slide rule (objective only): a robot whose desired direction runs into close
+        # neighbours steers along them instead, keeping them on its left
+        v_obj = v_nom
+        # engaged where the filter must intervene anyway, and while it did in the last period
+        engaged = violated.copy()
+        if self._changed is not None and self._changed.shape == (n,):
+            engaged |= self._changed
+        if desired_img is not None and cfg.deadlock_turn_radps > 0 and npair and engaged.any():
+            w_obj, v_obj = self._slide(
+                c,
+                w,
+                e,
+                known & decision & engaged,
+                desired_img,
+                h_pair,
+                cen,
+                own,
+                v_nom,
+                w_obj,
+                wmax,
+            )
         # ---- deadlock by priority (objective only): a robot held at rest for deadlock_wait_s next
         # to a held robot of higher priority (lower index) backs away from its close neighbours for
         # deadlock_yield_s, so that the other can pass
         v_nom0 = v_nom
+        v_nom = v_obj
         yielding = np.zeros(n, dtype=bool)
         if cfg.deadlock_wait_s > 0:
             if self._stuck_s is None or self._stuck_s.shape[0] != n:
@@ -948,6 +1047,7 @@ class SafetyFilter:
         # remember the headings, turned by the returned command
         turned = _rotate(e, np.where(act, turn, 0.0) * dt)
         self._heading = np.where(known[:, None], turned, np.nan)
+        self._changed = changed & decision
         if cfg.deadlock_wait_s > 0 and self._stuck_s is not None and self._yield_s is not None:
             held_now = decision & ~yielding & (speed < _HELD_MPS) & (v_nom0 > speed + 1e-3)
             self._stuck_s = np.where(held_now, self._stuck_s + dt, 0.0)
