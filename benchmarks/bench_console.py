@@ -8,7 +8,12 @@ each with the robot driving the demo's path, each ``--seconds`` long:
 * **none**: no browser (the hub makes no frames: nobody watches);
 * **browser**: headless Chromium (Debian's, through Playwright) shows the page; the page records,
   for every frame it draws, ``Date.now()`` after ``drawImage`` minus the frame's capture wall time
-  (the step's, stamped in the frame header): the latency capture → canvas (target median <= 60 ms);
+  (the step's, stamped in the frame header): the latency capture → canvas (target median <= 60 ms),
+  and its breakdown from the wall times the frame header and the page stamp: **queue** (capture →
+  the hub's thread takes the step), **encode** (→ JPEG done; the demo's rendering included),
+  **to socket** (→ the connection hands it to the WebSocket), **transit** (→ the page's
+  ``onmessage``), **decode** (→ ``createImageBitmap`` resolved), **draw** (→ image and overlays
+  drawn);
 * **stalled**: a WebSocket client that connects and then never reads (a frozen tab): the server
   must drop everything for it, and the loop must not notice.
 
@@ -42,6 +47,10 @@ ARGS = [
     "--no-first-run",
     "--disable-quic",
 ]
+
+
+#: The latency's parts, between the seven wall times of each frame (see the module's description).
+STAGES = ("queue", "encode", "to socket", "transit", "decode", "draw")
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -127,12 +136,15 @@ def _with_browser(con: Any, seconds: float) -> dict[str, Any]:
         _reset(con)
         time.sleep(seconds)
         lat = [float(x) for x in page.evaluate("window.ppStats.latencies")]
+        stages = np.asarray(page.evaluate("window.ppStats.stages"), dtype=float)
         frames = int(page.evaluate("window.ppStats.frames"))
         errors = page.evaluate("window.ppStats.errors")
         browser.close()
+    steps = np.diff(stages, axis=1) if stages.size else np.zeros((0, len(STAGES)))
     return {
         "latency_ms_median": statistics.median(lat),
         "latency_ms_p90": _pct(lat, 90),
+        "stages_ms_median": {k: float(np.median(steps[:, i])) for i, k in enumerate(STAGES)},
         "page_fps": frames / seconds,
         "page_errors": len(errors),
     }
@@ -156,12 +168,25 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=8.0)
     parser.add_argument("--json", help="also write the results here")
+    parser.add_argument(
+        "--in-flight",
+        type=int,
+        default=None,
+        metavar="N",
+        help="frames a browser may have unacknowledged (default: the server's IN_FLIGHT, 2)",
+    )
+    parser.add_argument("--modes", default="none,browser,stalled", help="which runs, in order")
     args = parser.parse_args()
-    results = [_run(mode, args.seconds) for mode in ("none", "browser", "stalled")]
-    base = results[0]["step_ms_median"]
+    if args.in_flight is not None:
+        import pixelpath.console.server as server
+
+        server.IN_FLIGHT = args.in_flight
+    results = [_run(mode, args.seconds) for mode in args.modes.split(",")]
+    base = next((r["step_ms_median"] for r in results if r["mode"] == "none"), float("nan"))
     print(
         f"console on the demo world, 1280x720 at 30 Hz, {args.seconds:g} s each "
-        f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)"
+        f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; frames in flight "
+        f"{__import__('pixelpath.console.server').console.server.IN_FLIGHT})"
     )
     head = f"{'run':<9}{'step ms':>9}{'vs none':>9}{'p90':>7}{'late ms':>9}{'p99':>7}{'late':>6}"
     head += f"{'frame ms':>9}{'enc/s':>7}{'latency ms':>12}{'p90':>7}{'page fps':>10}"
@@ -175,6 +200,10 @@ def main() -> None:
             f"{r['late_ticks']:>6d}{r['frame_ms_median']:>9.1f}{r['frames_encoded_per_s']:>7.1f}"
             f"{lat}{fps}"
         )
+    for r in results:
+        if "stages_ms_median" in r:
+            parts = "  ".join(f"{k} {v:.1f}" for k, v in r["stages_ms_median"].items())
+            print(f"latency breakdown, medians [ms] ({r['mode']}): {parts}")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=2)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 from hypothesis import given, settings
@@ -75,6 +76,8 @@ def test_any_object_is_a_command_or_one_typed_error(data: dict[str, object]) -> 
 
 
 def test_frame_header() -> None:
-    head = frame_header(2**32 + 5, 1.5, 1e12)
-    assert len(head) == FRAME_HEADER.size == 24
-    assert FRAME_HEADER.unpack(head) == (b"PPF1", 5, 1.5, 1e12)
+    head = frame_header(2**32 + 5, 1.5, 1e12, 1e12 + 1, 1e12 + 7.5, 1e12 + 8)
+    assert len(head) == FRAME_HEADER.size == 48
+    assert FRAME_HEADER.unpack(head) == (b"PPF2", 5, 1.5, 1e12, 1e12 + 1, 1e12 + 7.5, 1e12 + 8)
+    unknown = FRAME_HEADER.unpack(frame_header(1, 0.0, 5.0))
+    assert unknown[3] == 5.0 and all(math.isnan(x) for x in unknown[4:])

@@ -58,9 +58,10 @@ if TYPE_CHECKING:
 
 __all__ = ["ConsoleHub", "Frame", "Listener", "Operator", "Packet", "Scene"]
 
-#: A frame: an 8-bit grey or BGR image (H, W[, 3]), or a function that makes one (called on the
-#: hub's thread, only when a browser is watching).
-Frame = NDArray[np.uint8] | Callable[[], NDArray[np.uint8]]
+#: A frame: an 8-bit grey or BGR image (H, W[, 3]), a JPEG already encoded (``bytes``: a
+#: recording's), or a function that makes an image (called on the hub's thread, only when a browser
+#: is ready for a frame).
+Frame = NDArray[np.uint8] | bytes | Callable[[], NDArray[np.uint8]]
 
 
 class Operator(Protocol):
@@ -148,7 +149,11 @@ class Scene:
 
 @dataclass(frozen=True, slots=True)
 class Packet:
-    """What the hub's thread made of one step: the state message and the JPEG (or None)."""
+    """What the hub's thread made of one step: the state message and the JPEG (or None).
+
+    The wall times [ms since the epoch] are the frame's way through the hub (the latency
+    breakdown): captured, taken by the hub's thread, JPEG done (NaN without a JPEG).
+    """
 
     seq: int
     t_s: float
@@ -156,6 +161,8 @@ class Packet:
     state_text: str
     jpeg: bytes | None
     paths_version: int
+    taken_wall_ms: float = math.nan
+    encoded_wall_ms: float = math.nan
 
 
 @dataclass(slots=True)
@@ -308,11 +315,11 @@ class ConsoleHub:
             if slot is None:
                 continue
             try:
-                self._publish(slot)
+                self._publish(slot, time.time() * 1000.0)
             except Exception as exc:  # a broken frame must not end the console
                 self.last_error = f"{type(exc).__name__}: {exc}"[:300]
 
-    def _publish(self, slot: _Slot) -> None:
+    def _publish(self, slot: _Slot, taken_wall_ms: float) -> None:
         started = time.perf_counter()
         events = []
         while self._events:
@@ -320,9 +327,14 @@ class ConsoleHub:
         with self._lock:
             listeners = list(self._listeners)
         jpeg = None
+        encoded_wall_ms = math.nan
         if slot.frame is not None and any(x.wants_frame() for x in listeners):
-            image = slot.frame() if callable(slot.frame) else slot.frame
-            jpeg = self._encode(image)
+            if isinstance(slot.frame, bytes):
+                jpeg = slot.frame  # already a JPEG (a recording's)
+            else:
+                image = slot.frame() if callable(slot.frame) else slot.frame
+                jpeg = self._encode(image)
+            encoded_wall_ms = time.time() * 1000.0
             self.frame_s.append(time.perf_counter() - started)
         self._seq += 1
         state = self._state(slot.output, self._seq)
@@ -333,6 +345,8 @@ class ConsoleHub:
             json.dumps(state, separators=(",", ":"), allow_nan=False),
             jpeg,
             self._paths_version,
+            taken_wall_ms,
+            encoded_wall_ms,
         )
         self.latest = packet
         if jpeg is not None:

@@ -6,12 +6,14 @@ them or raises :class:`MessageError` with a code and one line, which the server 
 ``error`` reply — a bad message changes nothing. ``docs/console.md`` lists them all.
 
 Frames go the other way as binary messages: a :data:`FRAME_HEADER` (magic, frame id, loop time of
-the capture, wall time of the capture) followed by the JPEG bytes.
+the capture, and the wall times of the frame's way through the server: captured, taken by the hub,
+encoded, handed to the socket) followed by the JPEG bytes.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import struct
 from typing import Annotated, Any, Literal
 
@@ -34,10 +36,12 @@ __all__ = [
     "parse_command",
 ]
 
-#: Binary frame header: magic, frame id (uint32), capture loop time [s], capture wall time [ms since
-#: the epoch] (float64, little-endian); the JPEG follows.
-FRAME_HEADER = struct.Struct("<4sIdd")
-FRAME_MAGIC = b"PPF1"
+#: Binary frame header: magic, frame id (uint32), capture loop time [s], then four wall times [ms
+#: since the epoch]: the capture, the hub taking the step, the JPEG done, the frame handed to the
+#: socket (float64, little-endian); the JPEG follows. The page adds its own (received, decoded,
+#: drawn): the latency breakdown of ``docs/console.md``.
+FRAME_HEADER = struct.Struct("<4sIddddd")
+FRAME_MAGIC = b"PPF2"
 
 #: Largest waypoint list the console accepts in one message.
 MAX_WAYPOINTS = 200
@@ -184,6 +188,25 @@ def _one_line(exc: ValidationError, data: dict[str, Any]) -> str:
 _TYPES = ("preview", "set_path", "go", "pause", "stop", "emergency_stop", "reset", "ack")
 
 
-def frame_header(frame_id: int, t_s: float, wall_ms: float) -> bytes:
-    """The binary header of one frame (:data:`FRAME_HEADER`)."""
-    return FRAME_HEADER.pack(FRAME_MAGIC, frame_id & 0xFFFFFFFF, t_s, wall_ms)
+def frame_header(
+    frame_id: int,
+    t_s: float,
+    wall_ms: float,
+    taken_wall_ms: float = math.nan,
+    encoded_wall_ms: float = math.nan,
+    sent_wall_ms: float = math.nan,
+) -> bytes:
+    """The binary header of one frame (:data:`FRAME_HEADER`; unknown times NaN).
+
+    >>> len(frame_header(7, 0.5, 1.7e12)), FRAME_HEADER.unpack(frame_header(7, 0.5, 2.0))[:4]
+    (48, (b'PPF2', 7, 0.5, 2.0))
+    """
+    return FRAME_HEADER.pack(
+        FRAME_MAGIC,
+        frame_id & 0xFFFFFFFF,
+        t_s,
+        wall_ms,
+        taken_wall_ms,
+        encoded_wall_ms,
+        sent_wall_ms,
+    )

@@ -3,9 +3,9 @@
 * ``GET /`` the page, ``GET /static/...`` its script and style (shipped in the package, offline),
   ``GET /api/scene`` the scene; ``WS /ws`` the live connection (``docs/console.md``).
 * Per connection, a sender sends the hub's newest packet only: the state message at camera rate,
-  and the JPEG frame (binary, :data:`~pixelpath.console.messages.FRAME_HEADER` first) only once the
-  browser acknowledged the previous one — a slow browser gets fewer frames, a stalled one none, and
-  neither ever reaches the loop.
+  and the JPEG frame (binary, :data:`~pixelpath.console.messages.FRAME_HEADER` first) while fewer
+  than :data:`IN_FLIGHT` frames are unacknowledged (the page acknowledges each frame it drew) — a
+  slow browser gets fewer frames, a stalled one none, and neither ever reaches the loop.
 * Security (Jupyter's defaults): bound to 127.0.0.1 unless told otherwise; any other address needs a
   token, checked on every HTTP request and WebSocket (``?token=``, an ``Authorization: token ...``
   header, or the cookie the page gets when opened with the token); on loopback without a token the
@@ -154,8 +154,8 @@ class _Connection:
         self.ready = asyncio.Event()
         self.events: deque[dict[str, Any]] = deque(maxlen=2000)
         self.events_lock = threading.Lock()
-        self.awaiting: int | None = None  # frame id sent, not yet acknowledged
-        self.sent_at = 0.0
+        self.awaiting: dict[int, float] = {}  # frame id -> when sent (monotonic), not yet drawn
+        self.sent_at = 0.0  # when the oldest unacknowledged frame was sent
         self.frames_sent = 0
         self.frames_dropped = 0
 
@@ -168,7 +168,14 @@ class _Connection:
             self.events.extend(events)
 
     def wants_frame(self) -> bool:
-        return self.awaiting is None
+        return len(self.awaiting) < IN_FLIGHT
+
+    def acknowledge(self, frame_id: int) -> None:
+        self.awaiting.pop(frame_id, None)
+        self.sent_at = min(self.awaiting.values(), default=0.0)
+
+    def stalled(self, now: float) -> bool:
+        return bool(self.awaiting) and now - self.sent_at > STALL_S
 
     def take_events(self) -> list[dict[str, Any]]:
         with self.events_lock:
@@ -180,6 +187,11 @@ class _Connection:
 #: After this long without an acknowledgement the browser is taken as stalled: nothing more is
 #: sent to it until it acknowledges (or, for frames, this long has passed again).
 STALL_S = 2.0
+
+#: Frames a browser may have unacknowledged (sent, not yet drawn). One frame in flight bounds the
+#: frame rate by the whole round trip (encode, send, decode, draw, acknowledge: ~70 ms, 14 frames/s
+#: measured); two let the next frame travel while the page draws the last (``docs/console.md``).
+IN_FLIGHT = 2
 
 
 def create_app(hub: ConsoleHub, security: Security) -> Any:
@@ -261,8 +273,7 @@ def _handle(
             raise MessageError("bad_message", "message: binary messages are not accepted")
         cmd = parse_command(data, max_chars=security.max_message_chars)
         if cmd.type == "ack":
-            if conn.awaiting == cmd.frame_id:
-                conn.awaiting = None
+            conn.acknowledge(cmd.frame_id)
             return None
         return hub.command(cmd)
     except MessageError as exc:
@@ -277,7 +288,7 @@ async def _sender(websocket: Any, conn: _Connection, hub: ConsoleHub, lock: asyn
         await conn.ready.wait()
         conn.ready.clear()
         packet = hub.latest
-        if conn.awaiting is not None and time.monotonic() - conn.sent_at > STALL_S:
+        if conn.stalled(time.monotonic()):
             # stalled: nothing more until it acknowledges (events wait in its queue)
             if packet is not None and packet.seq != last_seq and packet.jpeg is not None:
                 conn.frames_dropped += 1
@@ -297,12 +308,21 @@ async def _sender(websocket: Any, conn: _Connection, hub: ConsoleHub, lock: asyn
             await websocket.send_text(packet.state_text)
             if packet.jpeg is None:
                 continue
-            if conn.awaiting is not None:
+            if not conn.wants_frame():
                 conn.frames_dropped += 1
                 continue
-            conn.awaiting = packet.seq & 0xFFFFFFFF
-            conn.sent_at = time.monotonic()
-            head = frame_header(packet.seq, packet.t_s, packet.capture_wall_ms)
+            now = time.monotonic()
+            if not conn.awaiting:
+                conn.sent_at = now
+            conn.awaiting[packet.seq & 0xFFFFFFFF] = now
+            head = frame_header(
+                packet.seq,
+                packet.t_s,
+                packet.capture_wall_ms,
+                packet.taken_wall_ms,
+                packet.encoded_wall_ms,
+                time.time() * 1000.0,
+            )
             await websocket.send_bytes(head + packet.jpeg)
             conn.frames_sent += 1
 
@@ -428,6 +448,9 @@ class ConsoleServer:
             self.app,
             ws="websockets-sansio",
             ws_max_size=1 << 20,
+            # frames are JPEG, which does not deflate: per-message compression only cost CPU on
+            # both ends (transit median 13-20 ms without it, 19-34 ms with it, docs/console.md)
+            ws_per_message_deflate=False,
             log_level="warning",
             access_log=False,
             lifespan="off",

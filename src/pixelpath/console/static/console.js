@@ -5,7 +5,7 @@
 (function () {
   const PAD = 40; // image pixels of margin around the image on the canvas (clicks there: outside)
   const OFF = PAD + 0.5; // canvas coordinate of image coordinate 0 (pixel centres at integers)
-  const TRAIL_S = 60, PLOT_S = 30, REFUSAL_MS = 5000;
+  const TRAIL_S = 60, PLOT_S = 30, REFUSAL_MS = 5000, PANEL_MS = 200;
   const COLORS = ["#4fc3f7", "#ffb74d", "#ba68c8", "#81c784", "#f06292", "#fff176", "#a1887f"];
 
   const canvas = document.getElementById("image");
@@ -19,10 +19,14 @@
     estop: false, connected: false,
     // the draft of the selected robot: accepted waypoints, the candidate being checked, history
     draft: { robot: null, accepted: [], candidate: [], path: null, history: [] },
-    dragging: -1, hover: -1, refusal: null, pending: 0, nextId: 1, pathTimer: 0,
+    dragging: -1, hover: -1, refusal: null, pending: 0, nextId: 1, pathTimer: 0, panelAt: -1e9,
   };
   // what tests and the benchmark read
-  const stats = (window.ppStats = { frames: 0, latencies: [], drawn: [], errors: [] });
+  // stages: per frame drawn, the wall times [ms since the epoch] of its way: captured, taken by the
+  // hub, encoded, handed to the socket (the server's, in the frame header), received, decoded,
+  // drawn (the page's): the latency breakdown of docs/console.md
+  const stats = (window.ppStats = { frames: 0, latencies: [], stages: [], drawn: [], errors: [] });
+  const wallNow = () => performance.timeOrigin + performance.now(); // Date.now(), to the µs
   window.addEventListener("error", (e) => stats.errors.push(String(e.message)));
 
   // ------------------------------------------------------------------ geometry
@@ -77,23 +81,32 @@
     return msg.id;
   }
 
+  const HEADER = 48; // <4sIddddd: magic, frame id, loop time, captured, taken, encoded, sent
+  let newestDrawn = -1;
   function onFrame(buf) {
+    const received = wallNow();
     const dv = new DataView(buf);
     const magic = String.fromCharCode(dv.getUint8(0), dv.getUint8(1), dv.getUint8(2), dv.getUint8(3));
-    if (magic !== "PPF1") return;
+    if (magic !== "PPF2") return;
     const id = dv.getUint32(4, true);
-    const wallMs = dv.getFloat64(16, true);
-    const blob = new Blob([new Uint8Array(buf, 24)], { type: "image/jpeg" });
+    const server = [8, 16, 24, 32, 40].map((k) => dv.getFloat64(k, true)); // t_s, 4 wall times
+    const ack = () => ws.send(JSON.stringify({ type: "ack", frame_id: id }));
+    // decoded off the main thread; two frames may be in flight, so an older one can finish last
+    const blob = new Blob([new Uint8Array(buf, HEADER)], { type: "image/jpeg" });
     createImageBitmap(blob).then((bmp) => {
+      const decoded = wallNow();
+      if (id < newestDrawn && newestDrawn - id < 2 ** 31) { bmp.close(); ack(); return; }
+      newestDrawn = id;
       if (st.image) st.image.close();
       st.image = bmp;
       draw();
-      const lat = Date.now() - wallMs;
+      const drawn = wallNow();
+      ack();
       stats.frames += 1;
-      stats.latencies.push(lat);
-      if (stats.latencies.length > 2000) stats.latencies.shift();
-      ws.send(JSON.stringify({ type: "ack", frame_id: id }));
-    }).catch(() => ws.send(JSON.stringify({ type: "ack", frame_id: id })));
+      stats.latencies.push(drawn - server[1]);
+      stats.stages.push([server[1], server[2], server[3], server[4], received, decoded, drawn]);
+      if (stats.latencies.length > 2000) { stats.latencies.shift(); stats.stages.shift(); }
+    }).catch(ack);
   }
 
   function onMessage(m) {
@@ -163,8 +176,13 @@
       }
     }
     st.t = m.t_s;
-    $("stats").textContent = statsText(m.t_s);
-    drawPlot();
+    // the side panel at a few Hz: the main thread's time goes to the frames (docs/console.md)
+    const now = performance.now();
+    if (now - st.panelAt > PANEL_MS) {
+      st.panelAt = now;
+      $("stats").textContent = statsText(m.t_s);
+      drawPlot();
+    }
     if (!st.image) schedule();
   }
 
