@@ -17,15 +17,23 @@ __all__ = ["DEFAULT_PORT", "add_console_options", "run_console"]
 DEFAULT_PORT = 8780
 
 
-def add_console_options(parser: Any) -> None:
-    """Add ``--console`` and its options to a ``sim``/``demo`` parser."""
-    group = parser.add_argument_group("console (instead of a batch run)")
-    group.add_argument(
-        "--console",
-        action="store_true",
-        help="run in real time with the operator console in the browser, until Ctrl-C "
-        "(robots start idle: click waypoints, press Go)",
-    )
+#: ``--console``'s help per command.
+CONSOLE_HELP = {
+    "sim": "run in real time with the operator console in the browser, until Ctrl-C "
+    "(robots start idle: click waypoints, press Go)",
+    "run": "serve the operator console in the browser: the camera image, click waypoints, "
+    "Go, Pause, Stop (docs/console.md)",
+    "replay": "open the recording in the console in the browser (a time slider; read-only) "
+    "instead of re-running it",
+}
+
+
+def add_console_options(parser: Any, *, kind: str = "sim") -> None:
+    """Add ``--console`` and its options to a ``sim``/``demo``, ``run`` or ``replay`` parser
+    (``kind``; ``--speed`` is the simulator's and the replay's)."""
+    title = "console (instead of a batch run)" if kind == "sim" else "console"
+    group = parser.add_argument_group(title)
+    group.add_argument("--console", action="store_true", help=CONSOLE_HELP[kind])
     group.add_argument(
         "--host",
         default="127.0.0.1",
@@ -37,12 +45,16 @@ def add_console_options(parser: Any) -> None:
     group.add_argument(
         "--token", help="the access token (default: generated when --host is not loopback)"
     )
+    if kind == "run":
+        return
     group.add_argument(
         "--speed",
         type=float,
         default=1.0,
         metavar="X",
-        help="simulated seconds per wall second (default 1: real time)",
+        help="simulated seconds per wall second (default 1: real time)"
+        if kind == "sim"
+        else "playback: recorded seconds per wall second (default 1)",
     )
 
 

@@ -56,6 +56,9 @@ def add_run_parser(sub: Any) -> None:
         "--status-every", type=positive_float, default=1.0, metavar="S", help="status line period"
     )
     p.add_argument("--quiet", action="store_true", help="no status lines")
+    from pixelpath.cli.console import add_console_options
+
+    add_console_options(p, kind="run")
     p.set_defaults(func=_cmd_run)
 
 
@@ -164,7 +167,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
             lens=setup.lens,
         )
         status = _Status(camera, clock, args.status_every, args.quiet)
-        actuator = actuator_from_config(cfg)  # a link that cannot open: one line, nothing sent
+        # the console binds its port before any link opens: a port in use sends nothing
+        console = _console(args, setup, loop, tasks, source, size)
+        try:
+            actuator = actuator_from_config(cfg)  # a link that cannot open: one line, nothing sent
+        except BaseException:
+            if console is not None:
+                console.close()
+            raise
         recorder = None
         try:
             if record_path is not None or args.foxglove:
@@ -182,11 +192,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
                     image_size_px=size,
                 )
             with_task = [i for i, r in enumerate(loop.robots) if tasks.get(str(r)) is not None]
-            return _drive(args, loop, source, actuator, clock, camera, status, recorder, with_task)
+            return _drive(
+                args, loop, source, actuator, clock, camera, status, recorder, with_task, console
+            )
         finally:
             try:
                 actuator.close()
             finally:
+                if console is not None:
+                    console.close()
                 if recorder is not None:
                     recorder.close()
                 _summary(camera, clock, status, record_path, args.quiet)
@@ -204,8 +218,16 @@ def _drive(
     status: _Status,
     recorder: Any,
     with_task: list[int],
+    console: Any = None,
 ) -> int:
     from pixelpath.runtime import run
+
+    on_step = status.on_step
+    if console is not None:
+
+        def on_step(out: Any) -> None:  # the status line, then the console (returns at once)
+            status.on_step(out)
+            console.on_step(out)
 
     def until(out: Any) -> bool:
         if args.duration is not None and out.t_s >= args.duration:
@@ -217,7 +239,7 @@ def _drive(
         return bool(camera.ended and camera.kind == "file" and clock.frame is None)
 
     if recorder is None:
-        run(loop, source, actuator, clock, until=until, on_step=status.on_step)
+        run(loop, source, actuator, clock, until=until, on_step=on_step)
         return EXIT_OK
     from pixelpath.record.ports import RecordingPorts
 
@@ -227,9 +249,41 @@ def _drive(
             return None
         return f.t_capture_s - clock.t0_s, f.image, source.last_detections
 
-    ports = RecordingPorts(recorder, source, actuator, frame_of=frame_of, then=status.on_step)
+    ports = RecordingPorts(recorder, source, actuator, frame_of=frame_of, then=on_step)
     run(loop, ports.source, ports.actuator, clock, until=until, on_step=ports.on_step)
     return EXIT_OK
+
+
+def _console(
+    args: argparse.Namespace,
+    setup: Any,
+    loop: Any,
+    tasks: Any,
+    source: Any,
+    size: tuple[int, int],
+) -> Any:
+    """``--console``: the operator console of this run, serving (None without ``--console``)."""
+    if not args.console:
+        return None
+    from pixelpath.console.live import LiveConsole
+
+    console = LiveConsole(
+        setup.config,
+        setup.image_model,
+        size,
+        loop,
+        tasks,
+        source,
+        title=str(args.config),
+        host=args.host,
+        port=args.port,
+        token=args.token,
+    )
+    console.start()
+    print(f"pixelpath console: {console.url}  (Ctrl-C to stop)", flush=True)
+    if console.server.security.token is not None and args.token is None:
+        print("  the token was generated for this run; open the address above", flush=True)
+    return console
 
 
 def _calibration_text(setup: Any) -> str | None:

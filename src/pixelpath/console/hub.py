@@ -411,6 +411,18 @@ class ConsoleHub:
             ],
         }
 
+    def show_path(self, robot: RobotId, task: Task | None) -> None:
+        """Show ``robot``'s path (a task it was given elsewhere: its config, a recording); a task
+        that is not a path clears it. Thread-safe enough: the page gets it with the next packet."""
+        r = self._robots[self._index[robot]]
+        if isinstance(task, PathTask):
+            r.task = task
+            r.path = _sample(task.path)
+            r.waypoints = _round(task.path.waypoints_px)
+        else:
+            r.task, r.path, r.waypoints = None, None, None
+        self._paths_version += 1
+
     # ------------------------------------------------------------------ the browser's side
     def robot(self, name: str | int) -> RobotId:
         """The robot called ``name`` (``unknown_robot`` MessageError otherwise)."""
@@ -482,7 +494,8 @@ class ConsoleHub:
             elif isinstance(cmd, Reset):
                 op.reset(None if cmd.robot is None else self.robot(cmd.robot))
             self.commands.append((time.time(), last_t, cmd.type))
-            return {"type": "ok", "ref": ref, "command": cmd.type}
+            # t_s: the loop time of the last step before the command (it applies from the next)
+            return {"type": "ok", "ref": ref, "command": cmd.type, "t_s": _finite(last_t, 6)}
         except MessageError as exc:
             exc.ref = ref
             raise

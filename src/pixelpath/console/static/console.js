@@ -25,7 +25,9 @@
   // stages: per frame drawn, the wall times [ms since the epoch] of its way: captured, taken by the
   // hub, encoded, handed to the socket (the server's, in the frame header), received, decoded,
   // drawn (the page's): the latency breakdown of docs/console.md
-  const stats = (window.ppStats = { frames: 0, latencies: [], stages: [], drawn: [], errors: [] });
+  const stats = (window.ppStats = {
+    frames: 0, latencies: [], stages: [], drawn: [], errors: [], replies: [],
+  });
   const wallNow = () => performance.timeOrigin + performance.now(); // Date.now(), to the µs
   window.addEventListener("error", (e) => stats.errors.push(String(e.message)));
 
@@ -120,6 +122,8 @@
       case "events": for (const e of m.events) onEvent(e); break;
       case "preview": onPreview(m); break;
       case "ok":
+        stats.replies.push(m);
+        if (stats.replies.length > 200) stats.replies.shift();
         if (m.command === "set_path" && m.ref === st.draft.setRef) {
           st.draft = emptyDraft(st.draft.robot);
           schedule();
@@ -374,6 +378,7 @@
     return { robot: d.robot, accepted: d.accepted, candidate: d.candidate, path: d.path,
       checking: d.checking };
   };
+  window.ppRobot = (key) => (st.robots[key] ? st.robots[key].last : null);
   window.ppClearDraft = () => { st.draft = emptyDraft(st.selected); hideRefusal(); schedule(); };
 
   // ------------------------------------------------------------------ drawing
