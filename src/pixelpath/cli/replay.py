@@ -31,6 +31,9 @@ def add_replay_parser(sub: Any) -> None:
         "that every command comes out bit for bit as recorded (exit 0; 3 if one differs).",
     )
     p.add_argument("recording", metavar="REC.mcap")
+    from pixelpath.cli.console import add_console_options
+
+    add_console_options(p, kind="replay")
     p.set_defaults(func=_cmd_replay)
 
 
@@ -61,6 +64,8 @@ def loop_of_recording(recording: Any) -> Any:
 def _cmd_replay(args: argparse.Namespace) -> int:
     from pixelpath.record.replay import read_recording, replay
 
+    if args.console:
+        return _replay_console(args)
     recording = read_recording(args.recording)
     loop = loop_of_recording(recording)
     result = replay(recording, loop)
@@ -73,3 +78,31 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         f"replayed {k} steps of {r} robot(s): commands differ from step {result.first_mismatch} on"
     )
     return EXIT_REPLAY_DIFFERS
+
+
+def _replay_console(args: argparse.Namespace) -> int:
+    """``replay REC.mcap --console``: the recording in the console until Ctrl-C (read-only)."""
+    from pixelpath.console.replay import ReplayConsole, load_view
+
+    view = load_view(args.recording)
+    console = ReplayConsole(
+        view, host=args.host, port=args.port, token=args.token, speed=args.speed
+    )
+    try:
+        console.start()
+        images = len(view.frames)
+        print(
+            f"pixelpath console: {console.url}  (Ctrl-C to stop)\n"
+            f"  {args.recording}: {len(view.outputs)} steps, {view.times_s[-1] - view.times_s[0]:.2f} s, "
+            f"{images} camera image(s), robots {', '.join(str(r) for r in view.robots)}",
+            flush=True,
+        )
+        if console.server.security.token is not None and args.token is None:
+            print("  the token was generated for this run; open the address above", flush=True)
+        console.run()
+    except KeyboardInterrupt as exc:
+        if type(exc) is not KeyboardInterrupt:  # SIGTERM (the CLI's Terminated): exit 143
+            raise
+    finally:
+        console.close()
+    return EXIT_OK

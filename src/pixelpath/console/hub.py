@@ -42,8 +42,10 @@ from pixelpath.console.messages import (
     Go,
     MessageError,
     Pause,
+    Play,
     Preview,
     Reset,
+    Seek,
     SetPath,
     Stop,
 )
@@ -77,6 +79,16 @@ class Operator(Protocol):
     def reset(self, robot: RobotId | None = None) -> None: ...
 
 
+class Player(Protocol):
+    """A recording's playback (``replay --console``): what ``seek`` and ``play`` commands move."""
+
+    def seek(self, t_s: float) -> None: ...
+    def play(self, playing: bool, speed: float | None = None) -> None: ...
+    def playback(self) -> dict[str, Any]:
+        """``{t_s, t0_s, t1_s, playing, speed}`` for the state message."""
+        ...
+
+
 class Listener(Protocol):
     """A browser connection (the server's): told when a new packet is ready, given the events."""
 
@@ -108,6 +120,8 @@ class Scene:
     obstacles : tuple of (name, polygon (K, 2) [px])
     landmarks : tuple of (marker id, corners (4, 2) [px])
     title : str
+    replay : bool
+        A recording (the page shows a time slider instead of the controls).
     """
 
     width_px: int
@@ -117,6 +131,7 @@ class Scene:
     obstacles: tuple[tuple[str, FloatArray], ...] = ()
     landmarks: tuple[tuple[int, FloatArray], ...] = ()
     title: str = "pixelpath"
+    replay: bool = False
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, title: str | None = None) -> Scene:
@@ -144,6 +159,7 @@ class Scene:
             "robots": [_name(r) for r in self.robots],
             "obstacles": [{"name": n, "polygon_px": _round(p)} for n, p in self.obstacles],
             "landmarks": [{"id": i, "corners_px": _round(c)} for i, c in self.landmarks],
+            "replay": self.replay,
         }
 
 
@@ -163,6 +179,7 @@ class Packet:
     paths_version: int
     taken_wall_ms: float = math.nan
     encoded_wall_ms: float = math.nan
+    history_version: int = 0
 
 
 @dataclass(slots=True)
@@ -207,6 +224,10 @@ class ConsoleHub:
         1..100.
     trace_steps : int
         How many recent steps :attr:`trace` keeps (tests check stops in it).
+    player : Player, optional
+        A recording's playback: ``seek`` and ``play`` commands go to it (refused without one).
+    read_only_reason : str
+        What a refused command is told without an operator.
     """
 
     def __init__(
@@ -217,6 +238,8 @@ class ConsoleHub:
         planner: Planner | None = None,
         jpeg_quality: int = 80,
         trace_steps: int = 4000,
+        player: Player | None = None,
+        read_only_reason: str = "this console only watches",
     ) -> None:
         if not 1 <= jpeg_quality <= 100:
             raise ConfigError(f"console: jpeg_quality must be in 1..100, got {jpeg_quality!r}")
@@ -230,7 +253,11 @@ class ConsoleHub:
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._slot: _Slot | None = None
-        self._events: deque[SupervisorEvent] = deque(maxlen=10_000)
+        self.player = player
+        self.read_only_reason = read_only_reason
+        self._events: deque[SupervisorEvent | dict[str, Any]] = deque(maxlen=10_000)
+        self._history: dict[str, Any] | None = None
+        self._history_version = 0
         self._listeners: list[Listener] = []
         self._thread: threading.Thread | None = None
         self._closed = threading.Event()
@@ -347,11 +374,12 @@ class ConsoleHub:
             self._paths_version,
             taken_wall_ms,
             encoded_wall_ms,
+            self._history_version,
         )
         self.latest = packet
         if jpeg is not None:
             self.frames_encoded += 1
-        event_msgs = [_event(e) for e in events]
+        event_msgs = [e if isinstance(e, dict) else _event(e) for e in events]
         for listener in listeners:
             if event_msgs:
                 listener.push_events(event_msgs)
@@ -398,7 +426,26 @@ class ConsoleHub:
                     "saturated": bool(flags[i][0]),
                 }
             )
-        return {"type": "state", "seq": seq, "t_s": round(out.t_s, 4), "robots": robots}
+        state = {"type": "state", "seq": seq, "t_s": round(out.t_s, 4), "robots": robots}
+        if self.player is not None:
+            state["playback"] = self.player.playback()
+        return state
+
+    def push_events(self, events: Sequence[dict[str, Any]]) -> None:
+        """Events from elsewhere than a step's output (a recording's), as ``events`` messages'
+        entries (``t_s``, ``robot``, ``kind``, ``reason``): sent with the next packet."""
+        self._events.extend(events)
+
+    def set_history(self, message: dict[str, Any]) -> None:
+        """What the page should show up to now after a jump in time (a recording's seek): a
+        ``history`` message (every robot's ``trail`` and ``errors``, the ``events``), sent to
+        every browser with the next packet, and to browsers that connect later."""
+        self._history = {**message, "type": "history"}
+        self._history_version += 1
+
+    def history_message(self) -> dict[str, Any] | None:
+        """The last :meth:`set_history` message (None: none)."""
+        return self._history
 
     def paths_message(self) -> dict[str, Any]:
         """Every robot's active path and waypoints (``paths``)."""
@@ -471,8 +518,16 @@ class ConsoleHub:
                     "path_px": _sample(task.path),
                     "length_px": round(float(task.path.length_px), 2),
                 }
+            if isinstance(cmd, Seek | Play):
+                if self.player is None:
+                    raise MessageError("bad_message", f"{cmd.type}: only a recording plays")
+                if isinstance(cmd, Seek):
+                    self.player.seek(float(cmd.t_s))
+                else:
+                    self.player.play(cmd.playing, None if cmd.speed is None else float(cmd.speed))
+                return {"type": "ok", "ref": ref, "command": cmd.type}
             if op is None:
-                raise MessageError("read_only", f"{cmd.type}: this console only watches")
+                raise MessageError("read_only", f"{cmd.type}: {self.read_only_reason}")
             last_t = self.trace[-1].t_s if self.trace else math.nan
             if isinstance(cmd, SetPath):
                 robot = self.robot(cmd.robot)

@@ -28,8 +28,10 @@ __all__ = [
     "Go",
     "MessageError",
     "Pause",
+    "Play",
     "Preview",
     "Reset",
+    "Seek",
     "SetPath",
     "Stop",
     "frame_header",
@@ -111,6 +113,21 @@ class Reset(_Message):
     robot: RobotName | None = None
 
 
+class Seek(_Message):
+    """A recording (``replay --console``): show the step at loop time ``t_s`` [s]."""
+
+    type: Literal["seek"]
+    t_s: SFloat | SInt = Field(ge=-1e9, le=1e9)
+
+
+class Play(_Message):
+    """A recording: play (``playing``) or pause, at ``speed`` recorded seconds per wall second."""
+
+    type: Literal["play"]
+    playing: bool
+    speed: SFloat | SInt | None = Field(None, gt=0, le=100)
+
+
 class Ack(_Message):
     """The browser has drawn frame ``frame_id`` (the server sends the next frame only then)."""
 
@@ -118,7 +135,7 @@ class Ack(_Message):
     frame_id: SInt = Field(ge=0, le=2**32 - 1)
 
 
-Command = Preview | SetPath | Go | Pause | Stop | EmergencyStop | Reset | Ack
+Command = Preview | SetPath | Go | Pause | Stop | EmergencyStop | Reset | Seek | Play | Ack
 _ADAPTER: TypeAdapter[Command] = TypeAdapter(Annotated[Command, Field(discriminator="type")])
 
 
@@ -185,7 +202,18 @@ def _one_line(exc: ValidationError, data: dict[str, Any]) -> str:
     return f"{loc[0]}.{where}: {err['msg']}"[:300]
 
 
-_TYPES = ("preview", "set_path", "go", "pause", "stop", "emergency_stop", "reset", "ack")
+_TYPES = (
+    "preview",
+    "set_path",
+    "go",
+    "pause",
+    "stop",
+    "emergency_stop",
+    "reset",
+    "seek",
+    "play",
+    "ack",
+)
 
 
 def frame_header(

@@ -230,6 +230,9 @@ def create_app(hub: ConsoleHub, security: Security) -> Any:
         try:
             await send_text(json.dumps(hub.scene.message()))
             await send_text(json.dumps(hub.paths_message()))
+            history = hub.history_message()
+            if history is not None:
+                await send_text(json.dumps(history, allow_nan=False))
             conn.ready.set()
             while True:
                 msg = await websocket.receive()
@@ -284,6 +287,7 @@ async def _sender(websocket: Any, conn: _Connection, hub: ConsoleHub, lock: asyn
     """Send the newest packet whenever there is one; frames only when the last one was drawn."""
     last_seq = -1
     paths_version = hub.paths_message()["version"]
+    history_version = hub.latest.history_version if hub.latest is not None else 0
     while True:
         await conn.ready.wait()
         conn.ready.clear()
@@ -299,6 +303,11 @@ async def _sender(websocket: Any, conn: _Connection, hub: ConsoleHub, lock: asyn
                 paths = hub.paths_message()
                 paths_version = paths["version"]
                 await websocket.send_text(json.dumps(paths))
+            if packet is not None and packet.history_version != history_version:
+                history_version = packet.history_version
+                history = hub.history_message()
+                if history is not None:
+                    await websocket.send_text(json.dumps(history, allow_nan=False))
             events = conn.take_events()
             if events:
                 await websocket.send_text(json.dumps({"type": "events", "events": events}))

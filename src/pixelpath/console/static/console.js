@@ -105,6 +105,7 @@
       const drawn = wallNow();
       ack();
       stats.frames += 1;
+      stats.frameT = server[0]; // the loop time of the step the drawn frame came with
       stats.latencies.push(drawn - server[1]);
       stats.stages.push([server[1], server[2], server[3], server[4], received, decoded, drawn]);
       if (stats.latencies.length > 2000) { stats.latencies.shift(); stats.stages.shift(); }
@@ -120,6 +121,7 @@
         schedule();
         break;
       case "events": for (const e of m.events) onEvent(e); break;
+      case "history": onHistory(m); break;
       case "preview": onPreview(m); break;
       case "ok":
         stats.replies.push(m);
@@ -135,6 +137,9 @@
 
   function onHello(m) {
     st.scene = m;
+    st.replay = !!m.replay;
+    document.body.classList.toggle("replay", st.replay);
+    $("replaybar").hidden = !st.replay;
     canvas.width = m.width_px + 2 * PAD;
     canvas.height = m.height_px + 2 * PAD;
     $("title").textContent = m.title;
@@ -164,11 +169,15 @@
       const rob = st.robots[key];
       if (!rob) continue;
       rob.last = r;
-      if (r.position_px[0] !== null) {
+      const prev = rob.trail.length ? rob.trail[rob.trail.length - 1] : null;
+      if (r.position_px[0] !== null && !(prev && prev[0] === m.t_s)) {
         rob.trail.push([m.t_s, r.position_px[0], r.position_px[1]]);
         while (rob.trail.length && rob.trail[0][0] < m.t_s - TRAIL_S) rob.trail.shift();
       }
-      if (r.reference_px !== null && r.error_px !== null) rob.errors.push([m.t_s, r.error_px]);
+      const lastErr = rob.errors.length ? rob.errors[rob.errors.length - 1] : null;
+      if (r.reference_px !== null && r.error_px !== null && !(lastErr && lastErr[0] === m.t_s)) {
+        rob.errors.push([m.t_s, r.error_px]);
+      }
       while (rob.errors.length && rob.errors[0][0] < m.t_s - PLOT_S) rob.errors.shift();
       const li = $("robot-" + key);
       if (li) {
@@ -180,6 +189,7 @@
       }
     }
     st.t = m.t_s;
+    if (m.playback) onPlayback(m.playback);
     // the side panel at a few Hz: the main thread's time goes to the frames (docs/console.md)
     const now = performance.now();
     if (now - st.panelAt > PANEL_MS) {
@@ -195,6 +205,49 @@
     const med = l.length ? l[Math.floor(l.length / 2)].toFixed(0) + " ms" : "–";
     return "t = " + t.toFixed(1) + " s · frames " + stats.frames + " · latency " + med;
   }
+
+  // ------------------------------------------------------------------ a recording
+  let seeking = false, seekTimer = 0, seekSent = 0;
+  function onPlayback(p) {
+    st.playback = p;
+    const s = $("seek");
+    s.min = p.t0_s; s.max = p.t1_s;
+    if (!seeking) s.value = p.t_s;
+    $("play").textContent = p.playing ? "Pause" : "Play";
+    $("clock").textContent = p.t_s.toFixed(2) + " / " + p.t1_s.toFixed(2) + " s";
+  }
+  function onHistory(m) {
+    // the state at a time jumped to: trails, errors and events up to it
+    for (const r of m.robots) {
+      const rob = st.robots[String(r.id)];
+      if (!rob) continue;
+      rob.trail = r.trail;
+      rob.errors = r.errors;
+    }
+    st.estop = false;
+    $("events").textContent = "";
+    for (const e of m.events) onEvent(e);
+    schedule();
+  }
+  function seekTo(t) {
+    const now = performance.now();
+    clearTimeout(seekTimer);
+    if (now - seekSent > 40) { seekSent = now; send({ type: "seek", t_s: t }); }
+    else seekTimer = setTimeout(() => { seekSent = performance.now(); send({ type: "seek", t_s: t }); }, 40);
+  }
+  $("seek").addEventListener("input", (ev) => { seeking = true; seekTo(Number(ev.target.value)); });
+  $("seek").addEventListener("change", (ev) => {
+    seeking = false;
+    clearTimeout(seekTimer);
+    send({ type: "seek", t_s: Number(ev.target.value) });
+    canvas.focus();
+  });
+  function togglePlay() {
+    send({ type: "play", playing: !(st.playback && st.playback.playing) });
+  }
+  $("play").onclick = togglePlay;
+  window.ppSeek = (t) => send({ type: "seek", t_s: t });
+  window.ppSend = (msg) => send(msg);
 
   function onEvent(e) {
     if (e.kind === "emergency_stop") st.estop = true;
@@ -285,7 +338,7 @@
     return best;
   }
   canvas.addEventListener("mousedown", (ev) => {
-    if (ev.button !== 0 || !st.scene) return;
+    if (ev.button !== 0 || !st.scene || st.replay) return;
     canvas.focus();
     const p = toImage(ev);
     const d = st.draft;
@@ -346,7 +399,7 @@
     propose(prev, prev[prev.length - 1] || null);
   }
   window.addEventListener("keydown", (ev) => {
-    if (ev.code === "Space") { ev.preventDefault(); estop(); return; }
+    if (ev.code === "Space") { ev.preventDefault(); if (st.replay) togglePlay(); else estop(); return; }
     if ((ev.key === "Delete" || ev.key === "Backspace") && st.hover >= 0) {
       ev.preventDefault(); removeWaypoint(st.hover); return;
     }
@@ -379,6 +432,7 @@
       checking: d.checking };
   };
   window.ppRobot = (key) => (st.robots[key] ? st.robots[key].last : null);
+  window.ppTrail = (key) => (st.robots[key] ? st.robots[key].trail : null);
   window.ppClearDraft = () => { st.draft = emptyDraft(st.selected); hideRefusal(); schedule(); };
 
   // ------------------------------------------------------------------ drawing
