@@ -11,6 +11,7 @@ import pytest
 MODULES = [
     "pixelpath.console.messages",
     "pixelpath.console.plan",
+    "pixelpath.console.replay",
     "pixelpath.console.server",
     "pixelpath.runtime.clocks_realtime",
 ]

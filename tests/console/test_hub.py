@@ -131,3 +131,70 @@ def test_commands_become_loop_operator_calls() -> None:
 def test_bad_settings() -> None:
     with pytest.raises(ConfigError, match="jpeg_quality"):
         ConsoleHub(Scene(64, 48, 30.0, ("ada",)), jpeg_quality=0)
+
+
+class Player:
+    def __init__(self) -> None:
+        self.calls: list[tuple[Any, ...]] = []
+
+    def seek(self, t_s: float) -> None:
+        self.calls.append(("seek", t_s))
+
+    def play(self, playing: bool, speed: float | None = None) -> None:
+        self.calls.append(("play", playing, speed))
+
+    def playback(self) -> dict[str, Any]:
+        return {"t_s": 1.0, "t0_s": 0.0, "t1_s": 2.0, "playing": False, "speed": 1.0}
+
+
+def test_a_recording_plays_and_refuses_every_command_that_drives() -> None:
+    player = Player()
+    hub = ConsoleHub(
+        Scene(64, 48, 30.0, ("ada",), replay=True), player=player, read_only_reason="replaying"
+    )
+    assert hub.scene.message()["replay"] is True
+    assert hub.command(parse_command('{"type": "seek", "t_s": 1.5}'))["command"] == "seek"  # type: ignore[index]
+    hub.command(parse_command('{"type": "play", "playing": true, "speed": 2}'))
+    assert player.calls == [("seek", 1.5), ("play", True, 2.0)]
+    for text in (
+        '{"type": "go", "robot": null}',
+        '{"type": "emergency_stop"}',
+        '{"type": "set_path", "robot": "ada", "waypoints_px": [[3, 4]]}',
+    ):
+        with pytest.raises(MessageError) as exc:
+            hub.command(parse_command(text))
+        assert exc.value.code == "read_only" and "replaying" in exc.value.message
+    # the state carries the playback; a history message waits for the next packet
+    hub.set_history({"t_s": 1.0, "robots": [], "events": []})
+    assert hub.history_message() == {"type": "history", "t_s": 1.0, "robots": [], "events": []}
+    hub.start()
+    try:
+        hub.on_step(_output(1.0))
+        _wait(lambda: hub.latest is not None)
+        assert hub.latest is not None and hub.latest.history_version == 1
+        assert json.loads(hub.latest.state_text)["playback"]["t1_s"] == 2.0
+    finally:
+        hub.close()
+
+
+def test_seek_and_play_are_refused_live() -> None:
+    hub = ConsoleHub(Scene(64, 48, 30.0, ("ada",)))
+    with pytest.raises(MessageError) as exc:
+        hub.command(parse_command('{"type": "seek", "t_s": 1.0}'))
+    assert exc.value.code == "bad_message" and "recording" in exc.value.message
+    with pytest.raises(MessageError):
+        parse_command('{"type": "play", "playing": true, "speed": 0}')
+
+
+def test_an_encoded_jpeg_is_sent_as_it_is() -> None:
+    hub = ConsoleHub(Scene(64, 48, 30.0, ("ada",)))
+    listener = Listener()
+    hub.attach(listener)
+    hub.start()
+    try:
+        hub.on_step(_output(0.0), frame=b"\xff\xd8not re-encoded")
+        _wait(lambda: hub.latest is not None)
+        assert hub.latest is not None and hub.latest.jpeg == b"\xff\xd8not re-encoded"
+        assert hub.latest.encoded_wall_ms >= hub.latest.taken_wall_ms >= hub.latest.capture_wall_ms
+    finally:
+        hub.close()

@@ -81,3 +81,24 @@ def test_frame_header() -> None:
     assert FRAME_HEADER.unpack(head) == (b"PPF2", 5, 1.5, 1e12, 1e12 + 1, 1e12 + 7.5, 1e12 + 8)
     unknown = FRAME_HEADER.unpack(frame_header(1, 0.0, 5.0))
     assert unknown[3] == 5.0 and all(math.isnan(x) for x in unknown[4:])
+
+
+def test_compressed_image_reads_foxglove_messages() -> None:
+    foxglove = pytest.importorskip("foxglove")
+    from foxglove.messages import CompressedImage, Timestamp
+
+    from pixelpath.console.replay import compressed_image
+
+    msg = CompressedImage(
+        timestamp=Timestamp(sec=12, nsec=345_000_000),
+        frame_id="camera",
+        data=b"\xff\xd8jpeg",
+        format="jpeg",
+    )
+    t, data = compressed_image(msg.encode())
+    assert t == pytest.approx(12.345) and data == b"\xff\xd8jpeg"
+    assert foxglove is not None
+    from pixelpath.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="truncated"):
+        compressed_image(msg.encode()[:-3])

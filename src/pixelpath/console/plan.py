@@ -160,9 +160,15 @@ class LivePlanner:
 
     Examples
     --------
-    >>> from pixelpath.io.live_config import load_live_config
-    >>> setup = load_live_config("examples/lab/lab_dds.toml")
-    >>> planner = LivePlanner(setup.config, setup.image_model, (1280, 720))
+    >>> import tomllib
+    >>> from pixelpath.live.config import lab_image_model, parse_live_config
+    >>> config = parse_live_config(tomllib.loads('''
+    ... camera = { source = "video.mp4" }
+    ... calibration = { source = "lab" }
+    ... robots = [{ name = "ada", marker_id = 1, link = { kind = "none" } }]
+    ... lab = {}
+    ... '''))
+    >>> planner = LivePlanner(config, lab_image_model(config), (1280, 720))
     >>> planner.plan("ada", [300, 400], [[400, 400], [500, 380]]).path.waypoints_px.shape
     (3, 2)
     >>> try:
