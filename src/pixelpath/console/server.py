@@ -189,8 +189,8 @@ class _Connection:
 STALL_S = 2.0
 
 #: Frames a browser may have unacknowledged (sent, not yet drawn). One frame in flight bounds the
-#: frame rate by the whole round trip (encode, send, decode, draw, acknowledge: ~70 ms, 14 frames/s
-#: measured); two let the next frame travel while the page draws the last (``docs/console.md``).
+#: frame rate by the whole round trip (encode, send, decode, draw, acknowledge); two let the next
+#: frame travel while the page decodes and draws the last (``docs/console.md``: measured both).
 IN_FLIGHT = 2
 
 
@@ -437,8 +437,13 @@ class ConsoleServer:
         if not 0 <= port <= 65535:
             raise ConfigError(f"--port: must be in 0..65535, got {port}")
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
-        sock = socket.socket(family, socket.SOCK_STREAM)
+        # IPPROTO_TCP named: asyncio turns Nagle's algorithm off (TCP_NODELAY) only on sockets
+        # whose proto says TCP, and a connection inherits the listening socket's. With Nagle on,
+        # a frame waited for the browser's (delayed, up to 40 ms) acknowledgement of the state
+        # message sent just before it: 44 ms median from socket to page (docs/console.md)
+        sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         try:
             sock.bind((host, port))
         except OSError as exc:
