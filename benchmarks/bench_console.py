@@ -176,7 +176,14 @@ def main() -> None:
         help="frames a browser may have unacknowledged (default: the server's IN_FLIGHT, 2)",
     )
     parser.add_argument("--modes", default="none,browser,stalled", help="which runs, in order")
+    parser.add_argument(
+        "--hub-nice", type=int, default=None, metavar="N", help="the hub thread's niceness"
+    )
     args = parser.parse_args()
+    if args.hub_nice is not None:
+        import pixelpath.console.hub as hub
+
+        hub.HUB_NICE = args.hub_nice
     if args.in_flight is not None:
         import pixelpath.console.server as server
 

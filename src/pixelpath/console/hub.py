@@ -66,6 +66,10 @@ __all__ = ["ConsoleHub", "Frame", "Listener", "Operator", "Packet", "Scene"]
 Frame = NDArray[np.uint8] | bytes | Callable[[], NDArray[np.uint8]]
 
 
+#: The hub thread's niceness (Linux: per thread): below the loop's priority.
+HUB_NICE = 10
+
+
 class Operator(Protocol):
     """The loop's operator interface (:class:`pixelpath.runtime.Loop`): queued and thread-safe."""
 
@@ -334,7 +338,7 @@ class ConsoleHub:
     def _work(self) -> None:
         # below the loop's priority: when the CPU is short, the loop's thread goes first
         with contextlib.suppress(AttributeError, OSError):
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), HUB_NICE)
         while not self._closed.is_set():
             self._wake.wait(0.5)
             self._wake.clear()
