@@ -239,3 +239,32 @@ def test_the_command_line_serves_the_recording(recording: Path) -> None:
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=15)
     assert proc.returncode == 0, err + out
+
+
+def test_operator_calls_are_shown_when_the_recording_has_them(tmp_path: Path) -> None:
+    """A recording with ``/pixelpath/operator`` (format 2): the calls are listed as events of the
+    step that applied them; without the channel nothing is missing but them."""
+    import foxglove
+
+    from pixelpath.record.mcap import Recorder
+    from pixelpath.records import LoopOutput
+
+    path = tmp_path / "ops.mcap"
+    rec = Recorder(path, config_toml=CONFIG, calibration_json=None, image_size_px=(640, 360))
+    if "/pixelpath/operator" not in rec._json:  # a pixelpath without the channel yet
+        rec._json["/pixelpath/operator"] = foxglove.Channel(
+            "/pixelpath/operator", message_encoding="json", context=rec._ctx
+        )
+    values = np.zeros((1, 11))
+    for k in range(3):
+        out = LoopOutput(k / 30, ("ada",), ("idle",), values, np.zeros((1, 4), dtype=bool))
+        rec.tick(k / 30, [], [], out)
+        if k == 1:
+            call = {"k": 1, "t_s": 1 / 30, "call": "emergency_stop", "robot": None}
+            rec._log("/pixelpath/operator", {**call, "start": True, "reason": "console"})
+    rec.close()
+    view = load_view(path)
+    assert [len(e) for e in view.events] == [0, 1, 0]
+    (event,) = view.events[1]
+    assert event["kind"] == "operator: emergency_stop" and event["reason"] == "console"
+    assert "/pixelpath/operator" in view.topics and view.frames == []

@@ -1,5 +1,4 @@
-"""The console's hub: what a process plugs the console into (the simulator now; ``run`` and
-``replay`` next).
+"""The console's hub: what a process plugs the console into (the simulator, ``run``, ``replay``).
 
 A process feeds the hub from the driver's ``on_step`` with every
 :class:`~pixelpath.records.LoopOutput` and the frame of that step, if any (an image, or a function
