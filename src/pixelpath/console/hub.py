@@ -1,5 +1,4 @@
-"""The console's hub: what a process plugs the console into (the simulator now; ``run`` and
-``replay`` next).
+"""The console's hub: what a process plugs the console into (the simulator, ``run``, ``replay``).
 
 A process feeds the hub from the driver's ``on_step`` with every
 :class:`~pixelpath.records.LoopOutput` and the frame of that step, if any (an image, or a function
@@ -42,8 +41,10 @@ from pixelpath.console.messages import (
     Go,
     MessageError,
     Pause,
+    Play,
     Preview,
     Reset,
+    Seek,
     SetPath,
     Stop,
 )
@@ -58,9 +59,14 @@ if TYPE_CHECKING:
 
 __all__ = ["ConsoleHub", "Frame", "Listener", "Operator", "Packet", "Scene"]
 
-#: A frame: an 8-bit grey or BGR image (H, W[, 3]), or a function that makes one (called on the
-#: hub's thread, only when a browser is watching).
-Frame = NDArray[np.uint8] | Callable[[], NDArray[np.uint8]]
+#: A frame: an 8-bit grey or BGR image (H, W[, 3]), a JPEG already encoded (``bytes``: a
+#: recording's), or a function that makes an image (called on the hub's thread, only when a browser
+#: is ready for a frame).
+Frame = NDArray[np.uint8] | bytes | Callable[[], NDArray[np.uint8]]
+
+
+#: The hub thread's niceness (Linux: per thread): below the loop's priority.
+HUB_NICE = 10
 
 
 class Operator(Protocol):
@@ -74,6 +80,16 @@ class Operator(Protocol):
     def stop(self, robot: RobotId, reason: str = ...) -> None: ...
     def emergency_stop(self, reason: str = ...) -> None: ...
     def reset(self, robot: RobotId | None = None) -> None: ...
+
+
+class Player(Protocol):
+    """A recording's playback (``replay --console``): what ``seek`` and ``play`` commands move."""
+
+    def seek(self, t_s: float) -> None: ...
+    def play(self, playing: bool, speed: float | None = None) -> None: ...
+    def playback(self) -> dict[str, Any]:
+        """``{t_s, t0_s, t1_s, playing, speed}`` for the state message."""
+        ...
 
 
 class Listener(Protocol):
@@ -107,6 +123,8 @@ class Scene:
     obstacles : tuple of (name, polygon (K, 2) [px])
     landmarks : tuple of (marker id, corners (4, 2) [px])
     title : str
+    replay : bool
+        A recording (the page shows a time slider instead of the controls).
     """
 
     width_px: int
@@ -116,6 +134,7 @@ class Scene:
     obstacles: tuple[tuple[str, FloatArray], ...] = ()
     landmarks: tuple[tuple[int, FloatArray], ...] = ()
     title: str = "pixelpath"
+    replay: bool = False
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, title: str | None = None) -> Scene:
@@ -143,12 +162,17 @@ class Scene:
             "robots": [_name(r) for r in self.robots],
             "obstacles": [{"name": n, "polygon_px": _round(p)} for n, p in self.obstacles],
             "landmarks": [{"id": i, "corners_px": _round(c)} for i, c in self.landmarks],
+            "replay": self.replay,
         }
 
 
 @dataclass(frozen=True, slots=True)
 class Packet:
-    """What the hub's thread made of one step: the state message and the JPEG (or None)."""
+    """What the hub's thread made of one step: the state message and the JPEG (or None).
+
+    The wall times [ms since the epoch] are the frame's way through the hub (the latency
+    breakdown): captured, taken by the hub's thread, JPEG done (NaN without a JPEG).
+    """
 
     seq: int
     t_s: float
@@ -156,6 +180,9 @@ class Packet:
     state_text: str
     jpeg: bytes | None
     paths_version: int
+    taken_wall_ms: float = math.nan
+    encoded_wall_ms: float = math.nan
+    history_version: int = 0
 
 
 @dataclass(slots=True)
@@ -200,6 +227,10 @@ class ConsoleHub:
         1..100.
     trace_steps : int
         How many recent steps :attr:`trace` keeps (tests check stops in it).
+    player : Player, optional
+        A recording's playback: ``seek`` and ``play`` commands go to it (refused without one).
+    read_only_reason : str
+        What a refused command is told without an operator.
     """
 
     def __init__(
@@ -210,6 +241,8 @@ class ConsoleHub:
         planner: Planner | None = None,
         jpeg_quality: int = 80,
         trace_steps: int = 4000,
+        player: Player | None = None,
+        read_only_reason: str = "this console only watches",
     ) -> None:
         if not 1 <= jpeg_quality <= 100:
             raise ConfigError(f"console: jpeg_quality must be in 1..100, got {jpeg_quality!r}")
@@ -223,7 +256,11 @@ class ConsoleHub:
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._slot: _Slot | None = None
-        self._events: deque[SupervisorEvent] = deque(maxlen=10_000)
+        self.player = player
+        self.read_only_reason = read_only_reason
+        self._events: deque[SupervisorEvent | dict[str, Any]] = deque(maxlen=10_000)
+        self._history: dict[str, Any] | None = None
+        self._history_version = 0
         self._listeners: list[Listener] = []
         self._thread: threading.Thread | None = None
         self._closed = threading.Event()
@@ -300,7 +337,7 @@ class ConsoleHub:
     def _work(self) -> None:
         # below the loop's priority: when the CPU is short, the loop's thread goes first
         with contextlib.suppress(AttributeError, OSError):
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), HUB_NICE)
         while not self._closed.is_set():
             self._wake.wait(0.5)
             self._wake.clear()
@@ -308,11 +345,11 @@ class ConsoleHub:
             if slot is None:
                 continue
             try:
-                self._publish(slot)
+                self._publish(slot, time.time() * 1000.0)
             except Exception as exc:  # a broken frame must not end the console
                 self.last_error = f"{type(exc).__name__}: {exc}"[:300]
 
-    def _publish(self, slot: _Slot) -> None:
+    def _publish(self, slot: _Slot, taken_wall_ms: float) -> None:
         started = time.perf_counter()
         events = []
         while self._events:
@@ -320,9 +357,14 @@ class ConsoleHub:
         with self._lock:
             listeners = list(self._listeners)
         jpeg = None
+        encoded_wall_ms = math.nan
         if slot.frame is not None and any(x.wants_frame() for x in listeners):
-            image = slot.frame() if callable(slot.frame) else slot.frame
-            jpeg = self._encode(image)
+            if isinstance(slot.frame, bytes):
+                jpeg = slot.frame  # already a JPEG (a recording's)
+            else:
+                image = slot.frame() if callable(slot.frame) else slot.frame
+                jpeg = self._encode(image)
+            encoded_wall_ms = time.time() * 1000.0
             self.frame_s.append(time.perf_counter() - started)
         self._seq += 1
         state = self._state(slot.output, self._seq)
@@ -333,11 +375,14 @@ class ConsoleHub:
             json.dumps(state, separators=(",", ":"), allow_nan=False),
             jpeg,
             self._paths_version,
+            taken_wall_ms,
+            encoded_wall_ms,
+            self._history_version,
         )
         self.latest = packet
         if jpeg is not None:
             self.frames_encoded += 1
-        event_msgs = [_event(e) for e in events]
+        event_msgs = [e if isinstance(e, dict) else _event(e) for e in events]
         for listener in listeners:
             if event_msgs:
                 listener.push_events(event_msgs)
@@ -384,7 +429,26 @@ class ConsoleHub:
                     "saturated": bool(flags[i][0]),
                 }
             )
-        return {"type": "state", "seq": seq, "t_s": round(out.t_s, 4), "robots": robots}
+        state = {"type": "state", "seq": seq, "t_s": round(out.t_s, 4), "robots": robots}
+        if self.player is not None:
+            state["playback"] = self.player.playback()
+        return state
+
+    def push_events(self, events: Sequence[dict[str, Any]]) -> None:
+        """Events from elsewhere than a step's output (a recording's), as ``events`` messages'
+        entries (``t_s``, ``robot``, ``kind``, ``reason``): sent with the next packet."""
+        self._events.extend(events)
+
+    def set_history(self, message: dict[str, Any]) -> None:
+        """What the page should show up to now after a jump in time (a recording's seek): a
+        ``history`` message (every robot's ``trail`` and ``errors``, the ``events``), sent to
+        every browser with the next packet, and to browsers that connect later."""
+        self._history = {**message, "type": "history"}
+        self._history_version += 1
+
+    def history_message(self) -> dict[str, Any] | None:
+        """The last :meth:`set_history` message (None: none)."""
+        return self._history
 
     def paths_message(self) -> dict[str, Any]:
         """Every robot's active path and waypoints (``paths``)."""
@@ -396,6 +460,18 @@ class ConsoleHub:
                 for n, r in zip(self.scene.robots, self._robots, strict=True)
             ],
         }
+
+    def show_path(self, robot: RobotId, task: Task | None) -> None:
+        """Show ``robot``'s path (a task it was given elsewhere: its config, a recording); a task
+        that is not a path clears it. Thread-safe enough: the page gets it with the next packet."""
+        r = self._robots[self._index[robot]]
+        if isinstance(task, PathTask):
+            r.task = task
+            r.path = _sample(task.path)
+            r.waypoints = _round(task.path.waypoints_px)
+        else:
+            r.task, r.path, r.waypoints = None, None, None
+        self._paths_version += 1
 
     # ------------------------------------------------------------------ the browser's side
     def robot(self, name: str | int) -> RobotId:
@@ -445,8 +521,16 @@ class ConsoleHub:
                     "path_px": _sample(task.path),
                     "length_px": round(float(task.path.length_px), 2),
                 }
+            if isinstance(cmd, Seek | Play):
+                if self.player is None:
+                    raise MessageError("bad_message", f"{cmd.type}: only a recording plays")
+                if isinstance(cmd, Seek):
+                    self.player.seek(float(cmd.t_s))
+                else:
+                    self.player.play(cmd.playing, None if cmd.speed is None else float(cmd.speed))
+                return {"type": "ok", "ref": ref, "command": cmd.type}
             if op is None:
-                raise MessageError("read_only", f"{cmd.type}: this console only watches")
+                raise MessageError("read_only", f"{cmd.type}: {self.read_only_reason}")
             last_t = self.trace[-1].t_s if self.trace else math.nan
             if isinstance(cmd, SetPath):
                 robot = self.robot(cmd.robot)
@@ -468,7 +552,8 @@ class ConsoleHub:
             elif isinstance(cmd, Reset):
                 op.reset(None if cmd.robot is None else self.robot(cmd.robot))
             self.commands.append((time.time(), last_t, cmd.type))
-            return {"type": "ok", "ref": ref, "command": cmd.type}
+            # t_s: the loop time of the last step before the command (it applies from the next)
+            return {"type": "ok", "ref": ref, "command": cmd.type, "t_s": _finite(last_t, 6)}
         except MessageError as exc:
             exc.ref = ref
             raise

@@ -5,7 +5,7 @@
 (function () {
   const PAD = 40; // image pixels of margin around the image on the canvas (clicks there: outside)
   const OFF = PAD + 0.5; // canvas coordinate of image coordinate 0 (pixel centres at integers)
-  const TRAIL_S = 60, PLOT_S = 30, REFUSAL_MS = 5000;
+  const TRAIL_S = 60, PLOT_S = 30, REFUSAL_MS = 5000, PANEL_MS = 200;
   const COLORS = ["#4fc3f7", "#ffb74d", "#ba68c8", "#81c784", "#f06292", "#fff176", "#a1887f"];
 
   const canvas = document.getElementById("image");
@@ -19,10 +19,16 @@
     estop: false, connected: false,
     // the draft of the selected robot: accepted waypoints, the candidate being checked, history
     draft: { robot: null, accepted: [], candidate: [], path: null, history: [] },
-    dragging: -1, hover: -1, refusal: null, pending: 0, nextId: 1, pathTimer: 0,
+    dragging: -1, hover: -1, refusal: null, pending: 0, nextId: 1, pathTimer: 0, panelAt: -1e9,
   };
   // what tests and the benchmark read
-  const stats = (window.ppStats = { frames: 0, latencies: [], drawn: [], errors: [] });
+  // stages: per frame drawn, the wall times [ms since the epoch] of its way: captured, taken by the
+  // hub, encoded, handed to the socket (the server's, in the frame header), received, decoded,
+  // drawn (the page's): the latency breakdown of docs/console.md
+  const stats = (window.ppStats = {
+    frames: 0, latencies: [], stages: [], drawn: [], errors: [], replies: [],
+  });
+  const wallNow = () => performance.timeOrigin + performance.now(); // Date.now(), to the µs
   window.addEventListener("error", (e) => stats.errors.push(String(e.message)));
 
   // ------------------------------------------------------------------ geometry
@@ -77,23 +83,33 @@
     return msg.id;
   }
 
+  const HEADER = 48; // <4sIddddd: magic, frame id, loop time, captured, taken, encoded, sent
+  let newestDrawn = -1;
   function onFrame(buf) {
+    const received = wallNow();
     const dv = new DataView(buf);
     const magic = String.fromCharCode(dv.getUint8(0), dv.getUint8(1), dv.getUint8(2), dv.getUint8(3));
-    if (magic !== "PPF1") return;
+    if (magic !== "PPF2") return;
     const id = dv.getUint32(4, true);
-    const wallMs = dv.getFloat64(16, true);
-    const blob = new Blob([new Uint8Array(buf, 24)], { type: "image/jpeg" });
+    const server = [8, 16, 24, 32, 40].map((k) => dv.getFloat64(k, true)); // t_s, 4 wall times
+    const ack = () => ws.send(JSON.stringify({ type: "ack", frame_id: id }));
+    // decoded off the main thread; two frames may be in flight, so an older one can finish last
+    const blob = new Blob([new Uint8Array(buf, HEADER)], { type: "image/jpeg" });
     createImageBitmap(blob).then((bmp) => {
+      const decoded = wallNow();
+      if (id < newestDrawn && newestDrawn - id < 2 ** 31) { bmp.close(); ack(); return; }
+      newestDrawn = id;
       if (st.image) st.image.close();
       st.image = bmp;
       draw();
-      const lat = Date.now() - wallMs;
+      const drawn = wallNow();
+      ack();
       stats.frames += 1;
-      stats.latencies.push(lat);
-      if (stats.latencies.length > 2000) stats.latencies.shift();
-      ws.send(JSON.stringify({ type: "ack", frame_id: id }));
-    }).catch(() => ws.send(JSON.stringify({ type: "ack", frame_id: id })));
+      stats.frameT = server[0]; // the loop time of the step the drawn frame came with
+      stats.latencies.push(drawn - server[1]);
+      stats.stages.push([server[1], server[2], server[3], server[4], received, decoded, drawn]);
+      if (stats.latencies.length > 2000) { stats.latencies.shift(); stats.stages.shift(); }
+    }).catch(ack);
   }
 
   function onMessage(m) {
@@ -105,8 +121,11 @@
         schedule();
         break;
       case "events": for (const e of m.events) onEvent(e); break;
+      case "history": onHistory(m); break;
       case "preview": onPreview(m); break;
       case "ok":
+        stats.replies.push(m);
+        if (stats.replies.length > 200) stats.replies.shift();
         if (m.command === "set_path" && m.ref === st.draft.setRef) {
           st.draft = emptyDraft(st.draft.robot);
           schedule();
@@ -118,6 +137,9 @@
 
   function onHello(m) {
     st.scene = m;
+    st.replay = !!m.replay;
+    document.body.classList.toggle("replay", st.replay);
+    $("replaybar").hidden = !st.replay;
     canvas.width = m.width_px + 2 * PAD;
     canvas.height = m.height_px + 2 * PAD;
     $("title").textContent = m.title;
@@ -147,11 +169,15 @@
       const rob = st.robots[key];
       if (!rob) continue;
       rob.last = r;
-      if (r.position_px[0] !== null) {
+      const prev = rob.trail.length ? rob.trail[rob.trail.length - 1] : null;
+      if (r.position_px[0] !== null && !(prev && prev[0] === m.t_s)) {
         rob.trail.push([m.t_s, r.position_px[0], r.position_px[1]]);
         while (rob.trail.length && rob.trail[0][0] < m.t_s - TRAIL_S) rob.trail.shift();
       }
-      if (r.reference_px !== null && r.error_px !== null) rob.errors.push([m.t_s, r.error_px]);
+      const lastErr = rob.errors.length ? rob.errors[rob.errors.length - 1] : null;
+      if (r.reference_px !== null && r.error_px !== null && !(lastErr && lastErr[0] === m.t_s)) {
+        rob.errors.push([m.t_s, r.error_px]);
+      }
       while (rob.errors.length && rob.errors[0][0] < m.t_s - PLOT_S) rob.errors.shift();
       const li = $("robot-" + key);
       if (li) {
@@ -163,8 +189,14 @@
       }
     }
     st.t = m.t_s;
-    $("stats").textContent = statsText(m.t_s);
-    drawPlot();
+    if (m.playback) onPlayback(m.playback);
+    // the side panel at a few Hz: the main thread's time goes to the frames (docs/console.md)
+    const now = performance.now();
+    if (now - st.panelAt > PANEL_MS) {
+      st.panelAt = now;
+      $("stats").textContent = statsText(m.t_s);
+      drawPlot();
+    }
     if (!st.image) schedule();
   }
 
@@ -173,6 +205,49 @@
     const med = l.length ? l[Math.floor(l.length / 2)].toFixed(0) + " ms" : "–";
     return "t = " + t.toFixed(1) + " s · frames " + stats.frames + " · latency " + med;
   }
+
+  // ------------------------------------------------------------------ a recording
+  let seeking = false, seekTimer = 0, seekSent = 0;
+  function onPlayback(p) {
+    st.playback = p;
+    const s = $("seek");
+    s.min = p.t0_s; s.max = p.t1_s;
+    if (!seeking) s.value = p.t_s;
+    $("play").textContent = p.playing ? "Pause" : "Play";
+    $("clock").textContent = p.t_s.toFixed(2) + " / " + p.t1_s.toFixed(2) + " s";
+  }
+  function onHistory(m) {
+    // the state at a time jumped to: trails, errors and events up to it
+    for (const r of m.robots) {
+      const rob = st.robots[String(r.id)];
+      if (!rob) continue;
+      rob.trail = r.trail;
+      rob.errors = r.errors;
+    }
+    st.estop = false;
+    $("events").textContent = "";
+    for (const e of m.events) onEvent(e);
+    schedule();
+  }
+  function seekTo(t) {
+    const now = performance.now();
+    clearTimeout(seekTimer);
+    if (now - seekSent > 40) { seekSent = now; send({ type: "seek", t_s: t }); }
+    else seekTimer = setTimeout(() => { seekSent = performance.now(); send({ type: "seek", t_s: t }); }, 40);
+  }
+  $("seek").addEventListener("input", (ev) => { seeking = true; seekTo(Number(ev.target.value)); });
+  $("seek").addEventListener("change", (ev) => {
+    seeking = false;
+    clearTimeout(seekTimer);
+    send({ type: "seek", t_s: Number(ev.target.value) });
+    canvas.focus();
+  });
+  function togglePlay() {
+    send({ type: "play", playing: !(st.playback && st.playback.playing) });
+  }
+  $("play").onclick = togglePlay;
+  window.ppSeek = (t) => send({ type: "seek", t_s: t });
+  window.ppSend = (msg) => send(msg);
 
   function onEvent(e) {
     if (e.kind === "emergency_stop") st.estop = true;
@@ -263,7 +338,7 @@
     return best;
   }
   canvas.addEventListener("mousedown", (ev) => {
-    if (ev.button !== 0 || !st.scene) return;
+    if (ev.button !== 0 || !st.scene || st.replay) return;
     canvas.focus();
     const p = toImage(ev);
     const d = st.draft;
@@ -324,7 +399,7 @@
     propose(prev, prev[prev.length - 1] || null);
   }
   window.addEventListener("keydown", (ev) => {
-    if (ev.code === "Space") { ev.preventDefault(); estop(); return; }
+    if (ev.code === "Space") { ev.preventDefault(); if (st.replay) togglePlay(); else estop(); return; }
     if ((ev.key === "Delete" || ev.key === "Backspace") && st.hover >= 0) {
       ev.preventDefault(); removeWaypoint(st.hover); return;
     }
@@ -356,6 +431,8 @@
     return { robot: d.robot, accepted: d.accepted, candidate: d.candidate, path: d.path,
       checking: d.checking };
   };
+  window.ppRobot = (key) => (st.robots[key] ? st.robots[key].last : null);
+  window.ppTrail = (key) => (st.robots[key] ? st.robots[key].trail : null);
   window.ppClearDraft = () => { st.draft = emptyDraft(st.selected); hideRefusal(); schedule(); };
 
   // ------------------------------------------------------------------ drawing
