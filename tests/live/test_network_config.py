@@ -211,3 +211,9 @@ def _toml(doc: dict[str, Any]) -> str:
 
     table("", doc, "")
     return "\n".join(out) + "\n"
+
+
+def test_the_lab_model_of_a_network_config_is_its_first_cameras() -> None:
+    setup = load_live_config(EXAMPLE)  # [camera] and the setup's model: the first camera's
+    first = load_network(setup).network.view("left").model
+    assert np.allclose(setup.image_model.theta, first.theta, rtol=1e-12, atol=1e-12)

@@ -575,11 +575,20 @@ def lab_image_model(config: LiveConfig) -> ImageModel:
     """The exact image model of the lab camera for the markers' plane (``calibration.source = "lab"``).
 
     The detector measures the marker centre, ``markers.height_m`` above the floor, so the model is
-    that plane's (as in the scenario's rendered sensing).
+    that plane's (as in the scenario's rendered sensing). With a camera network: the first camera's
+    (``[camera]`` is the first camera's; :mod:`pixelpath.live.network` has every camera's).
     """
     if config.lab is None:
         raise ConfigError('calibration.source: "lab" needs a [lab] table')
     camera = lab_camera(config.lab)
+    if config.cameras and config.lab.cameras:
+        from pixelpath.scenario.cameras import _camera
+
+        first = config.cameras[0].name
+        j, lc = next((j, c) for j, c in enumerate(config.lab.cameras) if c.name == first)
+        pinhole = _camera(lc, f"lab.cameras[{j}]").camera
+        assert pinhole is not None  # the lab's cameras are physical (checked by the schema)
+        camera = pinhole
     g = camera.plane_to_image(config.markers.height_m)
     w, h = camera.width_px, camera.height_px
     return ImageModel.from_ground_to_image(g, ((w - 1) / 2.0, (h - 1) / 2.0))
