@@ -24,6 +24,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
+from pixelpath._kernels import ckernel
 from pixelpath._types import FloatArray
 from pixelpath.control._kernel import ARRAY, flatness_update, flatness_update1
 from pixelpath.control.base import ControllerBase, ControlOutput, ProbeConfig
@@ -100,6 +101,9 @@ class FlatnessController(ControllerBase):
             limits.min_speed_mps,
             self.probe_speed_mps,
         )
+        # the compiled form of the kernel (pixelpath._kernels), or None: the Python forms
+        self._ck = ckernel()
+        self._cprm = np.array([*self._theta, *self._gains, *self._limits, self.dt_s]).tobytes()
 
     def step(
         self,
@@ -144,6 +148,28 @@ class FlatnessController(ControllerBase):
             flat_accel = np.array([[one[2], one[3]]])
             saturated = np.array([one[4]])
             invalid = np.array([one[5]])
+        elif self._ck is not None and c.shape == (n, 2):
+            f64 = np.float64
+            speed, turn = np.empty(n), np.empty(n)
+            flat_accel = np.empty((n, 2))
+            saturated, invalid = np.empty(n, dtype=bool), np.empty(n, dtype=bool)
+            self._ck.flat_update(
+                self._cprm,
+                np.ascontiguousarray(c, dtype=f64),
+                np.ascontiguousarray(cd, dtype=f64),
+                *(
+                    np.ascontiguousarray(np.broadcast_to(a, c.shape), dtype=f64)
+                    for a in (reference.position_px, reference.velocity_px_s, reference.accel_px_s2)
+                ),
+                np.ascontiguousarray(self.speed_mps, dtype=f64),
+                np.ascontiguousarray(probing, dtype=bool),
+                np.ascontiguousarray(ok, dtype=bool),
+                speed,
+                turn,
+                flat_accel,
+                saturated,
+                invalid,
+            )
         else:
             rp, rd, ra = (
                 a if a.shape == c.shape else np.broadcast_to(a, c.shape)
@@ -190,17 +216,22 @@ class FlatnessController(ControllerBase):
         if tracked and left != left:  # NaN: not started, start the probe
             left = self.probe.duration_s
         probing = tracked and left > 0.5 * dt
-        out = flatness_update1(
-            self._theta,
-            self._gains,
-            self._limits,
-            dt,
-            state,
-            reference,
-            self.speed_mps.item(0),
-            probing,
-            tracked,
-        )
+        if self._ck is not None:
+            out = self._ck.flat_update1(
+                self._cprm, state, reference, self.speed_mps.item(0), probing, tracked
+            )
+        else:
+            out = flatness_update1(
+                self._theta,
+                self._gains,
+                self._limits,
+                dt,
+                state,
+                reference,
+                self.speed_mps.item(0),
+                probing,
+                tracked,
+            )
         speed, turn, au, av, saturated, invalid = out
         self.speed_mps[0] = speed
         if tracked:

@@ -63,6 +63,26 @@ __all__ = [
 _GL_NODES: tuple[tuple[float, float], ...] = tuple(
     (float(t), float(w)) for t, w in zip(_GL_T, _GL_WT, strict=True)
 )
+#: The compiled kernel's constants (``pixelpath._ckernel.path_step``): the 16 Gauss-Legendre nodes
+#: on [0, 1], their weights, then sqrt(3) / 2.
+C_CONSTANTS: bytes = np.array([*_GL_T, *_GL_WT, _HALF_SQRT3], dtype=np.float64).tobytes()
+
+
+def c_options(opt: Options, n: int) -> FloatArray:
+    """``opt`` as the compiled kernel reads it: ``(n, 7)`` rows of (speed, end_sq, two_decel,
+    decel, window, arc_timing as 0/1, dt) per robot."""
+    cols = (
+        opt.speed_px_s,
+        opt.end_sq,
+        opt.two_decel,
+        opt.decel_px_s2,
+        opt.window_px,
+        np.asarray(opt.arc_timing, dtype=np.float64),
+        opt.dt_s,
+    )
+    return np.ascontiguousarray(
+        np.stack([np.broadcast_to(np.asarray(c, dtype=np.float64), (n,)) for c in cols], axis=-1)
+    )
 
 
 # ----------------------------------------------------------------------------- ops namespaces

@@ -34,6 +34,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pixelpath._kernels import ckernel
 from pixelpath._types import FloatArray, IntArray
 from pixelpath.errors import ConfigError, PathError
 from pixelpath.path import _kernel
@@ -235,6 +236,8 @@ class PathFollower:
         self._s1: float | None = None  # one robot: progress (floats) ...
         self._first1 = 0  # ... and the first segment its last window met (a cursor)
         self._shape1: tuple[int, ...] = (1,)  # batch shape of the last one-robot at()
+        self._ck = ckernel()  # the compiled kernels (pixelpath._kernels), or None
+        self._cargs: tuple[Any, ...] | None = None  # their packed path (built on first use)
 
     def __setattr__(self, name: str, value: object) -> None:
         if name in _FOLLOWER_OPTIONS and hasattr(self, "_opt"):
@@ -289,6 +292,16 @@ class PathFollower:
         if fp is None:
             fp = self._float_path = _kernel.FloatPath(self.path)
         s_prev = self._s1
+        if s_prev is not None and self._ck is not None:  # the compiled kernel: the same steps
+            cargs = self._cargs
+            if cargs is None:
+                cargs = self._cargs = self._c_path(fp)
+            frame, first_c, s = self._ck.path_advance1(*cargs, s_prev, self._first1, u, v)
+            self._s1, self._first1 = s, first_c
+            out = frame if frame is not None else self._frame_tuple(s)  # None: a cusp
+            if self.profile is not None:
+                return self._retime1(self.profile, out)
+            return out
         if s_prev is None:
             if self._batch is not None:
                 raise ConfigError(
@@ -309,22 +322,33 @@ class PathFollower:
         try:
             out = _kernel.frame1(fp, self._opt, s, j)
         except ZeroDivisionError:  # a cusp, |c'| = 0: the array form's inf/NaN (and warnings)
-            fr = self.frame(np.array([s]))
-            out = (
-                *(float(x) for x in fr.position_px[0]),
-                *(float(x) for x in fr.velocity_px_s[0]),
-                *(float(x) for x in fr.accel_px_s2[0]),
-                s,
-                float(fr.arc_px[0]),
-                float(fr.remaining_px[0]),
-                *(float(x) for x in fr.tangent[0]),
-                bool(fr.done[0]),
-            )  # type: ignore[assignment]
+            out = self._frame_tuple(s)
         self._s1 = s
         self._first1 = first
         if self.profile is not None:
             return self._retime1(self.profile, out)
         return out
+
+    def _frame_tuple(self, s: float) -> Frame1:
+        """The array form's frame at ``s`` as a float tuple (where the float form cannot: a cusp)."""
+        fr = self.frame(np.array([s]))
+        return (
+            *(float(x) for x in fr.position_px[0]),
+            *(float(x) for x in fr.velocity_px_s[0]),
+            *(float(x) for x in fr.accel_px_s2[0]),
+            s,
+            float(fr.arc_px[0]),
+            float(fr.remaining_px[0]),
+            *(float(x) for x in fr.tangent[0]),
+            bool(fr.done[0]),
+        )  # type: ignore[return-value]
+
+    def _c_path(self, fp: _kernel.FloatPath) -> tuple[Any, ...]:
+        """The leading arguments of ``_ckernel.path_advance1`` for this path and options."""
+        ps = PathSet.from_paths([self.path])
+        opt = _kernel.c_options(self._opt, 1).tobytes()
+        return (ps.closest, ps.frame, ps.bounds, _kernel.C_CONSTANTS, opt, 0, fp.n, fp.s_max,
+                fp.length_px)  # fmt: skip
 
     def _retime1(self, profile: SpeedProfile, out: Frame1) -> Frame1:
         """The profile's speed in a float frame (:func:`pixelpath.path.timing.retime`, one robot)."""
@@ -575,6 +599,12 @@ class BatchFollower:
             self._cruise = np.broadcast_to(columns["speed_px_s"], (n,)).copy()
             self._end_sq = np.broadcast_to(columns["end_speed_px_s"], (n,)) ** 2
             self._two_decel = 2.0 * np.broadcast_to(columns["decel_px_s2"], (n,))
+        # the compiled kernel (pixelpath._kernels), or None; its per-robot options and ranges
+        self._ck = ckernel()
+        if self._ck is not None:
+            self._c_opt = _kernel.c_options(self._opt, n)
+            self._c_start = np.ascontiguousarray(paths.start[self.path_index])
+            self._c_paths = (paths.closest, paths.frame, paths.bounds, _kernel.C_CONSTANTS)
 
     @classmethod
     def from_followers(cls, followers: Sequence[PathFollower]) -> BatchFollower:
@@ -680,6 +710,13 @@ class BatchFollower:
             raise PathError("position_px: must be finite, got NaN or inf")
         if n == 0:
             return (*(np.empty(0) for _ in range(11)), np.empty(0, dtype=bool))
+        if self._ck is not None and not np.count_nonzero(
+            self._pending if sel is None else self._pending[sel]
+        ):
+            out = self._advance_c(qu, qv, sel)
+            if self._profiles is None:
+                return out
+            return self._retime(self._profiles, out, sel)
         paths = self.paths
         if sel is None:
             opt, robots_, s_prev, first, pending = (
@@ -714,6 +751,29 @@ class BatchFollower:
         if self._profiles is None:
             return out
         return self._retime(self._profiles, out, sel)
+
+    def _advance_c(self, qu: FloatArray, qv: FloatArray, sel: IntArray | None) -> tuple[Any, ...]:
+        """:meth:`advance` for robots past their first step, by the compiled kernel (one call)."""
+        assert self._ck is not None
+        rob = self._robots
+        if not (self._s.flags.c_contiguous and self._s.dtype == np.float64):
+            self._s = np.ascontiguousarray(self._s, dtype=np.float64)
+        if not (self._first.flags.c_contiguous and self._first.dtype == np.intp):
+            self._first = np.ascontiguousarray(self._first, dtype=np.intp)
+        f64 = np.float64
+        u, v = np.ascontiguousarray(qu, dtype=f64), np.ascontiguousarray(qv, dtype=f64)
+        n = u.shape[0]
+        out = np.empty((12, n))
+        if sel is None:
+            self._ck.path_step(*self._c_paths, self._c_opt, self._c_start, rob.sent, rob.s_max,
+                               rob.length_px, self._s, self._first, u, v, out)  # fmt: skip
+        else:
+            s, first = self._s[sel], self._first[sel]
+            self._ck.path_step(*self._c_paths, self._c_opt[sel], self._c_start[sel],
+                               rob.sent[sel], rob.s_max[sel], rob.length_px[sel], s, first, u, v,
+                               out)  # fmt: skip
+            self._s[sel], self._first[sel] = s, first
+        return (*out[:11], out[11] != 0.0)
 
     def _retime(
         self, table: ProfileTable, out: tuple[Any, ...], sel: IntArray | None
