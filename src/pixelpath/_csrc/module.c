@@ -99,7 +99,8 @@ done:
     return res;
 }
 
-/* ekf_step1(prm, S, C, yu, yv, yh, t, pre, post) -> (u, v, u_dot, v_dot): one robot (R = 1) */
+/* ekf_step1(prm, S, C, yu, yv, yh, t, pre, post) -> (u, v, u_dot, v_dot) then the same lead_s
+ * ahead: one robot (R = 1) */
 static PyObject *py_ekf_step1(PyObject *self, PyObject *args) {
     Py_buffer prm = {0}, st = {0}, cmd = {0};
     double yu, yv, yh, t;
@@ -122,7 +123,7 @@ static PyObject *py_ekf_step1(PyObject *self, PyObject *args) {
         ekf_step_one((const EkfPrm *)prm.buf, s, (const double *)cmd.buf, 2, t, yu, yv, yh,
                      plan_pre, n_pre, plan_post, n_post);
         double *o = s + EKF_NOW;
-        res = Py_BuildValue("(dddd)", o[0], o[1], o[2], o[3]);
+        res = Py_BuildValue("(dddddddd)", o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7]);
     }
 done:
     RELEASE(&prm, &st, &cmd);
@@ -344,6 +345,166 @@ done:
     return res;
 }
 
+/* profile_retime(speed_sq, step, last, has, cruise, end_sq, two_decel, rows, out): the robots'
+ * speed profiles applied to a batch of frames out (12, n) in place (BatchFollower._retime:
+ * ProfileTable.at, the stopping ramp, timing.retime); rows (n,) the robots' rows of the table */
+static PyObject *py_profile_retime(PyObject *self, PyObject *args) {
+    Py_buffer sq = {0}, stp = {0}, lst = {0}, has = {0}, cr = {0}, es = {0}, td = {0}, rw = {0},
+              out = {0};
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*y*w*", &sq, &stp, &lst, &has, &cr, &es, &td, &rw,
+                          &out))
+        return NULL;
+    PyObject *res = NULL;
+    Py_ssize_t n_rows = stp.len / (Py_ssize_t)sizeof(double);
+    Py_ssize_t n = rw.len / (Py_ssize_t)sizeof(Py_ssize_t);
+    Py_ssize_t n_max = n_rows > 0 ? sq.len / (Py_ssize_t)sizeof(double) / n_rows : 0;
+    Py_ssize_t r1 = n_rows * (Py_ssize_t)sizeof(double);
+    if (!need(&lst, n_rows * sizeof(Py_ssize_t), "last") || !need(&has, n_rows, "has") ||
+        !need(&cr, r1, "cruise") || !need(&es, r1, "end_sq") || !need(&td, r1, "two_decel") ||
+        !need(&out, 12 * n * (Py_ssize_t)sizeof(double), "out"))
+        goto done;
+    {
+        const double *w_sq = sq.buf, *step = stp.buf, *cruise = cr.buf, *end_sq = es.buf;
+        const double *two_decel = td.buf;
+        const Py_ssize_t *last = lst.buf, *rows = rw.buf;
+        const unsigned char *hv = has.buf;
+        double *o = out.buf;
+        for (Py_ssize_t k = 0; k < n; k++) {
+            Py_ssize_t r = rows[k];
+            if (r < 0 || r >= n_rows || last[r] < 1 || last[r] >= n_max) {
+                PyErr_SetString(PyExc_ValueError, "_ckernel: a row outside the profile table");
+                goto done;
+            }
+        }
+        for (Py_ssize_t k = 0; k < n; k++) {
+            Py_ssize_t r = rows[k];
+            double arc = o[7 * n + k], rem = o[8 * n + k];
+            double tu = o[9 * n + k], tv = o[10 * n + k];
+            /* ProfileTable.at */
+            double lastf = (double)last[r];
+            double x = (isfinite(arc) ? arc : 0.0) / step[r];
+            x = x < 0.0 ? 0.0 : (x > lastf ? lastf : x); /* np.clip (x is not NaN here) */
+            Py_ssize_t i = (Py_ssize_t)x;
+            if (i > last[r] - 1) i = last[r] - 1;
+            const double *row = w_sq + n_max * r;
+            double w0 = row[i], w1 = row[i + 1];
+            double w = w0 + (x - (double)i) * (w1 - w0);
+            double vp = hv[r] ? sqrt(w) : INFINITY;
+            double dvp = (w1 - w0) / (2.0 * step[r]);
+            /* the follower's own speed: the stopping ramp under the cruise */
+            double ramp = sqrt(end_sq[r] + two_decel[r] * (rem > 0.0 ? rem : 0.0));
+            double vk = ramp < cruise[r] ? ramp : cruise[r]; /* np.minimum (NaN-free here) */
+            if (isnan(ramp) || isnan(cruise[r])) vk = NAN;
+            /* timing.retime */
+            int slower = vp < vk;
+            double v = slower ? vp : vk;
+            double ratio = vk > 0.0 ? v / vk : 1.0;
+            double au = o[4 * n + k], av = o[5 * n + k];
+            double along = au * tu + av * tv;
+            double nu = au - along * tu, nv = av - along * tv;
+            double new_along = slower ? dvp : along;
+            double r2 = ratio * ratio;
+            o[2 * n + k] = o[2 * n + k] * ratio;
+            o[3 * n + k] = o[3 * n + k] * ratio;
+            o[4 * n + k] = nu * r2 + tu * new_along;
+            o[5 * n + k] = nv * r2 + tv * new_along;
+        }
+    }
+    res = Py_None;
+    Py_INCREF(res);
+done:
+    RELEASE(&sq, &stp, &lst, &has, &cr, &es, &td, &rw, &out);
+    return res;
+}
+
+/* ekf_push(C, slot, speed, turn): the command sent into slot of the table (K, R, 2); a robot's
+ * non-finite or absurd command is read as a stop (EkfObserver.push_command) */
+static PyObject *py_ekf_push(PyObject *self, PyObject *args) {
+    Py_buffer cmd = {0}, sp = {0}, tu = {0};
+    Py_ssize_t slot;
+    if (!PyArg_ParseTuple(args, "w*ny*y*", &cmd, &slot, &sp, &tu)) return NULL;
+    PyObject *res = NULL;
+    Py_ssize_t n = sp.len / (Py_ssize_t)sizeof(double);
+    if (!need(&tu, n * sizeof(double), "turn") ||
+        !need(&cmd, 2 * n * (slot + 1) * (Py_ssize_t)sizeof(double), "C") || slot < 0) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "_ckernel: bad slot");
+        goto done;
+    }
+    {
+        const double *s = sp.buf, *w = tu.buf;
+        double *c = (double *)cmd.buf + 2 * n * slot;
+        for (Py_ssize_t r = 0; r < n; r++) {
+            int ok = fabs(s[r]) <= EKF_MAX_COMMAND_MPS && fabs(w[r]) <= 1000.0;
+            c[2 * r] = ok ? s[r] : 0.0;
+            c[2 * r + 1] = ok ? w[r] : 0.0;
+        }
+    }
+    res = Py_None;
+    Py_INCREF(res);
+done:
+    RELEASE(&cmd, &sp, &tu);
+    return res;
+}
+
+/* numpy's maximum/minimum (a NaN argument gives NaN) */
+static double np_maximum(double a, double b) { return (a >= b || isnan(a)) ? a : b; }
+static double np_minimum(double a, double b) { return (a <= b || isnan(a)) ? a : b; }
+
+/* sup_check(speed, turn, prev, step, vmax, wmax, blocked, out_speed, out_turn, clamped, halted,
+ * clamp_count, halt_count) -> the number of non-finite commands (Supervisor.check's clamp) */
+static PyObject *py_sup_check(PyObject *self, PyObject *args) {
+    Py_buffer sp = {0}, tu = {0}, pv = {0}, st = {0}, vm = {0}, wm = {0}, bl = {0}, os = {0},
+              ot = {0}, oc = {0}, oh = {0}, cc = {0}, hc = {0};
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*w*w*w*w*w*w*", &sp, &tu, &pv, &st, &vm, &wm, &bl,
+                          &os, &ot, &oc, &oh, &cc, &hc))
+        return NULL;
+    PyObject *res = NULL;
+    Py_ssize_t n = sp.len / (Py_ssize_t)sizeof(double);
+    Py_ssize_t b1 = n * (Py_ssize_t)sizeof(double);
+    if (!need(&tu, b1, "turn") || !need(&pv, b1, "prev") || !need(&st, b1, "step") ||
+        !need(&vm, b1, "vmax") || !need(&wm, b1, "wmax") || !need(&bl, n, "blocked") ||
+        !need(&os, b1, "out_speed") || !need(&ot, b1, "out_turn") || !need(&oc, n, "clamped") ||
+        !need(&oh, n, "halted") || !need(&cc, n * sizeof(long long), "clamp_count") ||
+        !need(&hc, n * sizeof(long long), "halt_count"))
+        goto done;
+    {
+        const double *speed = sp.buf, *turn = tu.buf, *prev = pv.buf, *step = st.buf;
+        const double *vmax = vm.buf, *wmax = wm.buf;
+        const unsigned char *blocked = bl.buf;
+        double *out_s = os.buf, *out_w = ot.buf;
+        unsigned char *clamped = oc.buf, *halted = oh.buf;
+        long long *ccount = cc.buf, *hcount = hc.buf;
+        long bad_count = 0;
+        for (Py_ssize_t r = 0; r < n; r++) {
+            double a = speed[r], w0 = turn[r];
+            int bad = !(isfinite(a) && isfinite(w0));
+            bad_count += bad;
+            int halt = blocked[r] != 0 || bad;
+            double lo = np_maximum(prev[r] - step[r], 0.0);
+            double hi = np_minimum(prev[r] + step[r], vmax[r]);
+            double s = a >= lo ? a : lo;
+            s = s <= hi ? s : hi;
+            double wmin = -wmax[r];
+            double w = w0 >= wmin ? w0 : wmin;
+            w = w <= wmax[r] ? w : wmax[r];
+            int stop = a == 0.0 && w0 == 0.0;
+            if (stop) s = 0.0;
+            int clamp = !halt && !stop && (s != a || w != w0);
+            if (halt) s = w = 0.0;
+            out_s[r] = s;
+            out_w[r] = w;
+            clamped[r] = (unsigned char)clamp;
+            halted[r] = (unsigned char)halt;
+            ccount[r] += clamp;
+            hcount[r] += halt;
+        }
+        res = PyLong_FromLong(bad_count);
+    }
+done:
+    RELEASE(&sp, &tu, &pv, &st, &vm, &wm, &bl, &os, &ot, &oc, &oh, &cc, &hc);
+    return res;
+}
+
 /* ------------------------------------------------------------------------------------- module */
 static PyObject *py_layout(PyObject *self, PyObject *noargs) {
     return Py_BuildValue("{s:i,s:i,s:i,s:d,s:d,s:d,s:d,s:d,s:d}", "ekf_ns", EKF_NS, "ekf_np",
@@ -362,6 +523,9 @@ static PyMethodDef methods[] = {
     {"flat_update1", py_flat_update1, METH_VARARGS, "flatness_update1 for one robot (flat.h)."},
     {"path_advance1", py_path_advance1, METH_VARARGS, "PathFollower.advance1 (path.h)."},
     {"path_step", py_path_step, METH_VARARGS, "The batched follower's step (path.h)."},
+    {"profile_retime", py_profile_retime, METH_VARARGS, "BatchFollower._retime (in place)."},
+    {"ekf_push", py_ekf_push, METH_VARARGS, "EkfObserver.push_command into the table."},
+    {"sup_check", py_sup_check, METH_VARARGS, "Supervisor.check's clamp for every robot."},
     {"layout", py_layout, METH_NOARGS, "The kernels' layouts and constants (for the tests)."},
     {NULL, NULL, 0, NULL},
 };

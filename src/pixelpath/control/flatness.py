@@ -158,8 +158,13 @@ class FlatnessController(ControllerBase):
                 np.ascontiguousarray(c, dtype=f64),
                 np.ascontiguousarray(cd, dtype=f64),
                 *(
-                    np.ascontiguousarray(np.broadcast_to(a, c.shape), dtype=f64)
-                    for a in (reference.position_px, reference.velocity_px_s, reference.accel_px_s2)
+                    np.ascontiguousarray(
+                        a if a.shape == c.shape else np.broadcast_to(a, c.shape), dtype=f64
+                    )
+                    for a in map(
+                        np.asarray,
+                        (reference.position_px, reference.velocity_px_s, reference.accel_px_s2),
+                    )
                 ),
                 np.ascontiguousarray(self.speed_mps, dtype=f64),
                 np.ascontiguousarray(probing, dtype=bool),

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from pixelpath._kernels import ckernel
 from pixelpath._types import BoolArray, FloatArray
 from pixelpath.errors import ConfigError
 from pixelpath.estimation._ekf_kernel import predict_cov, update_heading, update_position
@@ -263,6 +264,15 @@ class EkfObserver:
     >>> bool(ekf.tracked[0]), round(float(ekf.speed_mps[0]), 3)
     (True, 0.2)
     """
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> EkfObserver:
+        """The compiled form (:class:`~pixelpath.estimation._ekf_c.CEkfObserver`) when the compiled
+        kernels are in use (:mod:`pixelpath._kernels`), else this Python form."""
+        if cls is EkfObserver and ckernel() is not None:
+            from pixelpath.estimation._ekf_c import CEkfObserver
+
+            cls = CEkfObserver
+        return super().__new__(cls)
 
     def __init__(
         self,

@@ -605,6 +605,14 @@ class BatchFollower:
             self._c_opt = _kernel.c_options(self._opt, n)
             self._c_start = np.ascontiguousarray(paths.start[self.path_index])
             self._c_paths = (paths.closest, paths.frame, paths.bounds, _kernel.C_CONSTANTS)
+            self._c_rows = np.arange(n)
+            if self._profiles is not None:
+                tab = self._profiles
+                self._c_profile = tuple(
+                    np.ascontiguousarray(a)
+                    for a in (tab.speed_sq, tab.step_px, tab.last, tab.has, self._cruise,
+                              self._end_sq, self._two_decel)
+                )  # fmt: skip
 
     @classmethod
     def from_followers(cls, followers: Sequence[PathFollower]) -> BatchFollower:
@@ -713,10 +721,7 @@ class BatchFollower:
         if self._ck is not None and not np.count_nonzero(
             self._pending if sel is None else self._pending[sel]
         ):
-            out = self._advance_c(qu, qv, sel)
-            if self._profiles is None:
-                return out
-            return self._retime(self._profiles, out, sel)
+            return self._advance_c(qu, qv, sel)
         paths = self.paths
         if sel is None:
             opt, robots_, s_prev, first, pending = (
@@ -753,7 +758,8 @@ class BatchFollower:
         return self._retime(self._profiles, out, sel)
 
     def _advance_c(self, qu: FloatArray, qv: FloatArray, sel: IntArray | None) -> tuple[Any, ...]:
-        """:meth:`advance` for robots past their first step, by the compiled kernel (one call)."""
+        """:meth:`advance` for robots past their first step, by the compiled kernels (the window
+        and frame in one call, the speed profiles in another)."""
         assert self._ck is not None
         rob = self._robots
         if not (self._s.flags.c_contiguous and self._s.dtype == np.float64):
@@ -773,6 +779,9 @@ class BatchFollower:
                                rob.sent[sel], rob.s_max[sel], rob.length_px[sel], s, first, u, v,
                                out)  # fmt: skip
             self._s[sel], self._first[sel] = s, first
+        if self._profiles is not None:  # the robots' speed profiles, in place
+            rows = self._c_rows if sel is None else np.ascontiguousarray(sel, dtype=np.intp)
+            self._ck.profile_retime(*self._c_profile, rows, out)
         return (*out[:11], out[11] != 0.0)
 
     def _retime(

@@ -691,8 +691,11 @@ class Loop:
         ref_px = refs.position_px
         if lead > 0.0 and len(self._curve_idx):  # a timed curve's reference back at t (O(lead^3))
             c = self._curve_idx
-            ref_px = ref_px.copy()
-            ref_px[c] -= lead * refs.velocity_px_s[c] - 0.5 * lead * lead * refs.accel_px_s2[c]
+            if len(c) == self._n:  # every robot on a curve: whole arrays, the same arithmetic
+                ref_px = ref_px - (lead * refs.velocity_px_s - 0.5 * lead * lead * refs.accel_px_s2)
+            else:
+                ref_px = ref_px.copy()
+                ref_px[c] -= lead * refs.velocity_px_s[c] - 0.5 * lead * lead * refs.accel_px_s2[c]
         if has_ref.all():
             values[:, 6:8] = ref_px
         else:

@@ -22,9 +22,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from pixelpath._kernels import ckernel
 from pixelpath._types import BoolArray, FloatArray
 from pixelpath.control.gains import RobotLimits
 from pixelpath.errors import ConfigError
@@ -140,6 +142,7 @@ class Supervisor:
         )
         self.halt_count = np.zeros(n, dtype=np.int64)
         self.events: list[SupervisorEvent] = []
+        self._ck = ckernel()  # the compiled clamp (pixelpath._kernels), or None
 
     # ------------------------------------------------------------------ latched conditions
     def record(self, t_s: float, robot: RobotId | None, kind: EventKind, reason: str) -> None:
@@ -219,6 +222,10 @@ class Supervisor:
         """
         speed = np.asarray(speed_mps, dtype=np.float64)
         turn = np.asarray(turn_radps, dtype=np.float64)
+        n = len(self.robots)
+        ck = self._ck
+        if ck is not None and speed.shape == (n,) and turn.shape == (n,):
+            return self._check_c(ck, t_s, speed, turn)
         bad = ~(np.isfinite(speed) & np.isfinite(turn))
         if bad.any():
             for i in np.flatnonzero(bad):
@@ -246,6 +253,32 @@ class Supervisor:
             w = np.where(halted, 0.0, w)
         self.clamp_count += clamped
         self.halt_count += halted
+        self.applied_speed_mps = s
+        return SupervisorVerdict(s, w, clamped, halted)
+
+    def _check_c(
+        self, ck: Any, t_s: float, speed: FloatArray, turn: FloatArray
+    ) -> SupervisorVerdict:
+        """:meth:`check` by the compiled kernel: the same comparisons, robot by robot."""
+        n = len(self.robots)
+        speed, turn = np.ascontiguousarray(speed), np.ascontiguousarray(turn)
+        if not (self.clamp_count.flags.c_contiguous and self.halt_count.flags.c_contiguous):
+            self.clamp_count = np.ascontiguousarray(self.clamp_count)
+            self.halt_count = np.ascontiguousarray(self.halt_count)
+        s, w = np.empty(n), np.empty(n)
+        clamped, halted = np.empty(n, dtype=bool), np.empty(n, dtype=bool)
+        blocked = np.ascontiguousarray(self.blocked(), dtype=bool)  # before the latches below
+        n_bad = ck.sup_check(speed, turn, np.ascontiguousarray(self.applied_speed_mps, dtype=np.float64),
+                             self._accel_step, self.max_speed_mps, self.max_turn_radps, blocked, s,
+                             w, clamped, halted, self.clamp_count, self.halt_count)  # fmt: skip
+        if n_bad:
+            for i in np.flatnonzero(~(np.isfinite(speed) & np.isfinite(turn))):
+                self.latch(
+                    t_s,
+                    int(i),
+                    "nonfinite_command",
+                    f"command ({float(speed[i])!r:.24}, {float(turn[i])!r:.24}) m/s, rad/s",
+                )
         self.applied_speed_mps = s
         return SupervisorVerdict(s, w, clamped, halted)
 
