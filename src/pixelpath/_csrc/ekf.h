@@ -53,6 +53,11 @@ typedef struct {
 static const int EKF_DIAG[6] = {0, 6, 11, 15, 18, 20};
 static const int EKF_PHI_ROW[6] = {2, 7, 11, 12, 13, 14};
 
+/* Python's float ** 2: libm's pow, called (a compiler folds pow(x, 2.0) to x * x, which can differ
+ * from pow in the last bit) */
+static double (*volatile ekf_pow)(double, double) = pow;
+static double py_sq(double x) { return ekf_pow(x, 2.0); }
+
 /* Python's float % (the sign of the divisor) */
 static double py_mod(double x, double y) {
     double m = fmod(x, y);
@@ -147,12 +152,11 @@ static void ekf_piece(const EkfPrm *g, double *x, double *P, double nuc, double 
     double jpu = j[1] * cm - j[0] * sm, jpv = j[3] * cm - j[2] * sm;
     double qp = g->qp * tau;
     if (!aligned) { /* position alone: the motion is noise of its size */
-        double step2 = pow(nu1 * tau, 2.0) * 0.5 *
-                       (pow(jeu, 2.0) + pow(jev, 2.0) + pow(jpu, 2.0) + pow(jpv, 2.0));
+        double step2 = py_sq(nu1 * tau) * 0.5 * (py_sq(jeu) + py_sq(jev) + py_sq(jpu) + py_sq(jpv));
         qp += step2;
         jeu = jev = jpu = jpv = 0.0;
     }
-    double qn = g->sn2 * pow(a * nuc, 2.0) + EKF_SPEED_FLOOR2 * tau;
+    double qn = g->sn2 * py_sq(a * nuc) + EKF_SPEED_FLOOR2 * tau;
     double qw = on * g->tn2 * tau * tau;
     predict_cov_c(P, jeu, jev, jpu, jpv, nu1, tau, a, nuc, al * on, qn, qw, qp, g->qk * tau,
                   g->qb * tau, P);

@@ -6,6 +6,7 @@ measurements. They share :class:`Loop` and :func:`run`, so what passes in simula
 the floor. See ``docs/runtime.md``.
 """
 
+from pixelpath._kernels import kernel_backend
 from pixelpath.runtime.driver import Actuator, Clock, MeasurementSource, SteppedClock, run
 from pixelpath.runtime.loop import CommandFilter, Loop
 from pixelpath.runtime.specs import ControllerSpec, ObserverSpec, RobotSpec
@@ -30,6 +31,7 @@ __all__ = [
     "SupervisorVerdict",
     "Task",
     "ViewsSpec",
+    "kernel_backend",
     "make_follower",
     "run",
 ]
