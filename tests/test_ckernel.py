@@ -59,9 +59,8 @@ def test_the_environment_forces_the_python_forms() -> None:
     with use_backend("python"):
         assert kernel_backend() == "python"
         assert type(EkfObserver(MODEL, dt_s=1 / 30)) is EkfObserver
-    with pytest.raises(ValueError, match="backend"):
-        with use_backend("fortran"):  # type: ignore[arg-type]
-            pass
+    with pytest.raises(ValueError, match="backend"), use_backend("fortran"):  # type: ignore[arg-type]
+        pass
 
 
 @needs_c
@@ -330,7 +329,7 @@ def test_the_compiled_ekf_grows_its_command_table() -> None:
             cmd = np.array([0.1 + 1e-3 * j, 0.12]), np.array([0.2, -0.1])
             slow.push_command(t + 1e-4 * j, *cmd)
             fast.push_command(t + 1e-4 * j, *cmd)
-    assert fast._K > k0
+    assert k0 < fast._K
 
 
 # ----------------------------------------------------------------------------- the supervisor
