@@ -11,12 +11,12 @@ setup(
     ext_modules=[
         Extension(
             "pixelpath._ckernel",
-            sources=["src/pixelpath/_csrc/module.c"],
+            sources=["src/ckernel/module.c"],
             depends=[
-                "src/pixelpath/_csrc/ekf.h",
-                "src/pixelpath/_csrc/path.h",
-                "src/pixelpath/_csrc/ekf_gen.h",
-                "src/pixelpath/_csrc/flat.h",
+                "src/ckernel/ekf.h",
+                "src/ckernel/path.h",
+                "src/ckernel/ekf_gen.h",
+                "src/ckernel/flat.h",
             ],
             extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math", "-std=c99"],
         )

@@ -82,7 +82,7 @@ def test_the_generated_c_is_up_to_date_and_the_constants_agree() -> None:
         text=True,
         check=True,
     )
-    header = ROOT / "src" / "pixelpath" / "_csrc" / "ekf_gen.h"
+    header = ROOT / "src" / "ckernel" / "ekf_gen.h"
     assert out.stdout == header.read_text(encoding="utf-8")
     from pixelpath.control import _kernel as ck
     from pixelpath.estimation import ekf, observer

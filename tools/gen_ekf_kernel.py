@@ -1,7 +1,7 @@
 """Generate ``src/pixelpath/estimation/_ekf_kernel.py``: the EKF's covariance algebra written out.
 
     python tools/gen_ekf_kernel.py > src/pixelpath/estimation/_ekf_kernel.py
-    python tools/gen_ekf_kernel.py --c > src/pixelpath/_csrc/ekf_gen.h
+    python tools/gen_ekf_kernel.py --c > src/ckernel/ekf_gen.h
 
 The second form writes the same functions in C for the compiled kernel (``pixelpath._ckernel``):
 each line is the Python line with the same operations in the same order, so that, compiled without

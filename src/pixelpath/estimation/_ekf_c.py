@@ -1,4 +1,4 @@
-"""The EKF with its step compiled (``pixelpath._ckernel``; the kernel is ``_csrc/ekf.h``).
+"""The EKF with its step compiled (``pixelpath._ckernel``; the kernel is ``src/ckernel/ekf.h``).
 
 :class:`CEkfObserver` is what :class:`~pixelpath.estimation.ekf.EkfObserver` builds when the
 compiled kernels are in use (:mod:`pixelpath._kernels`). It keeps every robot's state in one
