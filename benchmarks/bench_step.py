@@ -10,6 +10,10 @@ Cases (the runtime issue's targets):
 * the one-robot step with each observer (``[observer] kind``: the EKF, the default, and the linear
   ``kalman``), and the EKF alone on one robot (its step, command correction and command push).
 
+The kernels in use are reported: ``c`` (the compiled extension, ``pip install .``) or ``python``
+(the reference forms; forced with ``PIXELPATH_KERNEL=python``, or what a source tree without the
+built extension runs).
+
 Each case replays realistic measurements (the robots' true positions along their paths with 0.5 px
 noise) through ``Loop.step`` and takes the median over frames of the wall time of one step, then
 the median over repeats. ``--baseline-python`` runs the same one-robot case on an older pixelpath
@@ -19,10 +23,9 @@ simulator: there the step is the same composition of the observer, ``PathFollowe
 one-robot case, repeat by repeat. The machine is shared: quote medians, ratios and the load (the
 table's last line).
 
-Measured (2-core machine shared by several sessions, 1-minute load 13 and 21 in two runs): one
-robot 17.0 and 18.3 us (ba8244a's composition of the same frame: 35.2 and 34.9 us); 100 robots on
-their own paths 6.0 and 7.0 us per robot (target not met: ``docs/architecture.md`` says why and
-what it would take); 1000 robots on curves 0.47 and 0.43 us per robot.
+Measured with the compiled kernels (2-core machine shared by several sessions, ``--repeats 2``, see
+``docs/architecture.md`` for the runs and their loads): one robot ~12 us, 100 robots on their own
+paths ~2 us per robot, 1000 robots on curves ~0.46 us per robot, all with the default EKF.
 """
 
 from __future__ import annotations
@@ -240,6 +243,9 @@ def main() -> None:
     if args.old_only:
         print(json.dumps({"one_robot_old_us": 1e6 * one_robot_old(args.repeats)}))
         return
+    from pixelpath.runtime import kernel_backend
+
+    backend = kernel_backend()
     load_before = os.getloadavg()[0]
     # the one-robot case alternates with the baseline, repeat by repeat (a change in the machine's
     # load hits both)
@@ -261,6 +267,7 @@ def main() -> None:
         old = 1e6 * statistics.median(old_one)
         rows["one_robot_baseline_us"] = old
     rows["load_1min"] = max(load_before, os.getloadavg()[0])
+    print(f"kernels: {backend} (PIXELPATH_KERNEL=python forces the Python forms)")
     print(f"{'case':<42} {'median':>12} {'target':>10} {'baseline':>12}")
     print(
         f"{'one robot, demo path (per step)':<42} {rows['one_robot_us']:>9.1f} us {'<= 20 us':>10} "
@@ -290,7 +297,7 @@ def main() -> None:
     print(f"machine load (1 min average, the higher of before and after): {rows['load_1min']:.2f}")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(rows, fh, indent=2)
+            json.dump({**rows, "backend": backend}, fh, indent=2)
 
 
 if __name__ == "__main__":

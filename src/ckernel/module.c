@@ -159,49 +159,69 @@ done:
 }
 
 /* --------------------------------------------------------------------------- the flatness law */
-/* flat_update(prm, pos, vel, rpos, rvel, racc, prev, probing, tracked,
- *             out_speed, out_turn, out_accel, out_sat, out_invalid): R robots */
-static PyObject *py_flat_update(PyObject *self, PyObject *args) {
+/* flat_step(prm, pos, vel, rpos, rvel, racc, prev, probe_left, tracked, probe_duration,
+ *           out_speed, out_turn, out_accel, out_sat, out_probing, out_invalid, out_probe_left):
+ * FlatnessController.step for R robots: the probe timers (started, ticked, re-armed) and the law,
+ * robot by robot as FlatnessController.step1 does them */
+static PyObject *py_flat_step(PyObject *self, PyObject *args) {
     Py_buffer prm = {0}, pos = {0}, vel = {0}, rp = {0}, rv = {0}, ra = {0}, prev = {0},
-              probe = {0}, trk = {0}, os = {0}, ot = {0}, oa = {0}, osat = {0}, oinv = {0};
-    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*y*y*w*w*w*w*w*", &prm, &pos, &vel, &rp, &rv, &ra,
-                          &prev, &probe, &trk, &os, &ot, &oa, &osat, &oinv))
+              lf = {0}, trk = {0}, os = {0}, ot = {0}, oa = {0}, osat = {0}, opr = {0},
+              oinv = {0}, olf = {0};
+    double duration;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*y*y*dw*w*w*w*w*w*w*", &prm, &pos, &vel, &rp, &rv,
+                          &ra, &prev, &lf, &trk, &duration, &os, &ot, &oa, &osat, &opr, &oinv,
+                          &olf))
         return NULL;
     PyObject *res = NULL;
     Py_ssize_t n = prev.len / (Py_ssize_t)sizeof(double);
     Py_ssize_t b1 = n * (Py_ssize_t)sizeof(double), b2 = 2 * b1;
     if (!need(&prm, FLAT_NP * sizeof(double), "prm") || !need(&pos, b2, "pos") ||
         !need(&vel, b2, "vel") || !need(&rp, b2, "rpos") || !need(&rv, b2, "rvel") ||
-        !need(&ra, b2, "racc") || !need(&probe, n, "probing") || !need(&trk, n, "tracked") ||
+        !need(&ra, b2, "racc") || !need(&lf, b1, "probe_left") || !need(&trk, n, "tracked") ||
         !need(&os, b1, "out_speed") || !need(&ot, b1, "out_turn") ||
-        !need(&oa, b2, "out_accel") || !need(&osat, n, "out_sat") || !need(&oinv, n, "out_inv"))
+        !need(&oa, b2, "out_accel") || !need(&osat, n, "out_sat") ||
+        !need(&opr, n, "out_probing") || !need(&oinv, n, "out_inv") ||
+        !need(&olf, b1, "out_probe_left"))
         goto done;
     {
         const FlatPrm *c = (const FlatPrm *)prm.buf;
         const double *p = pos.buf, *v = vel.buf, *rpp = rp.buf, *rvv = rv.buf, *raa = ra.buf;
-        const double *pr = prev.buf;
-        const unsigned char *pb = probe.buf, *tk = trk.buf;
-        double *s_out = os.buf, *t_out = ot.buf, *a_out = oa.buf;
-        unsigned char *sat_out = osat.buf, *inv_out = oinv.buf;
+        const double *pr = prev.buf, *left_in = lf.buf;
+        const unsigned char *tk = trk.buf;
+        double *s_out = os.buf, *t_out = ot.buf, *a_out = oa.buf, *left_out = olf.buf;
+        unsigned char *sat_out = osat.buf, *probe_out = opr.buf, *inv_out = oinv.buf;
+        const double dt = c->dt;
         for (Py_ssize_t r = 0; r < n; r++) {
+            int tracked = tk[r] != 0;
+            double left = left_in[r];
+            if (tracked && left != left) left = duration; /* not started: start the probe */
+            int probing = tracked && left > 0.5 * dt;
             double state[4] = {p[2 * r], p[2 * r + 1], v[2 * r], v[2 * r + 1]};
             double ref[6] = {rpp[2 * r], rpp[2 * r + 1], rvv[2 * r],
                              rvv[2 * r + 1], raa[2 * r], raa[2 * r + 1]};
             double out[4];
             int sat, inv;
-            flat_update_one(c, state, ref, pr[r], pb[r] != 0, tk[r] != 0, out, &sat, &inv);
+            flat_update_one(c, state, ref, pr[r], probing, tracked, out, &sat, &inv);
+            if (tracked) left -= dt;
+            if (inv) {
+                left = NAN;
+                probing = 0;
+            }
             s_out[r] = out[0];
             t_out[r] = out[1];
             a_out[2 * r] = out[2];
             a_out[2 * r + 1] = out[3];
             sat_out[r] = (unsigned char)sat;
+            probe_out[r] = (unsigned char)probing;
             inv_out[r] = (unsigned char)inv;
+            left_out[r] = left;
         }
     }
     res = Py_None;
     Py_INCREF(res);
 done:
-    RELEASE(&prm, &pos, &vel, &rp, &rv, &ra, &prev, &probe, &trk, &os, &ot, &oa, &osat, &oinv);
+    RELEASE(&prm, &pos, &vel, &rp, &rv, &ra, &prev, &lf, &trk, &os, &ot, &oa, &osat, &opr, &oinv,
+            &olf);
     return res;
 }
 
@@ -519,7 +539,7 @@ static PyMethodDef methods[] = {
     {"ekf_step", py_ekf_step, METH_VARARGS, "The EKF's step for every robot (ekf.h)."},
     {"ekf_step1", py_ekf_step1, METH_VARARGS, "The EKF's step for one robot (ekf.h)."},
     {"ekf_correct", py_ekf_correct, METH_VARARGS, "EkfObserver.correct for every robot."},
-    {"flat_update", py_flat_update, METH_VARARGS, "flatness_update1 for every robot (flat.h)."},
+    {"flat_step", py_flat_step, METH_VARARGS, "FlatnessController.step for every robot."},
     {"flat_update1", py_flat_update1, METH_VARARGS, "flatness_update1 for one robot (flat.h)."},
     {"path_advance1", py_path_advance1, METH_VARARGS, "PathFollower.advance1 (path.h)."},
     {"path_step", py_path_step, METH_VARARGS, "The batched follower's step (path.h)."},

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from pixelpath._kernels import ckernel
-from pixelpath._types import FloatArray
+from pixelpath._types import BoolArray, FloatArray
 from pixelpath.control._kernel import ARRAY, flatness_update, flatness_update1
 from pixelpath.control.base import ControllerBase, ControlOutput, ProbeConfig
 from pixelpath.control.gains import Gains, RobotLimits
@@ -125,8 +125,10 @@ class FlatnessController(ControllerBase):
         del t_s  # the law is time-invariant; the reference carries the time
         n = self.n_robots
         ok = np.ones(n, dtype=bool) if tracked is None else np.asarray(tracked, dtype=bool)
-        probing = self._start_probes(ok)
         c, cd = estimate.position_px, estimate.velocity_px_s
+        if self._ck is not None and n > 1 and np.shape(c) == (n, 2) and ok.shape == (n,):
+            return self._step_c(ok, estimate, reference)
+        probing = self._start_probes(ok)
         if n == 1:
             (u, v), (du, dv) = np.reshape(c, 2).tolist(), np.reshape(cd, 2).tolist()
             ru, rv = np.reshape(reference.position_px, 2).tolist()
@@ -148,33 +150,6 @@ class FlatnessController(ControllerBase):
             flat_accel = np.array([[one[2], one[3]]])
             saturated = np.array([one[4]])
             invalid = np.array([one[5]])
-        elif self._ck is not None and c.shape == (n, 2):
-            f64 = np.float64
-            speed, turn = np.empty(n), np.empty(n)
-            flat_accel = np.empty((n, 2))
-            saturated, invalid = np.empty(n, dtype=bool), np.empty(n, dtype=bool)
-            self._ck.flat_update(
-                self._cprm,
-                np.ascontiguousarray(c, dtype=f64),
-                np.ascontiguousarray(cd, dtype=f64),
-                *(
-                    np.ascontiguousarray(
-                        a if a.shape == c.shape else np.broadcast_to(a, c.shape), dtype=f64
-                    )
-                    for a in map(
-                        np.asarray,
-                        (reference.position_px, reference.velocity_px_s, reference.accel_px_s2),
-                    )
-                ),
-                np.ascontiguousarray(self.speed_mps, dtype=f64),
-                np.ascontiguousarray(probing, dtype=bool),
-                np.ascontiguousarray(ok, dtype=bool),
-                speed,
-                turn,
-                flat_accel,
-                saturated,
-                invalid,
-            )
         else:
             rp, rd, ra = (
                 a if a.shape == c.shape else np.broadcast_to(a, c.shape)
@@ -204,6 +179,44 @@ class FlatnessController(ControllerBase):
         self._tick_probes(ok)
         if invalid.any():
             probing = self._rearm(invalid, probing)
+        return ControlOutput(Command(speed, turn), flat_accel, saturated, probing, invalid)
+
+    def _step_c(
+        self, ok: BoolArray, estimate: FlatState, reference: FlatReference
+    ) -> ControlOutput:
+        """:meth:`step` for many robots by the compiled kernel: the probes' timers and the law in
+        one call (the float form's operations robot by robot, as :meth:`step1`)."""
+        assert self._ck is not None
+        n, f64 = self.n_robots, np.float64
+        shape = (n, 2)
+        speed, turn, left = np.empty(n), np.empty(n), np.empty(n)
+        flat_accel = np.empty(shape)
+        saturated, probing, invalid = (np.empty(n, dtype=bool) for _ in range(3))
+        refs = (reference.position_px, reference.velocity_px_s, reference.accel_px_s2)
+        self._ck.flat_step(
+            self._cprm,
+            np.ascontiguousarray(estimate.position_px, dtype=f64),
+            np.ascontiguousarray(estimate.velocity_px_s, dtype=f64),
+            *(
+                np.ascontiguousarray(
+                    a if a.shape == shape else np.broadcast_to(a, shape), dtype=f64
+                )
+                for a in map(np.asarray, refs)
+            ),
+            np.ascontiguousarray(self.speed_mps, dtype=f64),
+            np.ascontiguousarray(self.probe_left_s, dtype=f64),
+            np.ascontiguousarray(ok, dtype=bool),
+            self.probe.duration_s,
+            speed,
+            turn,
+            flat_accel,
+            saturated,
+            probing,
+            invalid,
+            left,
+        )
+        self.speed_mps = speed
+        self.probe_left_s = left
         return ControlOutput(Command(speed, turn), flat_accel, saturated, probing, invalid)
 
     def step1(

@@ -37,6 +37,7 @@ class CEkfObserver(EkfObserver):
 
     _S: FloatArray
     _C: FloatArray
+    _now_stale: bool
 
     # ------------------------------------------------------------------ state in one array
     def _reset_state(self) -> None:
@@ -81,6 +82,7 @@ class CEkfObserver(EkfObserver):
     def _set_cols(self, lo: int, values: tuple[Any, ...]) -> None:
         for k, value in enumerate(values):
             self._S[:, lo + k] = value
+        self._now_stale = True  # the state was set from outside a step: NOW is not its output
 
     @property
     def _x(self) -> tuple[Any, ...]:
@@ -114,6 +116,12 @@ class CEkfObserver(EkfObserver):
     def _anchor(self, value: tuple[Any, Any]) -> None:
         self._set_cols(_ANCHOR, value)
 
+    def predicted(self) -> FlatState:
+        if self.latency_s > 0.0 or self._now_stale:  # NOW is at the arrival time, or stale
+            return super().predicted()
+        s = self._S  # at the capture time, which is the arrival time without latency
+        return FlatState(s[:, _NOW : _NOW + 2].copy(), s[:, _NOW + 2 : _NOW + 4].copy())
+
     def _flag(self, k: int) -> Any:
         return self._S.item(k) != 0.0 if self._scalar else self._S[:, k] != 0.0
 
@@ -132,6 +140,7 @@ class CEkfObserver(EkfObserver):
     @_aligned.setter
     def _aligned(self, value: Any) -> None:
         self._S[:, _ALIGNED] = value
+        self._now_stale = True
 
     @property
     def _gated(self) -> Any:
@@ -277,11 +286,14 @@ class CEkfObserver(EkfObserver):
         out = self._ck.ekf_step1(
             self._cprm, self._S, self._C, u_px, v_px, heading_img_rad, t_s, pre, post
         )
+        self._now_stale = False
         self._ahead1 = out[4:]
         return out[:4]  # type: ignore[no-any-return]
 
     def state1(self) -> tuple[bool, float, float, float, float, float]:
-        if self.latency_s > 0.0:  # the velocity at the capture time, not the arrival's
+        if (
+            self.latency_s > 0.0 or self._now_stale
+        ):  # the velocity at the capture time, not the arrival's
             return super().state1()
         s = self._S
         return (s.item(_TRACKED) != 0.0, s.item(_LAST_T), *s[0, _NOW : _NOW + 4].tolist())
@@ -298,6 +310,7 @@ class CEkfObserver(EkfObserver):
             pre,
             post,
         )
+        self._now_stale = False
         s = self._S
         self._ahead_n = FlatState(
             s[:, _AHEAD : _AHEAD + 2].copy(), s[:, _AHEAD + 2 : _AHEAD + 4].copy()
