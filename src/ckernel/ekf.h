@@ -156,7 +156,8 @@ static void ekf_piece(const EkfPrm *g, double *x, double *P, double nuc, double 
         qp += step2;
         jeu = jev = jpu = jpv = 0.0;
     }
-    double qn = g->sn2 * py_sq(a * nuc) + EKF_SPEED_FLOOR2 * tau;
+    double an = a * nuc;
+    double qn = g->sn2 * (an * an) + EKF_SPEED_FLOOR2 * tau;
     double qw = on * g->tn2 * tau * tau;
     predict_cov_c(P, jeu, jev, jpu, jpv, nu1, tau, a, nuc, al * on, qn, qw, qp, g->qk * tau,
                   g->qb * tau, P);

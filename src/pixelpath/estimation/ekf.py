@@ -556,7 +556,8 @@ class EkfObserver:
             step2 = (nu1 * tau) ** 2 * 0.5 * (jeu**2 + jev**2 + jpu**2 + jpv**2)
             qp = qp + (1.0 - al) * step2
             jeu, jev, jpu, jpv = al * jeu, al * jev, al * jpu, al * jpv
-        qn = self._sn2 * (a * nuc) ** 2 + _SPEED_FLOOR2 * tau
+        an = a * nuc  # squared as a product, as numpy squares arrays (the same floats both forms)
+        qn = self._sn2 * (an * an) + _SPEED_FLOOR2 * tau
         qw = on * self._tn2 * tau * tau
         P1 = predict_cov(
             P, jeu, jev, jpu, jpv, nu1, tau, a, nuc, al * on, qn, qw, qp, self._qk * tau,
