@@ -118,6 +118,7 @@ PUBLIC = {
         "SupervisorVerdict",
         "Task",
         "ViewsSpec",
+        "kernel_backend",
         "make_follower",
         "run",
     ],

@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike
 
 from pixelpath._kernels import ckernel
 from pixelpath._types import FloatArray
-from pixelpath.estimation.ekf import EkfObserver
+from pixelpath.estimation.ekf import COMPILED, EkfObserver, _finite_time
 from pixelpath.records import FlatState
 
 __all__ = ["CEkfObserver"]
@@ -186,14 +186,14 @@ class CEkfObserver(EkfObserver):
             self._write_command(self._seq, s, w)
 
     def push_command(self, t_s: float, speed_mps: ArrayLike, turn_radps: ArrayLike) -> None:
-        s = np.ascontiguousarray(speed_mps, dtype=np.float64)
-        w = np.ascontiguousarray(turn_radps, dtype=np.float64)
+        t = _finite_time("push_command", t_s)
+        try:
+            s = np.ascontiguousarray(speed_mps, dtype=np.float64)
+            w = np.ascontiguousarray(turn_radps, dtype=np.float64)
+        except (TypeError, ValueError):
+            s = w = np.zeros(0)
         if self._scalar or s.shape != (self.n_robots,) or w.shape != (self.n_robots,):
-            super().push_command(t_s, s, w)  # checks and messages, and one robot's floats
-            return
-        t = float(t_s)
-        if not math.isfinite(t):
-            super().push_command(t_s, s, w)  # its error
+            super().push_command(t_s, speed_mps, turn_radps)  # its checks, and one robot's floats
             return
         # the table's slot holds the command read as sent (an absurd one as a stop); the history
         # keeps a copy (_append's regrowing reads it)
@@ -316,3 +316,6 @@ class CEkfObserver(EkfObserver):
             s[:, _AHEAD : _AHEAD + 2].copy(), s[:, _AHEAD + 2 : _AHEAD + 4].copy()
         )
         return FlatState(s[:, _NOW : _NOW + 2].copy(), s[:, _NOW + 2 : _NOW + 4].copy())
+
+
+COMPILED.append(CEkfObserver)  # EkfObserver(...) builds this one when the kernels are compiled

@@ -223,6 +223,9 @@ class _Geometry:
         return ops.atan2(self.l22 * y1, self.l11 * y0 + self.l12 * y1)
 
 
+#: The compiled subclass, registered by ``pixelpath.estimation._ekf_c`` (imported with the package).
+COMPILED: list[type[EkfObserver]] = []
+
 # the prior covariance of a new track (diagonal entries' positions in the 21-tuple)
 _DIAG = (0, 6, 11, 15, 18, 20)
 _PHI_ROW = (2, 7, 11, 12, 13, 14)  # p02, p12, p22, p23, p24, p25
@@ -266,12 +269,11 @@ class EkfObserver:
     """
 
     def __new__(cls, *args: Any, **kwargs: Any) -> EkfObserver:
-        """The compiled form (:class:`~pixelpath.estimation._ekf_c.CEkfObserver`) when the compiled
-        kernels are in use (:mod:`pixelpath._kernels`), else this Python form."""
-        if cls is EkfObserver and ckernel() is not None:
-            from pixelpath.estimation._ekf_c import CEkfObserver
-
-            cls = CEkfObserver
+        """The compiled form (:class:`~pixelpath.estimation._ekf_c.CEkfObserver`, registered in
+        :data:`COMPILED` when the package is imported) when the compiled kernels are in use
+        (:mod:`pixelpath._kernels`), else this Python form."""
+        if cls is EkfObserver and ckernel() is not None and COMPILED:
+            cls = COMPILED[0]
         return super().__new__(cls)
 
     def __init__(
