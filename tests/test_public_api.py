@@ -120,6 +120,7 @@ PUBLIC = {
         "SupervisorVerdict",
         "Task",
         "ViewsSpec",
+        "kernel_backend",
         "make_follower",
         "run",
     ],

@@ -24,7 +24,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pixelpath._types import FloatArray
+from pixelpath._kernels import ckernel
+from pixelpath._types import BoolArray, FloatArray
 from pixelpath.control._kernel import ARRAY, flatness_update, flatness_update1
 from pixelpath.control.base import ControllerBase, ControlOutput, ProbeConfig
 from pixelpath.control.gains import Gains, RobotLimits
@@ -100,6 +101,9 @@ class FlatnessController(ControllerBase):
             limits.min_speed_mps,
             self.probe_speed_mps,
         )
+        # the compiled form of the kernel (pixelpath._kernels), or None: the Python forms
+        self._ck = ckernel()
+        self._cprm = np.array([*self._theta, *self._gains, *self._limits, self.dt_s]).tobytes()
 
     def step(
         self,
@@ -121,8 +125,10 @@ class FlatnessController(ControllerBase):
         del t_s  # the law is time-invariant; the reference carries the time
         n = self.n_robots
         ok = np.ones(n, dtype=bool) if tracked is None else np.asarray(tracked, dtype=bool)
-        probing = self._start_probes(ok)
         c, cd = estimate.position_px, estimate.velocity_px_s
+        if self._ck is not None and n > 1 and np.shape(c) == (n, 2) and ok.shape == (n,):
+            return self._step_c(ok, estimate, reference)
+        probing = self._start_probes(ok)
         if n == 1:
             (u, v), (du, dv) = np.reshape(c, 2).tolist(), np.reshape(cd, 2).tolist()
             ru, rv = np.reshape(reference.position_px, 2).tolist()
@@ -175,6 +181,44 @@ class FlatnessController(ControllerBase):
             probing = self._rearm(invalid, probing)
         return ControlOutput(Command(speed, turn), flat_accel, saturated, probing, invalid)
 
+    def _step_c(
+        self, ok: BoolArray, estimate: FlatState, reference: FlatReference
+    ) -> ControlOutput:
+        """:meth:`step` for many robots by the compiled kernel: the probes' timers and the law in
+        one call (the float form's operations robot by robot, as :meth:`step1`)."""
+        assert self._ck is not None
+        n, f64 = self.n_robots, np.float64
+        shape = (n, 2)
+        speed, turn, left = np.empty(n), np.empty(n), np.empty(n)
+        flat_accel = np.empty(shape)
+        saturated, probing, invalid = (np.empty(n, dtype=bool) for _ in range(3))
+        refs = (reference.position_px, reference.velocity_px_s, reference.accel_px_s2)
+        self._ck.flat_step(
+            self._cprm,
+            np.ascontiguousarray(estimate.position_px, dtype=f64),
+            np.ascontiguousarray(estimate.velocity_px_s, dtype=f64),
+            *(
+                np.ascontiguousarray(
+                    a if a.shape == shape else np.broadcast_to(a, shape), dtype=f64
+                )
+                for a in map(np.asarray, refs)
+            ),
+            np.ascontiguousarray(self.speed_mps, dtype=f64),
+            np.ascontiguousarray(self.probe_left_s, dtype=f64),
+            np.ascontiguousarray(ok, dtype=bool),
+            self.probe.duration_s,
+            speed,
+            turn,
+            flat_accel,
+            saturated,
+            probing,
+            invalid,
+            left,
+        )
+        self.speed_mps = speed
+        self.probe_left_s = left
+        return ControlOutput(Command(speed, turn), flat_accel, saturated, probing, invalid)
+
     def step1(
         self, state: tuple[float, float, float, float], reference: tuple[float, ...], tracked: bool
     ) -> tuple[float, float, float, float, bool, bool, bool]:
@@ -190,17 +234,22 @@ class FlatnessController(ControllerBase):
         if tracked and left != left:  # NaN: not started, start the probe
             left = self.probe.duration_s
         probing = tracked and left > 0.5 * dt
-        out = flatness_update1(
-            self._theta,
-            self._gains,
-            self._limits,
-            dt,
-            state,
-            reference,
-            self.speed_mps.item(0),
-            probing,
-            tracked,
-        )
+        if self._ck is not None:
+            out = self._ck.flat_update1(
+                self._cprm, state, reference, self.speed_mps.item(0), probing, tracked
+            )
+        else:
+            out = flatness_update1(
+                self._theta,
+                self._gains,
+                self._limits,
+                dt,
+                state,
+                reference,
+                self.speed_mps.item(0),
+                probing,
+                tracked,
+            )
         speed, turn, au, av, saturated, invalid = out
         self.speed_mps[0] = speed
         if tracked:

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from pixelpath._kernels import ckernel
 from pixelpath._types import BoolArray, FloatArray
 from pixelpath.errors import ConfigError
 from pixelpath.estimation._ekf_kernel import predict_cov, update_heading, update_position
@@ -222,6 +223,9 @@ class _Geometry:
         return ops.atan2(self.l22 * y1, self.l11 * y0 + self.l12 * y1)
 
 
+#: The compiled subclass, registered by ``pixelpath.estimation._ekf_c`` (imported with the package).
+COMPILED: list[type[EkfObserver]] = []
+
 # the prior covariance of a new track (diagonal entries' positions in the 21-tuple)
 _DIAG = (0, 6, 11, 15, 18, 20)
 _PHI_ROW = (2, 7, 11, 12, 13, 14)  # p02, p12, p22, p23, p24, p25
@@ -263,6 +267,14 @@ class EkfObserver:
     >>> bool(ekf.tracked[0]), round(float(ekf.speed_mps[0]), 3)
     (True, 0.2)
     """
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> EkfObserver:
+        """The compiled form (:class:`~pixelpath.estimation._ekf_c.CEkfObserver`, registered in
+        :data:`COMPILED` when the package is imported) when the compiled kernels are in use
+        (:mod:`pixelpath._kernels`), else this Python form."""
+        if cls is EkfObserver and ckernel() is not None and COMPILED:
+            cls = COMPILED[0]
+        return super().__new__(cls)
 
     def __init__(
         self,
@@ -546,7 +558,8 @@ class EkfObserver:
             step2 = (nu1 * tau) ** 2 * 0.5 * (jeu**2 + jev**2 + jpu**2 + jpv**2)
             qp = qp + (1.0 - al) * step2
             jeu, jev, jpu, jpv = al * jeu, al * jev, al * jpu, al * jpv
-        qn = self._sn2 * (a * nuc) ** 2 + _SPEED_FLOOR2 * tau
+        an = a * nuc  # squared as a product, as numpy squares arrays (the same floats both forms)
+        qn = self._sn2 * (an * an) + _SPEED_FLOOR2 * tau
         qw = on * self._tn2 * tau * tau
         P1 = predict_cov(
             P, jeu, jev, jpu, jpv, nu1, tau, a, nuc, al * on, qn, qw, qp, self._qk * tau,
