@@ -47,6 +47,7 @@ import numpy as np
 
 from pixelpath._types import FloatArray
 from pixelpath.errors import ConfigError, OutputError
+from pixelpath.record._json import jnum, num
 from pixelpath.records import LoopOutput, Measurement, OperatorCall, RobotId, SupervisorEvent
 
 __all__ = [
@@ -190,27 +191,6 @@ def _foxglove() -> Any:
         return importlib.import_module("foxglove")
     except ImportError as exc:
         raise ConfigError(INSTALL_HINT) from exc
-
-
-def num(x: float) -> float | str:
-    """A float for JSON: itself when finite (exact with Python's repr), else a string.
-
-    >>> num(0.1), num(float("nan")), num(-math.inf)
-    (0.1, 'NaN', '-Infinity')
-    """
-    x = float(x)
-    if math.isfinite(x):
-        return x
-    return "NaN" if x != x else ("Infinity" if x > 0 else "-Infinity")
-
-
-def jnum(x: float | str) -> float:
-    """The float of :func:`num` back.
-
-    >>> jnum("NaN") != jnum("NaN"), jnum(2.5)
-    (True, 2.5)
-    """
-    return float(x)  # float("NaN"), float("Infinity") parse
 
 
 def encode_floats(a: FloatArray) -> str:

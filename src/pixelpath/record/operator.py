@@ -38,7 +38,7 @@ from pixelpath.path.references import (
     Figure8Reference,
     TimedReference,
 )
-from pixelpath.record.mcap import jnum, num
+from pixelpath.record._json import jnum, num
 from pixelpath.records import OperatorCall, RobotId
 from pixelpath.runtime.loop import Loop
 from pixelpath.runtime.tasks import CurveTask, PathTask, Task
