@@ -3,6 +3,8 @@
 Everything else is in ``pyproject.toml``. The extension uses the plain CPython API and the buffer
 protocol (no numpy headers at build time) and is compiled without floating-point contraction or
 fast-math, so that it computes the same floats as the Python forms (``docs/architecture.md``).
+Where it cannot be built (no C compiler or Python headers) the install goes on without it and the
+Python forms run (``pixelpath.runtime.kernel_backend()`` says ``"python"``); CI checks it is built.
 """
 
 from setuptools import Extension, setup
@@ -19,6 +21,7 @@ setup(
                 "src/ckernel/flat.h",
             ],
             extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math", "-std=c99"],
+            optional=True,
         )
     ]
 )
