@@ -132,7 +132,7 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
         yield {"url": m.group(1), "run": run, "lab": lab, "tmp": tmp}
     finally:
         if run is not None:
-            _stop(run, signal.SIGINT)
+            _stop(run)
         _stop(lab)
 
 
@@ -226,9 +226,11 @@ def test_click_go_the_lab_robot_arrives_then_stop_halts_it(
     assert not errors
     run = live["run"]
     t_end = time.monotonic()  # the lab's truth is on this machine's monotonic clock too
-    run.send_signal(signal.SIGINT)
+    # SIGTERM (exit 143), not SIGINT: a test run started in the background by a shell has SIGINT
+    # ignored, and so has every process it starts
+    run.terminate()
     _, err = run.communicate(timeout=20)
-    assert run.returncode == 130, err
+    assert run.returncode == 143, err
 
     from pixelpath.record.mcap import jnum
     from pixelpath.record.replay import read_recording

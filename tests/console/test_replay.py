@@ -5,7 +5,7 @@ The recording: ``pixelpath run`` on a folder of frames (a marker moving up; a lo
 camera images recorded. Seek to the middle with the slider: the page shows the recorded state of
 that step (the robot's estimate, state, trail so far, events so far, the step's image); a command
 is refused with the reason; Play runs to the end; the page logs no JavaScript error. The command
-line prints the address and exits 0 on Ctrl-C.
+line prints the address and stops on SIGTERM (exit 143; Ctrl-C exits 0).
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import signal
 import subprocess
 import sys
 import threading
@@ -236,9 +235,11 @@ def test_the_command_line_serves_the_recording(recording: Path) -> None:
         scene = httpx.get(url.group(1) + "api/scene", timeout=10).json()
         assert scene["replay"] is True and scene["robots"] == ["ada"]
     finally:
-        proc.send_signal(signal.SIGINT)
+        # SIGTERM (exit 143), not SIGINT: a test run started in the background by a shell has
+        # SIGINT ignored, and so has every process it starts
+        proc.terminate()
         out, err = proc.communicate(timeout=15)
-    assert proc.returncode == 0, err + out
+    assert proc.returncode == 143, err + out
 
 
 def test_operator_calls_are_shown_when_the_recording_has_them(tmp_path: Path) -> None:
