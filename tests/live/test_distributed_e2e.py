@@ -331,7 +331,9 @@ def test_a_killed_camera_process_stops_the_robot_it_alone_sees_and_a_restart_res
         time.sleep(0.3)
     assert run.returncode == 0, err
     cmds = _commands(files["commands.csv"])
-    t_resume = _first_after(cmds["t_s"], cmds["speed_mps"] > 0, t_restart)
+    resumed = np.flatnonzero((cmds["t_s"] >= t_restart) & (cmds["speed_mps"] > 0))
+    assert resumed.size, f"the robot never drove again after the restart:\n{err}"
+    t_resume = float(cmds["t_s"][resumed[0]])
     _, final, _ = _moving_rms_m(config, _truth(files["truth.csv"]))
     print(
         f"killed the middle camera at x = {xy[0]:.2f} m: the first zero command arrived "

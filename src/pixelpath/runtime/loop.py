@@ -666,7 +666,9 @@ class Loop:
             driven = verdict.speed_mps * ekf.speed_scale  # the speed the robot is expected to do
         else:
             assert self._kalman is not None
-            changed = (verdict.speed_mps != speed) | (verdict.turn_radps != turn)
+            # the supervisor changed the command, or holds the robot at zero (a halted robot's
+            # estimate must stop with it, not coast on: a lost robot would drift away)
+            changed = (verdict.speed_mps != speed) | (verdict.turn_radps != turn) | blocked
             if changed.any():
                 flat_accel = self._implied(
                     flat_accel, est, changed, verdict.speed_mps, verdict.turn_radps, prev
@@ -1053,7 +1055,7 @@ class Loop:
         if ekf is not None:
             ekf.push_command1(t, s, w)
             ctrl.speed_mps[0] = s * ekf.scale1()
-        elif s != speed or w != turn:
+        elif s != speed or w != turn or blocked:  # a halted robot's estimate stops with it
             est1 = FlatState(np.array([[pu, pv]]), np.array([[vu, vv]]))
             au, av = self._implied(
                 np.array([[au, av]]),
