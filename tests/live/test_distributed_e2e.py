@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -343,7 +344,8 @@ def test_a_killed_camera_process_stops_the_robot_it_alone_sees_and_a_restart_res
     )
     assert t_stop - t_kill <= LOST_AFTER_S + PERIOD_S + DELIVERY_S
     assert final < 0.02
-    assert "middle" in err and "lost 1x" in err
+    lost = re.search(r"middle \d+ \(late \d+, dropped \d+, lost (\d+)x\)", err)
+    assert lost is not None and int(lost.group(1)) >= 1, err  # (others too, on a stalled lab)
 
 
 def _lab_cameras(config: Path) -> Any:
