@@ -238,7 +238,11 @@ def test_the_command_line_serves_the_recording(recording: Path) -> None:
         # SIGTERM (exit 143), not SIGINT: a test run started in the background by a shell has
         # SIGINT ignored, and so has every process it starts
         proc.terminate()
-        out, err = proc.communicate(timeout=15)
+        try:
+            out, err = proc.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, err = proc.communicate()
     assert proc.returncode == 143, err + out
 
 
