@@ -35,6 +35,9 @@ class _Frames:
 class _Handler(BaseHTTPRequestHandler):
     server: _Server
     protocol_version = "HTTP/1.0"
+    # TCP_NODELAY: a frame's last partial segment must not wait for the client's delayed ACK
+    # (up to 40 ms on Linux; the console's socket had the same delay)
+    disable_nagle_algorithm = True
 
     def log_message(self, format: str, *args: Any) -> None:  # quiet
         pass
