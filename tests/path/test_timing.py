@@ -207,3 +207,11 @@ def test_at_the_limit_the_zigzag_no_longer_overshoots() -> None:
     assert worst < 2.0, worst
     assert metrics["slowest_limit"] in ("turn", "accel")
     assert float(metrics["slowest_speed_px_s"]) < float(metrics["cruise_speed_px_s"])  # type: ignore[arg-type]
+
+
+def test_the_acceleration_holds_across_a_join_where_g_prime_jumps() -> None:
+    """Found by hypothesis: g' peaks one-sidedly at a segment join, between the sub-samples."""
+    wps = [(150.0, 213.0), (168.0, 171.0), (150.0, 120.0), (190.0, 121.0)]
+    test_the_profile_never_exceeds_a_limit.hypothesis.inner_test(  # type: ignore[attr-defined]
+        wps, None, 1.0, 2.0, 0.25
+    )

@@ -132,11 +132,16 @@ class SpeedProfile:
         cap_w_k = _window_min(cap_w, n)
         # the curvature peaks near each segment's parabola vertex, maybe between sub-samples:
         # sample densely around it (the perspective moves the peak of k_w a little)
+        # and g' jumps with the curvature at the segments' joins, where its one-sided values
+        # peak: sample both sides of every join too
         vertex = _vertex_arcs(path)
-        if vertex.size:
+        joins = np.asarray(path.arc_length(path.s0[1:]), dtype=np.float64)
+        dense: tuple[IntArray, FloatArray, FloatArray] | None = None
+        if vertex.size or joins.size:
             near = vertex[:, None] + np.linspace(-3.0, 3.0, 301)[None, :]
-            vertex = np.clip(near.reshape(-1), 0.0, length)
-            gv, kv, _ = _path_rates(path, model, vertex)
+            sides = joins[:, None] + np.array([-1e-6, 1e-6])[None, :]
+            vertex = np.clip(np.concatenate([near.reshape(-1), sides.reshape(-1)]), 0.0, length)
+            gv, kv, dgv = _path_rates(path, model, vertex)
             with np.errstate(divide="ignore"):
                 cv = eta_w * limits.max_turn_radps / np.abs(kv)
             at = np.minimum((vertex / h).astype(np.intp), n - 2)
@@ -145,6 +150,7 @@ class SpeedProfile:
             cs = eta_v * limits.max_speed_mps / gv
             np.minimum.at(cap_v_k, at, cs)
             np.minimum.at(cap_v_k, at + 1, cs)
+            dense = (at, gv, np.abs(dgv))
         cruise = math.inf if cruise_px_s is None else float(cruise_px_s)
         caps = np.stack([np.full(n, cruise), cap_v_k, cap_w_k])
         which = np.argmin(caps, axis=0)
@@ -157,6 +163,9 @@ class SpeedProfile:
         dg_all = np.abs(dg)
         dg_iv = np.max(dg_all[:-1].reshape(n - 1, _SUB), axis=1)
         dg_iv = np.maximum(dg_iv, dg_all[_SUB::_SUB])
+        if dense is not None:  # g' peaks with the curvature, near the vertices: their samples too
+            np.maximum.at(g_iv, dense[0], dense[1])
+            np.maximum.at(dg_iv, dense[0], dense[2])
         a = eta_a * limits.max_accel_mps2
         # in Python floats (a few thousand knots: faster than numpy element access)
         wl: list[float] = w_cap.tolist()
