@@ -146,17 +146,19 @@ def test_a_robot_that_stops_off_its_goal_drives_to_it_again(filtered: bool) -> N
     task = PathTask(path, 30.0, arrive_px=10.0)
     filt = _Scripted("scale", after=10**9) if filtered else None
     loop = Loop([RobotSpec("r0", LIMITS, task=task)], MODEL, dt_s=DT, safety=filt)  # type: ignore[arg-type]
-    world = World(["r0"], [(590.0, 430.0)], 0.0)
+    world = World(["r0"], [(590.0, 480.0)], 0.0)
     run(loop, world, world, SteppedClock(DT, 900), until=lambda o: o.state[0] == "arrived")
     gap = float(np.hypot(*(world.image_px()[0] - goal)))
     events = [e.reason for o in world.outputs for e in o.events if e.kind == "task"]
     assert loop.state == ["arrived"]
+    # within the start-up probe's run (5 cm, about 23 px here) it is left where it stopped
+    probe_px = 0.05 / float(MODEL.speed_scale(goal))
     if filtered:
-        assert gap <= 10.0, gap
+        assert gap <= probe_px, (gap, probe_px)
         assert any(r.startswith("re-approach") for r in events)
         assert isinstance(loop.tasks[0], PathTask) and loop.tasks[0].arrive_px == 10.0
     else:
-        assert gap > 20.0
+        assert gap > 70.0
         assert not any(r.startswith("re-approach") for r in events)
 
 

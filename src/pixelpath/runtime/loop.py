@@ -964,6 +964,13 @@ class Loop:
         u, v = position_px
         if not (math.isfinite(u) and math.isfinite(v)):
             return False
+        # from closer than the start-up probe's run (straight ahead, then track) a new path can
+        # only overshoot: leave the robot where it is
+        probe = self.specs[i].controller.probe
+        m_per_px = float(self.model.speed_scale(np.array([u, v])))
+        goal = task.path.waypoints_px[-1]
+        if math.hypot(u - goal[0], v - goal[1]) * m_per_px <= probe.speed_mps * probe.duration_s:
+            return False
         new = task.reapproach((u, v))
         if new is None:
             return False
