@@ -330,9 +330,9 @@ def test_a_stopped_camera_stream_stops_the_robot_within_a_period_and_tracking_re
         publish = server.publish
         stream = {"on": True, "last_s": float("nan")}
 
-        def gated(jpeg: bytes, t_s: float) -> None:
+        def gated(jpeg: bytes, t_s: float, channel: str | None = None) -> None:
             if stream["on"]:
-                publish(jpeg, t_s)
+                publish(jpeg, t_s, channel)
                 stream["last_s"] = time.monotonic()  # the frame has left the camera
 
         server.publish = gated
