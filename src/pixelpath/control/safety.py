@@ -699,11 +699,9 @@ class SafetyFilter:
         With ``d`` the unit desired direction on the floor and, per close neighbour ``k`` (barrier
         below two radii), ``n_k`` the unit direction towards it and ``b_k = (d . n_k)^+ (1 -
         h_k / (2 radius))`` how much it blocks: ``s = d - sum b_k n_k + sum b_k n_k^right``, ``n^right``
-        ``n`` turned 90 deg clockwise. The slide's command turns towards ``s`` (3 rad/s per rad of
-        heading error, within the turn limit) at the nominal speed times the error's cosine (none
-        beyond 90 deg: it turns in place); the objective is the blend ``beta`` slide + ``(1 - beta)``
-        nominal with ``beta = min(sum b_k, 1)``, so that a neighbour alongside barely changes the
-        nominal and one head-on replaces it. Only the objective changes, never a row.
+        ``n`` turned 90 deg clockwise. The robot turns towards ``s`` (3 rad/s per rad of heading
+        error, within its turn limit) and its target speed is the nominal times the error's cosine
+        (none beyond 90 deg: it turns in place). Only the objective changes, never a row.
         """
         cfg = self.config
         n = w.shape[0]
@@ -726,13 +724,12 @@ class SafetyFilter:
             ],
             axis=-1,
         )
-        # its authority: how much the neighbours are in the way, at most 1 (one neighbour head-on)
-        beta = np.minimum(np.bincount(own, weights=weight, minlength=n), 1.0)
+        blocked = np.bincount(own, weights=weight, minlength=n) > 0
         s = d + push
         err = np.arctan2(e[:, 0] * s[:, 1] - e[:, 1] * s[:, 0], _dot(e, s))
         turn = np.clip(_SLIDE_GAIN_PER_S * err, -wmax, wmax)
-        w_new = w_obj + beta * (turn - w_obj)
-        v_new = v_nom * (1.0 - beta + beta * np.maximum(np.cos(err), 0.0))
+        w_new = np.where(blocked, turn, w_obj)
+        v_new = np.where(blocked, v_nom * np.maximum(np.cos(err), 0.0), v_nom)
         return w_new, v_new
 
     def _filter(
