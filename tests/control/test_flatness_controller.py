@@ -131,20 +131,25 @@ def test_five_robots_batched_equal_five_single_controllers() -> None:
             assert one.saturated[0] == out.saturated[i] and one.probing[0] == out.probing[i]
 
 
+@pytest.mark.parametrize("saturation", ["project", "curvature"])
 @pytest.mark.parametrize(
     ("n", "dt", "probe_s"),
     [(1, 1 / 30, 2 / 30), (4, 1 / 30, 2 / 30), (1, 0.005, 0.0), (4, 0.005, 0.0)],
 )
 def test_controller_equals_the_composition_of_the_published_maps(
-    n: int, dt: float, probe_s: float
+    n: int, dt: float, probe_s: float, saturation: str
 ) -> None:
     """flat_pd -> flat_input_to_controls -> probe -> saturate -> controls_to_flat_input.
 
     With no probe and a short period the speed starts below the floor (0.02 m/s > 1 m/s² * 5 ms).
+    ``project`` (docs/math.md §12): the speed as :func:`saturate` gives it without a turn, the turn
+    rate clipped on its own.
     """
     rng = np.random.default_rng(21 + n)
     probe = ProbeConfig(speed_mps=0.1, duration_s=probe_s)
-    ctl = FlatnessController(MODEL, GAINS, LIMITS, dt, n_robots=n, probe=probe)
+    ctl = FlatnessController(
+        MODEL, GAINS, LIMITS, dt, n_robots=n, probe=probe, saturation=saturation
+    )
     any_sat = False
     for k in range(10):
         est, ref = _random_inputs(rng, n)
@@ -163,14 +168,14 @@ def test_controller_equals_the_composition_of_the_published_maps(
         )
         accel = np.where(probing, (min(probe.speed_mps, LIMITS.max_speed_mps) - prev) / dt, accel)
         turn = np.where(probing, 0.0, turn)
-        speed, turn, sat = saturate(
-            LIMITS,
-            prev,
-            accel,
-            turn,
-            dt,
-            min_speed_mps=np.where(probing, 0.0, LIMITS.min_speed_mps),
-        )
+        floor = np.where(probing, 0.0, LIMITS.min_speed_mps)
+        if saturation == "curvature":
+            speed, turn, sat = saturate(LIMITS, prev, accel, turn, dt, min_speed_mps=floor)
+        else:
+            speed, _, sat = saturate(LIMITS, prev, accel, 0.0 * turn, dt, min_speed_mps=floor)
+            wmax = LIMITS.max_turn_radps
+            sat = sat | (np.abs(turn) > wmax)
+            turn = np.clip(turn, -wmax, wmax)
         speed = np.where(tracked, speed, 0.0)
         turn = np.where(tracked, turn, 0.0)
         flat = controls_to_flat_input(

@@ -28,7 +28,14 @@ from pixelpath.control import (
     StanleyController,
     saturate,
 )
-from pixelpath.control._kernel import ARRAY, SCALAR, flatness_update, flatness_update1
+from pixelpath.control._kernel import (
+    ARRAY,
+    SCALAR,
+    flatness_update,
+    flatness_update1,
+    projected_update,
+    projected_update1,
+)
 from pixelpath.control.base import ControllerBase, ControlOutput
 from pixelpath.errors import ConfigError
 from pixelpath.geometry import ImageModel, PinholeCamera
@@ -61,9 +68,16 @@ def _arrays(n: int, k: int) -> st.SearchStrategy[NDArray[np.float64]]:
 
 def _make(kind: str, n: int) -> ControllerBase:
     probe = ProbeConfig(speed_mps=0.1, duration_s=0.1)
-    if kind == "flatness":
+    if kind in ("flatness", "flatness_curvature"):
+        saturation = "curvature" if kind == "flatness_curvature" else "project"
         return FlatnessController(
-            MODEL, Gains.from_natural_frequency(1.5), LIMITS, DT, n_robots=n, probe=probe
+            MODEL,
+            Gains.from_natural_frequency(1.5),
+            LIMITS,
+            DT,
+            n_robots=n,
+            probe=probe,
+            saturation=saturation,
         )
     cls = {
         "pure_pursuit": PurePursuitController,
@@ -75,7 +89,7 @@ def _make(kind: str, n: int) -> ControllerBase:
 
 
 def _reference(kind: str, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> FlatReference:
-    if kind == "flatness":
+    if kind in ("flatness", "flatness_curvature"):
         return FlatReference(pos, vel, acc)
     n = pos.shape[0]
     with np.errstate(all="ignore"):  # the hostile tangent is whatever this gives
@@ -102,7 +116,9 @@ def _check(out: ControlOutput, prev: np.ndarray, tracked: np.ndarray, ctl: Contr
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    kind=st.sampled_from(["flatness", "pure_pursuit", "stanley", "rear_wheel", "lqr"]),
+    kind=st.sampled_from(
+        ["flatness", "flatness_curvature", "pure_pursuit", "stanley", "rear_wheel", "lqr"]
+    ),
     n=st.sampled_from([1, 3]),
     data=st.data(),
 )
@@ -290,7 +306,9 @@ def test_bounds_accept_what_users_use() -> None:
         ]
     ),
     dt=st.sampled_from([1e-4, 1.0 / 30.0, 1.0, 10.0]),
-    kind=st.sampled_from(["flatness", "pure_pursuit", "stanley", "rear_wheel", "lqr"]),
+    kind=st.sampled_from(
+        ["flatness", "flatness_curvature", "pure_pursuit", "stanley", "rear_wheel", "lqr"]
+    ),
     data=st.data(),
 )
 def test_extreme_accepted_configurations_stay_safe(
@@ -301,8 +319,10 @@ def test_extreme_accepted_configurations_stay_safe(
     wn = min(1.5, 0.9 / dt)
     probe = ProbeConfig(speed_mps=data.draw(st.sampled_from([1e-3, 0.1, 20.0])), duration_s=0.0)
     ctl: ControllerBase
-    if kind == "flatness":
-        ctl = FlatnessController(MODEL, Gains.from_natural_frequency(wn), limits, dt, probe=probe)
+    if kind in ("flatness", "flatness_curvature"):
+        sat = "curvature" if kind == "flatness_curvature" else "project"
+        gains = Gains.from_natural_frequency(wn)
+        ctl = FlatnessController(MODEL, gains, limits, dt, probe=probe, saturation=sat)
     else:
         cls = PurePursuitController if kind == "pure_pursuit" else StanleyController
         ctl = cls(MODEL, limits, dt, PATH, probe=probe)
@@ -349,10 +369,14 @@ def test_inline_scalar_kernel_equals_the_ops_kernel(
     ctl = _make("flatness", 1)
     assert isinstance(ctl, FlatnessController)
     args = (ctl._theta, ctl._gains, ctl._limits, DT, tuple(state), tuple(ref), prev, probing)
-    want = flatness_update(SCALAR, *args, tracked)
-    got = flatness_update1(*args, tracked)  # type: ignore[arg-type]
-    assert all(_same(a, b) for a, b in zip(got, want, strict=True)), (got, want)
-    assert all(
-        math.copysign(1.0, a) == math.copysign(1.0, b)
-        for a, b in zip(got[:4], want[:4], strict=True)
-    )
+    for ops_form, inline in (
+        (flatness_update, flatness_update1),
+        (projected_update, projected_update1),
+    ):
+        want = ops_form(SCALAR, *args, tracked)
+        got = inline(*args, tracked)  # type: ignore[arg-type]
+        assert all(_same(a, b) for a, b in zip(got, want, strict=True)), (got, want)
+        assert all(
+            math.copysign(1.0, a) == math.copysign(1.0, b)
+            for a, b in zip(got[:4], want[:4], strict=True)
+        )

@@ -5,8 +5,11 @@ c_ddot_d)``:
 
 1. flat-space PD with feedforward: ``v = c_ddot_d + k1 (c_dot_d - c_dot) + k0 (c_d - c)``;
 2. the nonlinear map ``(nu_dot, omega) = P (v - alpha)`` (image-measurable form, low-speed floor);
-3. ``nu`` integrated (dynamic extension), then speed, acceleration and turn-rate limits that keep the
-   curvature (:func:`pixelpath.control.saturation.saturate`).
+3. ``nu`` integrated (dynamic extension), then the speed, acceleration and turn-rate limits:
+   by default (``saturation="project"``, docs/math.md §12) as the projection of the asked ground
+   acceleration onto the admissible ones (acceleration and turn rate clipped independently);
+   ``saturation="curvature"`` is the earlier law that keeps the curvature by lowering the speed
+   (:func:`pixelpath.control.saturation.saturate`).
 
 The three steps are fused in :mod:`pixelpath.control._kernel`, which runs on floats for one robot and
 on arrays for many; a test checks it against the composition of the published functions.
@@ -25,7 +28,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from pixelpath._types import FloatArray
-from pixelpath.control._kernel import ARRAY, flatness_update, flatness_update1
+from pixelpath.control._kernel import (
+    ARRAY,
+    SATURATIONS,
+    flatness_update,
+    flatness_update1,
+    projected_update,
+    projected_update1,
+)
 from pixelpath.control.base import ControllerBase, ControlOutput, ProbeConfig
 from pixelpath.control.gains import Gains, RobotLimits
 from pixelpath.errors import ConfigError
@@ -57,6 +67,10 @@ class FlatnessController(ControllerBase):
         Control period (the camera period) [s], in ``(0, 10]``; ``omega_n dt_s <= 1`` is required.
     n_robots : int
     probe : ProbeConfig
+    saturation : {"project", "curvature"}
+        How the limits act (docs/math.md §12): ``"project"`` (default) clips the forward
+        acceleration and the turn rate independently, the admissible command closest to the flat
+        law's in the ground frame; ``"curvature"`` keeps the curvature by lowering the speed (§4).
 
     Examples
     --------
@@ -82,8 +96,17 @@ class FlatnessController(ControllerBase):
         *,
         n_robots: int = 1,
         probe: ProbeConfig | None = None,
+        saturation: str = "project",
     ) -> None:
         super().__init__(model, limits, dt_s, n_robots=n_robots, probe=probe)
+        if saturation not in SATURATIONS:
+            raise ConfigError(
+                f"controller.saturation: must be one of {list(SATURATIONS)}, got {saturation!r:.40}"
+            )
+        self.saturation = saturation
+        curvature = saturation == "curvature"
+        self._update = flatness_update if curvature else projected_update
+        self._update1 = flatness_update1 if curvature else projected_update1
         if gains.k0 * self.dt_s**2 > 1.0:
             raise ConfigError(
                 f"controller.natural_freq_radps: must be <= 1 / dt_s = {1.0 / self.dt_s:.4g} rad/s "
@@ -128,7 +151,7 @@ class FlatnessController(ControllerBase):
             ru, rv = np.reshape(reference.position_px, 2).tolist()
             rdu, rdv = np.reshape(reference.velocity_px_s, 2).tolist()
             rau, rav = np.reshape(reference.accel_px_s2, 2).tolist()
-            one = flatness_update1(
+            one = self._update1(
                 self._theta,
                 self._gains,
                 self._limits,
@@ -153,7 +176,7 @@ class FlatnessController(ControllerBase):
                 )
             )
             with np.errstate(all="ignore"):
-                out = flatness_update(
+                out = self._update(
                     ARRAY,
                     self._theta,
                     self._gains,
@@ -190,7 +213,7 @@ class FlatnessController(ControllerBase):
         if tracked and left != left:  # NaN: not started, start the probe
             left = self.probe.duration_s
         probing = tracked and left > 0.5 * dt
-        out = flatness_update1(
+        out = self._update1(
             self._theta,
             self._gains,
             self._limits,

@@ -161,7 +161,13 @@ def _make_controller(
 ) -> ControllerBase:
     if spec.kind == "flatness":
         return FlatnessController(
-            model, spec.gains, limits, dt_s, n_robots=n_robots, probe=spec.probe
+            model,
+            spec.gains,
+            limits,
+            dt_s,
+            n_robots=n_robots,
+            probe=spec.probe,
+            saturation=spec.saturation,
         )
     if not isinstance(task, PathTask):
         raise ConfigError(f"controller.kind: {spec.kind} follows paths only; give it a path task")

@@ -52,11 +52,17 @@ class ControllerSpec:
     rear_cross_gain_per_px2: float = 1e-3
     lqr_cross_weight_per_px2: float = 1e-3
     lqr_heading_weight: float = 0.1
+    saturation: str = "project"  # flatness only: "project" | "curvature" (docs/math.md §12)
 
     def __post_init__(self) -> None:
         if self.kind not in CONTROLLER_KINDS:
             raise ConfigError(
                 f"controller.kind: must be one of {', '.join(CONTROLLER_KINDS)}, got {self.kind!r}"
+            )
+        if self.saturation not in ("project", "curvature"):
+            raise ConfigError(
+                "controller.saturation: must be one of project, curvature, got "
+                f"{self.saturation!r:.40}"
             )
 
     @property

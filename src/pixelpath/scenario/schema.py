@@ -284,6 +284,8 @@ class ControllerConfig(_Strict):
     rear_cross_gain_per_px2: SFloat = Field(1e-3, gt=0, le=1e3)
     lqr_cross_weight_per_px2: SFloat = Field(1e-3, gt=0, le=1e6)
     lqr_heading_weight: SFloat = Field(0.1, gt=0, le=1e6)
+    # flatness: how the limits act (docs/math.md §12)
+    saturation: Literal["project", "curvature"] = "project"
 
 
 class ObserverConfig(_Strict):

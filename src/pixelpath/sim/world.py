@@ -467,6 +467,7 @@ def controller_spec(c: ControllerConfig) -> ControllerSpec:
         rear_cross_gain_per_px2=c.rear_cross_gain_per_px2,
         lqr_cross_weight_per_px2=c.lqr_cross_weight_per_px2,
         lqr_heading_weight=c.lqr_heading_weight,
+        saturation=c.saturation,
     )
 
 
