@@ -12,8 +12,10 @@ beyond ``TRACKING_FROM_ARC_PX`` of arc length from the start, the same stretch f
 and speed, after every controller has converged from the start offset — plus the arrival time.
 
 ``--tune`` first grid-searches each controller's parameters on a separate tuning set of paths
-(0.5 px noise, no actuator errors), separately for every speed, and uses the best (``--params FILE``
-stores them, or reads them back without ``--tune``); without either the scenario defaults are used.
+(0.5 px noise), separately for every speed and for each actuator condition (without, and with the
+actuator errors when the tables with them are asked for: a controller is tuned for the robot it
+drives), and uses the best (``--params FILE`` stores them, or reads them back without ``--tune``);
+without either the scenario defaults are used.
 ``--actuator on`` adds the actuator errors of ``ACTUATOR_ERRORS`` (the ``realistic`` preset:
 speed-scale and turn biases, per-frame noise) to the simulated robot. ``--miscalibrated`` adds the case of a camera model from
 a wrong metric calibration (see docs/baselines.md).
@@ -75,7 +77,10 @@ CONTROLLERS = ("flatness", "pure_pursuit", "stanley", "rear_wheel", "lqr")
 PEERS = CONTROLLERS[1:]
 NOISES = (0.25, 0.5, 1.0)
 GRIDS: dict[str, list[dict[str, float]]] = {
-    "flatness": [{"natural_freq_radps": w} for w in (1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 11.0, 15.0)],
+    "flatness": [
+        {"natural_freq_radps": w, "damping": z}
+        for w, z in itertools.product((1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 11.0, 15.0), (1.0, 1.5))
+    ],
     "pure_pursuit": [{"lookahead_px": L} for L in (8, 12, 18, 27, 40, 60)],
     "stanley": [
         {"cross_track_gain": k, "heading_gain_radps": hg}
@@ -83,17 +88,20 @@ GRIDS: dict[str, list[dict[str, float]]] = {
     ],
     "rear_wheel": [
         {"rear_heading_gain_per_px": kth, "rear_cross_gain_per_px2": ke}
-        for kth, ke in itertools.product((0.02, 0.04, 0.08, 0.16), (3e-4, 1e-3, 3e-3))
+        for kth, ke in itertools.product((0.04, 0.08, 0.16, 0.32), (1e-3, 3e-3, 1e-2))
     ],
     "lqr": [
         {"lqr_cross_weight_per_px2": qe, "lqr_heading_weight": qt}
-        for qe, qt in itertools.product((1e-3, 1e-2, 1e-1, 1.0), (0.01, 0.1, 1.0))
+        for qe, qt in itertools.product((1e-3, 1e-2, 1e-1, 1.0), (0.1, 1.0, 10.0))
     ],
 }
 #: A small grid for a loaded machine (``--grid small``): four or fewer points per controller, around
 #: the full grid's best values.
 SMALL_GRIDS: dict[str, list[dict[str, float]]] = {
-    "flatness": [{"natural_freq_radps": w} for w in (3.0, 6.0, 10.0, 15.0)],
+    "flatness": [
+        {"natural_freq_radps": w, "damping": z}
+        for w, z in ((1.5, 1.5), (3.0, 1.5), (6.0, 1.0), (10.0, 1.0))
+    ],
     "pure_pursuit": [{"lookahead_px": L} for L in (12, 20, 30)],
     "stanley": [
         {"cross_track_gain": k, "heading_gain_radps": hg}
@@ -220,31 +228,38 @@ def _speed_label(speed: Any) -> str:
     return "max" if speed == "max" else f"{float(speed):g}"
 
 
+def _params_key(speed: Any, actuator: bool) -> str:
+    """The key of a condition's tuned parameters: ``"30"``, or ``"30/actuator"``."""
+    return _speed_label(speed) + ("/actuator" if actuator else "")
+
+
 def tune(
     n_jobs: int,
     speeds: list[Any],
     observer: str | None,
     kinds: tuple[str, ...],
     grids: dict[str, list[dict[str, float]]],
+    acts: list[bool],
 ) -> dict[str, dict[str, dict[str, float]]]:
-    """Best parameters per speed and controller on the tuning paths (0.5 px noise)."""
+    """Best parameters per speed, actuator condition and controller on the tuning paths."""
     print(
         "tuning on",
         ", ".join(TUNE_PATHS),
-        "at 0.5 px noise, per speed (objective: mean RMS cross-track over the tracking stretch;"
-        " a run that does not arrive scores infinity)",
+        "at 0.5 px noise, per speed and actuator condition (objective: mean RMS cross-track over"
+        " the tracking stretch; a run that does not arrive scores infinity)",
     )
     jobs: list[Job] = [
-        (n, w, kind, p, 0.5, 100 + i, speed, False, observer, "exact")
+        (n, w, kind, p, 0.5, 100 + i, speed, act, observer, "exact")
         for speed in speeds
+        for act in acts
         for kind in kinds
         for p in grids[kind]
         for i, (n, w) in enumerate(TUNE_PATHS.items())
     ]
     rows = _map(jobs, n_jobs)
     best: dict[str, dict[str, dict[str, float]]] = {}
-    for speed in speeds:
-        label = _speed_label(speed)
+    for speed, act in itertools.product(speeds, acts):
+        label = _params_key(speed, act)
         best[label] = {}
         for kind in kinds:
             scores = []
@@ -252,7 +267,10 @@ def tune(
                 mine = [
                     r
                     for r in rows
-                    if r["params"] == p and r["controller"] == kind and r["speed"] == speed
+                    if r["params"] == p
+                    and r["controller"] == kind
+                    and r["speed"] == speed
+                    and r["actuator"] == act
                 ]
                 ok = all(r["status"] == "arrived" for r in mine)
                 score = statistics.mean(r["rms_tracking_px"] for r in mine) if ok else math.inf
@@ -261,7 +279,7 @@ def tune(
             edge = _at_edge(grids[kind], p_best)
             best[label][kind] = p_best
             print(
-                f"  {label:>4s} px/s {kind:13s} -> {json.dumps(p_best):60s} {s_best:7.4f} px"
+                f"  {label:>12s} px/s {kind:13s} -> {json.dumps(p_best):60s} {s_best:7.4f} px"
                 + (f"  (at the grid's edge: {edge})" if edge else "")
             )
     return best
@@ -394,6 +412,12 @@ def main() -> None:
     ap.add_argument("--observer", default=None, help="[observer] kind for every run")
     ap.add_argument("--quick", action="store_true", help="three paths, 0.5 px noise only")
     ap.add_argument("--miscalibrated", action="store_true", help="also a wrong metric model")
+    ap.add_argument(
+        "--flatness-saturation",
+        choices=("project", "curvature"),
+        default="project",
+        help="the flatness controller's limits: the projection (default) or the earlier law",
+    )
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args()
     speeds: list[Any] = [s if s == "max" else float(s) for s in args.speeds.split(",")]
@@ -406,7 +430,12 @@ def main() -> None:
     params: dict[str, dict[str, dict[str, float]]]
     if args.tune:
         grids = GRIDS if args.grid == "full" else SMALL_GRIDS
-        params = tune(args.jobs, speeds, args.observer, CONTROLLERS, grids)
+        if args.flatness_saturation == "curvature":
+            grids = {
+                **grids,
+                "flatness": [{**p, "saturation": "curvature"} for p in grids["flatness"]],
+            }
+        params = tune(args.jobs, speeds, args.observer, CONTROLLERS, grids, acts)
         if args.params:
             with open(args.params, "w") as fh:
                 json.dump(params, fh, indent=2)
@@ -414,11 +443,20 @@ def main() -> None:
         with open(args.params) as fh:
             params = json.load(fh)
     else:
-        params = {_speed_label(s): {k: {} for k in CONTROLLERS} for s in speeds}
+        params = {_params_key(s, a): {k: {} for k in CONTROLLERS} for s in speeds for a in acts}
+
+    def tuned(speed: Any, act: bool) -> dict[str, dict[str, Any]]:
+        # the condition's parameters; a file without it: the other condition's at that speed
+        keys = [_params_key(speed, act), _params_key(speed, not act)]
+        found = next(params[k] for k in keys if k in params)
+        if args.flatness_saturation == "project":
+            return found
+        # the earlier saturation law of the flatness controller, for comparison
+        return {**found, "flatness": {**found["flatness"], "saturation": "curvature"}}
 
     jobs: list[Job] = []
     for speed in speeds:
-        p = params[_speed_label(speed)]
+        p = tuned(speed, False)
         for n in paths:
             for k in CONTROLLERS:
                 for act in acts:
@@ -428,7 +466,7 @@ def main() -> None:
                                 n,
                                 EVAL_PATHS[n],
                                 k,
-                                p[k],
+                                tuned(speed, act)[k],
                                 noise,
                                 7,
                                 speed,

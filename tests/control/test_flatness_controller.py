@@ -271,3 +271,88 @@ def test_exact_model_gives_the_linear_error_dynamics() -> None:
     assert emax > 7.9  # the error really was there and decayed along the analytic curve
     assert dev2 < 0.02 and dev4 < 0.04
     assert 0.4 < dev2 / dev4 < 0.6  # first order in dt: the linearisation itself is exact
+
+
+# --- the projection (docs/math.md §12) -------------------------------------------------------------
+
+
+def test_projection_gives_the_closest_admissible_ground_acceleration() -> None:
+    """Over random states the applied (nu_dot, omega) minimises the ground-frame distance
+    ``(nu_dot - nu_dot*)^2 + nu_f^2 (omega - omega*)^2`` over the admissible box (brute force)."""
+    rng = np.random.default_rng(12)
+    dt = 1 / 30
+    ctl = FlatnessController(MODEL, Gains.from_natural_frequency(8.0), LIMITS, dt)
+    lim = LIMITS
+    hits = 0
+    for _ in range(200):
+        est, ref = _random_inputs(rng, 1)
+        ref = FlatReference(
+            ref.position_px + rng.normal(0.0, 20.0, (1, 2)), ref.velocity_px_s, ref.accel_px_s2
+        )
+        prev = float(rng.uniform(0.03, 0.5))
+        ctl.speed_mps[:] = prev
+        ctl.probe_left_s[:] = 0.0  # past the probe
+        out = ctl.step(0.0, est, ref)
+        vflat = flat_pd(ctl.gains, est, ref)
+        a_star, w_star = flat_input_to_controls(
+            MODEL, est.position_px, est.velocity_px_s, prev, vflat, min_speed_mps=lim.min_speed_mps
+        )
+        nu_f = max(prev, lim.min_speed_mps)
+        a_lo = max(-lim.max_accel_mps2, (lim.min_speed_mps - prev) / dt)
+        a_hi = min(lim.max_accel_mps2, (lim.max_speed_mps - prev) / dt)
+        grid_a = np.linspace(a_lo, a_hi, 401)
+        grid_w = np.linspace(-lim.max_turn_radps, lim.max_turn_radps, 401)
+        dist = (grid_a[:, None] - a_star[0]) ** 2 + nu_f**2 * (grid_w[None, :] - w_star[0]) ** 2
+        a_app = (float(out.command.speed_mps[0]) - prev) / dt
+        w_app = float(out.command.turn_radps[0])
+        got = (a_app - a_star[0]) ** 2 + nu_f**2 * (w_app - w_star[0]) ** 2
+        assert got <= dist.min() * (1 + 1e-9) + 1e-12
+        hits += bool(abs(w_star[0]) > lim.max_turn_radps)
+    assert hits > 20  # the turn limit really acted in many of the cases
+
+
+def _lab_scenario(speed: float | str, noise_px: float, **controller: object) -> dict[str, object]:
+    """benchmarks/bench_tracking.py's setting: the u-turn, 40 px off the path at the start."""
+    waypoints = [[200, 200], [900, 200], [1050, 360], [900, 520], [200, 520]]
+    cam = {"focal_px": 1000, "height_m": 3.0, "tilt_deg": 25, "yaw_deg": 10, "roll_deg": 2}
+    camera = PinholeCamera(1280, 720, **cam)  # type: ignore[arg-type]
+    g_inv = camera.ground_to_image.inverse
+    d = g_inv.apply(np.array(waypoints[1], float)) - g_inv.apply(np.array(waypoints[0], float))
+    return {
+        "camera": cam,
+        "robot": {"start_px": [200.0, 240.0], "heading_deg": math.degrees(math.atan2(d[1], d[0]))},
+        "reference": {"kind": "waypoints", "waypoints_px": waypoints, "speed_px_s": speed},
+        "controller": {"kind": "flatness", **controller},
+        "sensing": {"noise_px": noise_px, "rate_hz": 30},
+        "observer": {"kind": "ekf"},
+        "run": {"duration_s": 150, "seed": 7},
+    }
+
+
+def _tracking_rms(data: dict[str, object]) -> tuple[str, float, float]:
+    from pixelpath.scenario import parse_scenario
+    from pixelpath.sim.world import simulate
+
+    res = simulate(parse_scenario(data, source="test"))
+    tr = res.trace
+    err = tr["error_px"][tr["progress_px"] >= 400.0]
+    return res.status, float(np.sqrt(np.mean(err**2))), float(err.max())
+
+
+def test_at_the_speed_limit_the_projection_arrives_on_the_path() -> None:
+    """speed_px_s = "max", noise-free: the earlier law (``saturation="curvature"``) slows down
+    for an over-limit turn and here ends at the speed floor turning at the limit (measured: a
+    timeout, 0.88 px RMS); the projection arrives (measured 0.016 px RMS, max 0.058 px; issue
+    10's bias line at the speed limit is 0.02 px)."""
+    status, rms, worst = _tracking_rms(_lab_scenario("max", 0.0, natural_freq_radps=8.0))
+    assert status == "arrived"
+    assert rms <= 0.02 and worst <= 0.1, (rms, worst)
+
+
+def test_closed_loop_accuracy_at_30_px_s_with_the_ekf() -> None:
+    """30 px/s: noise-free bias well under issue 10's 0.005 px; at 0.5 px noise with an
+    overdamped tuning (measured 0.073 px on this path) under 0.085 px."""
+    status, rms, _ = _tracking_rms(_lab_scenario(30.0, 0.0, natural_freq_radps=6.0))
+    assert status == "arrived" and rms <= 0.005, rms
+    status, rms, _ = _tracking_rms(_lab_scenario(30.0, 0.5, natural_freq_radps=1.5, damping=1.5))
+    assert status == "arrived" and rms <= 0.085, rms
