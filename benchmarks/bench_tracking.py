@@ -79,7 +79,7 @@ NOISES = (0.25, 0.5, 1.0)
 GRIDS: dict[str, list[dict[str, float]]] = {
     "flatness": [
         {"natural_freq_radps": w, "damping": z}
-        for w, z in itertools.product((1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 11.0, 15.0), (1.0, 1.5))
+        for w, z in itertools.product((1.5, 2.5, 4.0, 6.0, 10.0, 21.0), (0.7, 1.5))
     ],
     "pure_pursuit": [{"lookahead_px": L} for L in (8, 12, 18, 27, 40, 60)],
     "stanley": [
@@ -100,7 +100,7 @@ GRIDS: dict[str, list[dict[str, float]]] = {
 SMALL_GRIDS: dict[str, list[dict[str, float]]] = {
     "flatness": [
         {"natural_freq_radps": w, "damping": z}
-        for w, z in ((1.5, 1.5), (3.0, 1.5), (6.0, 1.0), (10.0, 1.0))
+        for w, z in ((1.5, 1.5), (4.0, 0.7), (10.0, 0.7), (21.0, 0.7))
     ],
     "pure_pursuit": [{"lookahead_px": L} for L in (12, 20, 30)],
     "stanley": [

@@ -356,3 +356,52 @@ def test_closed_loop_accuracy_at_30_px_s_with_the_ekf() -> None:
     assert status == "arrived" and rms <= 0.005, rms
     status, rms, _ = _tracking_rms(_lab_scenario(30.0, 0.5, natural_freq_radps=1.5, damping=1.5))
     assert status == "arrived" and rms <= 0.085, rms
+
+
+# --- the sampled design (docs/math.md §12) ---------------------------------------------------------
+
+
+@pytest.mark.parametrize(("wn", "zeta"), [(6.0, 1.0), (2.0, 1.5), (21.0, 0.7), (30.0, 1.0)])
+@pytest.mark.parametrize("lead_periods", [0.0, 0.5, 1.0])
+def test_sampled_gains_place_the_poles_of_the_held_loop(
+    wn: float, zeta: float, lead_periods: float
+) -> None:
+    """The double integrator under a held input, the law evaluated at the state predicted
+    ``lead`` ahead under the previous input (as the EKF's ``ahead``), carrying ``c w_old``: the
+    closed loop's eigenvalues are ``exp(s T)`` of the continuous poles, and 0."""
+    from pixelpath.control.flatness import sampled_gains
+
+    t = 1 / 30
+    lead = lead_periods * t
+    k0, k1, c = sampled_gains(Gains.from_natural_frequency(wn, zeta), t, lead)
+
+    def a(tau: float) -> np.ndarray:
+        return np.array([[1.0, tau], [0.0, 1.0]])
+
+    def b(tau: float) -> np.ndarray:
+        return np.array([tau * tau / 2.0, tau])
+
+    # state (e, e_dot, w_old); w = -[k0 k1] (A(l) x + B(l) w_old) + c w_old
+    gain = np.array([k0, k1])
+    w_row = np.concatenate([-gain @ a(lead), [-gain @ b(lead) + c]])
+    closed = np.zeros((3, 3))
+    closed[:2, :2] = a(t)
+    closed[:2, :] += np.outer(b(t), w_row)
+    closed[2, :] = w_row
+    got = np.sort_complex(np.linalg.eigvals(closed))
+    s = np.roots([1.0, 2.0 * zeta * wn, wn * wn]).astype(complex)
+    want = np.sort_complex(np.concatenate([np.exp(s * t), [0.0]]))
+    np.testing.assert_allclose(got, want, atol=1e-7)
+
+
+def test_sampled_design_closed_loop_accuracy() -> None:
+    """Noise-free, the EKF (lead half a period), the sampled design: issue 10's bias lines
+    (0.005 px at 30 px/s; at the speed limit within 0.03 px here, measured 0.017 px)."""
+    status, rms, _ = _tracking_rms(
+        _lab_scenario(30.0, 0.0, natural_freq_radps=6.0, design="sampled")
+    )
+    assert status == "arrived" and rms <= 0.005, rms
+    status, rms, worst = _tracking_rms(
+        _lab_scenario("max", 0.0, natural_freq_radps=8.0, design="sampled")
+    )
+    assert status == "arrived" and rms <= 0.03 and worst <= 0.1, (rms, worst)

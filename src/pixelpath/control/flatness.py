@@ -42,7 +42,18 @@ from pixelpath.errors import ConfigError
 from pixelpath.geometry.image_model import ImageModel
 from pixelpath.records import Command, FlatReference, FlatState
 
-__all__ = ["ControlOutput", "FlatnessController", "ProbeConfig", "flat_pd"]
+__all__ = [
+    "DESIGNS",
+    "ControlOutput",
+    "FlatnessController",
+    "ProbeConfig",
+    "flat_pd",
+    "sampled_gains",
+]
+
+#: How the gains are read (docs/math.md §12): ``"sampled"`` places the poles of the sampled loop,
+#: ``"continuous"`` uses ``k0 = omega_n^2``, ``k1 = 2 zeta omega_n`` as they are (§4).
+DESIGNS = ("sampled", "continuous")
 
 
 def flat_pd(gains: Gains, estimate: FlatState, reference: FlatReference) -> FloatArray:
@@ -52,6 +63,47 @@ def flat_pd(gains: Gains, estimate: FlatState, reference: FlatReference) -> Floa
         + gains.k1 * (reference.velocity_px_s - estimate.velocity_px_s)
         + gains.k0 * (reference.position_px - estimate.position_px)
     )
+
+
+def sampled_gains(gains: Gains, dt_s: float, lead_s: float = 0.0) -> tuple[float, float, float]:
+    """The gains of the sampled flat-space law with the poles of ``gains`` (docs/math.md §12).
+
+    Per image axis the error ``x = (e, e_dot)`` of the flat double integrator under a flat input
+    held for ``dt_s`` obeys ``x+ = A x + B w`` exactly (``A = [[1, T], [0, 1]]``, ``B = [T²/2,
+    T]``). ``w = -K x`` puts the eigenvalues of ``A - B K`` at ``z = exp(s T)``, ``s`` the roots of
+    ``s² + k1 s + k0`` (the continuous design's poles): with ``tr = z1 + z2``, ``det = z1 z2``,
+    ``K0 T² = 1 - tr + det`` and ``K1 T = (3 - tr - det) / 2``. The law is evaluated at the state
+    ``lead_s`` into the hold interval, predicted under the input in force, ``x_l = A(l) x + B(l)
+    w_old``; solving for ``x`` gives ``w = -K0 e_l - (K1 - l K0) e_dot_l + c w_old``.
+
+    Returns
+    -------
+    k0, k1, c : float
+        The gains on the error at the lead [1/s², 1/s] and the weight of the previous flat
+        feedback input ``w_old`` (``c = K1 l - K0 l² / 2``).
+
+    Examples
+    --------
+    >>> t = 1 / 30
+    >>> k0, k1, c = sampled_gains(Gains.from_natural_frequency(6.0), t)
+    >>> rho = math.exp(-6.0 * t)  # critical damping: a double pole at exp(-omega_n T)
+    >>> abs(k0 * t**2 - (1 - rho) ** 2) < 1e-12, abs(k1 * t - (1 - rho) * (3 + rho) / 2) < 1e-12
+    (True, True)
+    """
+    k0, k1 = gains.k0, gains.k1
+    t = float(dt_s)
+    disc = k1 * k1 - 4.0 * k0
+    if disc >= 0.0:  # real poles
+        r = math.sqrt(disc)
+        z1, z2 = math.exp(0.5 * (-k1 + r) * t), math.exp(0.5 * (-k1 - r) * t)
+        tr, det = z1 + z2, z1 * z2
+    else:
+        mag = math.exp(-0.5 * k1 * t)
+        tr, det = 2.0 * mag * math.cos(0.5 * math.sqrt(-disc) * t), mag * mag
+    big0 = (1.0 - tr + det) / (t * t)
+    big1 = (3.0 - tr - det) / (2.0 * t)
+    lead = float(lead_s)
+    return big0, big1 - lead * big0, big1 * lead - 0.5 * big0 * lead * lead
 
 
 class FlatnessController(ControllerBase):
@@ -97,8 +149,16 @@ class FlatnessController(ControllerBase):
         n_robots: int = 1,
         probe: ProbeConfig | None = None,
         saturation: str = "project",
+        design: str = "continuous",
+        lead_s: float = 0.0,
     ) -> None:
         super().__init__(model, limits, dt_s, n_robots=n_robots, probe=probe)
+        if design not in DESIGNS:
+            raise ConfigError(
+                f"controller.design: must be one of {list(DESIGNS)}, got {design!r:.40}"
+            )
+        self.design = design
+        self.lead_s = 0.0
         if saturation not in SATURATIONS:
             raise ConfigError(
                 f"controller.saturation: must be one of {list(SATURATIONS)}, got {saturation!r:.40}"
@@ -116,6 +176,11 @@ class FlatnessController(ControllerBase):
         m = model
         self._theta = m.coefficients
         self._gains = (gains.k0, gains.k1)
+        #: weight of the previous flat feedback input (the sampled design; 0 for continuous)
+        self._carry = 0.0
+        #: the previous flat feedback input per robot: applied flat acceleration - reference's
+        self._w_old: FloatArray = np.zeros((self.n_robots, 2))
+        self.set_lead(lead_s)
         self._limits = (
             limits.max_speed_mps,
             limits.max_turn_radps,
@@ -151,13 +216,15 @@ class FlatnessController(ControllerBase):
             ru, rv = np.reshape(reference.position_px, 2).tolist()
             rdu, rdv = np.reshape(reference.velocity_px_s, 2).tolist()
             rau, rav = np.reshape(reference.accel_px_s2, 2).tolist()
+            cw = self._carry
+            wu, wv = self._w_old[0].tolist()
             one = self._update1(
                 self._theta,
                 self._gains,
                 self._limits,
                 self.dt_s,
                 (u, v, du, dv),
-                (ru, rv, rdu, rdv, rau, rav),
+                (ru, rv, rdu, rdv, rau + cw * wu, rav + cw * wv),
                 float(self.speed_mps[0]),
                 bool(probing[0]),
                 bool(ok[0]),
@@ -167,6 +234,7 @@ class FlatnessController(ControllerBase):
             flat_accel = np.array([[one[2], one[3]]])
             saturated = np.array([one[4]])
             invalid = np.array([one[5]])
+            w_new = flat_accel - np.array([[rau, rav]])
         else:
             rp, rd, ra = (
                 a if a.shape == c.shape else np.broadcast_to(a, c.shape)
@@ -175,6 +243,7 @@ class FlatnessController(ControllerBase):
                     (reference.position_px, reference.velocity_px_s, reference.accel_px_s2),
                 )
             )
+            ra_c = ra + self._carry * self._w_old if self._carry else ra
             with np.errstate(all="ignore"):
                 out = self._update(
                     ARRAY,
@@ -183,7 +252,7 @@ class FlatnessController(ControllerBase):
                     self._limits,
                     self.dt_s,
                     (c[..., 0], c[..., 1], cd[..., 0], cd[..., 1]),
-                    (rp[..., 0], rp[..., 1], rd[..., 0], rd[..., 1], ra[..., 0], ra[..., 1]),
+                    (rp[..., 0], rp[..., 1], rd[..., 0], rd[..., 1], ra_c[..., 0], ra_c[..., 1]),
                     self.speed_mps,
                     probing,
                     ok,
@@ -192,11 +261,41 @@ class FlatnessController(ControllerBase):
             flat_accel = np.empty(c.shape)
             flat_accel[..., 0] = out[2]
             flat_accel[..., 1] = out[3]
+            w_new = flat_accel - ra
+        self._remember(w_new, ok & ~invalid & ~probing)
         self.speed_mps = speed
         self._tick_probes(ok)
         if invalid.any():
             probing = self._rearm(invalid, probing)
         return ControlOutput(Command(speed, turn), flat_accel, saturated, probing, invalid)
+
+    def set_lead(self, lead_s: float) -> None:
+        """Where in the hold interval the law is evaluated: the state it is given is ``lead_s``
+        after the command's start (the EKF's ``ahead``; 0 for the linear observer). Only the
+        sampled design depends on it (:func:`sampled_gains`)."""
+        if not (math.isfinite(lead_s) and 0.0 <= lead_s <= 2.0 * self.dt_s):
+            raise ConfigError(f"controller: lead_s must be in [0, 2 dt_s], got {lead_s!r:.40}")
+        self.lead_s = float(lead_s)
+        if self.design == "sampled":
+            k0, k1, self._carry = sampled_gains(self.gains, self.dt_s, self.lead_s)
+            self._gains = (k0, k1)
+
+    def stop(self, which: ArrayLike | None = None) -> None:
+        """:meth:`ControllerBase.stop`, and the sampled law forgets the previous input."""
+        super().stop(which)
+        sel = slice(None) if which is None else np.asarray(which)
+        self._w_old[sel] = 0.0
+
+    def reset(self) -> None:
+        """:meth:`ControllerBase.reset`, and the sampled law forgets the previous input."""
+        super().reset()
+        self._w_old = np.zeros((self.n_robots, 2))
+
+    def _remember(self, w_new: FloatArray, live: FloatArray) -> None:
+        if not self._carry:
+            return
+        keep = np.asarray(live)[..., None] & np.isfinite(w_new)
+        self._w_old = np.where(keep, w_new, 0.0)
 
     def step1(
         self, state: tuple[float, float, float, float], reference: tuple[float, ...], tracked: bool
@@ -213,18 +312,34 @@ class FlatnessController(ControllerBase):
         if tracked and left != left:  # NaN: not started, start the probe
             left = self.probe.duration_s
         probing = tracked and left > 0.5 * dt
+        ref = reference
+        if self._carry:
+            cw = self._carry
+            wu, wv = self._w_old[0].tolist()
+            r = reference
+            ref = (r[0], r[1], r[2], r[3], r[4] + cw * wu, r[5] + cw * wv)
         out = self._update1(
             self._theta,
             self._gains,
             self._limits,
             dt,
             state,
-            reference,
+            ref,
             self.speed_mps.item(0),
             probing,
             tracked,
         )
         speed, turn, au, av, saturated, invalid = out
+        if self._carry:
+            w = self._w_old
+            if tracked and not invalid and not probing:
+                wu, wv = au - reference[4], av - reference[5]
+                if wu - wu == 0.0 and wv - wv == 0.0:
+                    w[0, 0], w[0, 1] = wu, wv
+                else:
+                    w[0, 0] = w[0, 1] = 0.0
+            else:
+                w[0, 0] = w[0, 1] = 0.0
         self.speed_mps[0] = speed
         if tracked:
             left -= dt

@@ -168,6 +168,7 @@ def _make_controller(
             n_robots=n_robots,
             probe=spec.probe,
             saturation=spec.saturation,
+            design=spec.design,
         )
     if not isinstance(task, PathTask):
         raise ConfigError(f"controller.kind: {spec.kind} follows paths only; give it a path task")
@@ -376,6 +377,8 @@ class Loop:
     ) -> None:
         model = self.model if model is None else model
         ctrl = _make_controller(spec, model, limits, self.dt_s, len(index), task)
+        if isinstance(ctrl, FlatnessController):  # the sampled design knows where it is evaluated
+            ctrl.set_lead(self._lead_s)
         g = len(self._groups)
         whole = index == list(range(self._n))
         self._groups.append(_Group(ctrl, np.array(index, dtype=np.intp), spec, limits, whole))

@@ -53,11 +53,16 @@ class ControllerSpec:
     lqr_cross_weight_per_px2: float = 1e-3
     lqr_heading_weight: float = 0.1
     saturation: str = "project"  # flatness only: "project" | "curvature" (docs/math.md §12)
+    design: str = "continuous"  # flatness only: "sampled" | "continuous" (docs/math.md §12)
 
     def __post_init__(self) -> None:
         if self.kind not in CONTROLLER_KINDS:
             raise ConfigError(
                 f"controller.kind: must be one of {', '.join(CONTROLLER_KINDS)}, got {self.kind!r}"
+            )
+        if self.design not in ("sampled", "continuous"):
+            raise ConfigError(
+                f"controller.design: must be one of sampled, continuous, got {self.design!r:.40}"
             )
         if self.saturation not in ("project", "curvature"):
             raise ConfigError(

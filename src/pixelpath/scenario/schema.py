@@ -286,6 +286,7 @@ class ControllerConfig(_Strict):
     lqr_heading_weight: SFloat = Field(0.1, gt=0, le=1e6)
     # flatness: how the limits act (docs/math.md §12)
     saturation: Literal["project", "curvature"] = "project"
+    design: Literal["sampled", "continuous"] = "continuous"
 
 
 class ObserverConfig(_Strict):

@@ -468,6 +468,7 @@ def controller_spec(c: ControllerConfig) -> ControllerSpec:
         lqr_cross_weight_per_px2=c.lqr_cross_weight_per_px2,
         lqr_heading_weight=c.lqr_heading_weight,
         saturation=c.saturation,
+        design=c.design,
     )
 
 
