@@ -100,7 +100,7 @@ GRIDS: dict[str, list[dict[str, float]]] = {
 SMALL_GRIDS: dict[str, list[dict[str, float]]] = {
     "flatness": [
         {"natural_freq_radps": w, "damping": z}
-        for w, z in ((1.5, 1.5), (4.0, 0.7), (10.0, 0.7), (21.0, 0.7))
+        for w, z in ((1.5, 1.5), (3.0, 1.5), (6.0, 1.0), (10.0, 1.0))
     ],
     "pure_pursuit": [{"lookahead_px": L} for L in (12, 20, 30)],
     "stanley": [
