@@ -95,25 +95,26 @@ GRIDS: dict[str, list[dict[str, float]]] = {
         for qe, qt in itertools.product((1e-3, 1e-2, 1e-1, 1.0), (0.1, 1.0, 10.0))
     ],
 }
-#: A small grid for a loaded machine (``--grid small``): four or fewer points per controller, around
-#: the full grid's best values.
+#: A small grid for a loaded machine (``--grid small``): five or fewer points per controller, around
+#: the full grid's best values, each with one point of higher gains (with the actuator errors the
+#: best gains are high).
 SMALL_GRIDS: dict[str, list[dict[str, float]]] = {
     "flatness": [
         {"natural_freq_radps": w, "damping": z}
-        for w, z in ((1.5, 1.5), (3.0, 1.5), (6.0, 1.0), (10.0, 1.0))
+        for w, z in ((1.5, 1.5), (3.0, 1.5), (6.0, 1.0), (10.0, 1.0), (21.0, 0.7))
     ],
-    "pure_pursuit": [{"lookahead_px": L} for L in (12, 20, 30)],
+    "pure_pursuit": [{"lookahead_px": L} for L in (8, 12, 20, 30)],
     "stanley": [
         {"cross_track_gain": k, "heading_gain_radps": hg}
-        for k, hg in ((4.0, 16.0), (8.0, 16.0), (8.0, 32.0), (16.0, 32.0))
+        for k, hg in ((4.0, 16.0), (8.0, 16.0), (8.0, 32.0), (16.0, 32.0), (32.0, 64.0))
     ],
     "rear_wheel": [
         {"rear_heading_gain_per_px": kth, "rear_cross_gain_per_px2": ke}
-        for kth, ke in ((0.04, 1e-3), (0.04, 3e-3), (0.08, 3e-3), (0.16, 3e-3))
+        for kth, ke in ((0.04, 1e-3), (0.04, 3e-3), (0.08, 3e-3), (0.16, 3e-3), (0.32, 1e-2))
     ],
     "lqr": [
         {"lqr_cross_weight_per_px2": qe, "lqr_heading_weight": qt}
-        for qe, qt in ((1e-2, 0.1), (1e-1, 0.1), (1e-1, 1.0), (1.0, 1.0))
+        for qe, qt in ((1e-2, 0.1), (1e-1, 0.1), (1e-1, 1.0), (1.0, 1.0), (1.0, 10.0))
     ],
 }
 #: Actuator errors of a small differential-drive robot, issue 10's case: the scenario's ``[robot]
