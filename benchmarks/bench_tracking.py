@@ -409,6 +409,11 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--speeds", default="30,60,max", help="image speeds, px/s, or max")
     ap.add_argument("--noises", default=",".join(f"{n:g}" for n in NOISES))
+    ap.add_argument(
+        "--actuator-noises",
+        default=None,
+        help="noise levels of the runs with actuator errors (default: --noises)",
+    )
     ap.add_argument("--actuator", choices=("off", "on", "both"), default="both")
     ap.add_argument("--observer", default=None, help="[observer] kind for every run")
     ap.add_argument("--quick", action="store_true", help="three paths, 0.5 px noise only")
@@ -424,8 +429,13 @@ def main() -> None:
     speeds: list[Any] = [s if s == "max" else float(s) for s in args.speeds.split(",")]
     noises = [float(n) for n in args.noises.split(",")]
     paths = ["demo", "zigzag", "u_turn"] if args.quick else list(EVAL_PATHS)
+    act_noises = (
+        noises
+        if args.actuator_noises is None
+        else [float(n) for n in args.actuator_noises.split(",")]
+    )
     if args.quick:
-        noises = [0.5]
+        noises = act_noises = [0.5]
     acts = {"off": [False], "on": [True], "both": [False, True]}[args.actuator]
 
     params: dict[str, dict[str, dict[str, float]]]
@@ -461,7 +471,7 @@ def main() -> None:
         for n in paths:
             for k in CONTROLLERS:
                 for act in acts:
-                    for noise in noises:
+                    for noise in act_noises if act else noises:
                         jobs.append(
                             (
                                 n,
