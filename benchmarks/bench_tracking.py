@@ -182,7 +182,10 @@ def run_one(job: Job) -> dict[str, Any]:
     res = simulate(parse_scenario(cfg), model=_model(model))
     tr = res.trace
     err = tr["error_px"]
-    track = err[tr["progress_px"] >= TRACKING_FROM_ARC_PX]
+    on_track = tr["progress_px"] >= TRACKING_FROM_ARC_PX
+    track = err[on_track]
+    sat_track = np.asarray(tr.saturated)[on_track]
+    turn_track = tr["turn_radps"][on_track]
     m = res.metrics
     return {
         "path": name,
@@ -201,6 +204,11 @@ def run_one(job: Job) -> dict[str, Any]:
         "arrival_time_s": m["arrival_time_s"],
         "final_goal_distance_px": m["final_goal_distance_px"],
         "saturated_fraction": float(np.mean(tr.saturated)) if len(tr.saturated) else 0.0,
+        # frames of the tracking stretch with a limit acting (a chattering law lives at its limits)
+        "saturated_tracking_fraction": float(np.mean(sat_track)) if sat_track.size else math.nan,
+        "turn_step_rms_radps": float(np.sqrt(np.mean(np.diff(turn_track) ** 2)))
+        if turn_track.size > 1
+        else math.nan,
     }
 
 
@@ -359,6 +367,40 @@ def _table(
             and r["path"] in paths
         ]
         medians[k] = statistics.median(vals) if vals else math.nan
+    sat = {
+        k: statistics.median(
+            r["saturated_tracking_fraction"]
+            for r in rows
+            if r["controller"] == k
+            and r["speed"] == speed
+            and r["actuator"] == actuator
+            and r["model"] == "exact"
+            and r["noise_px"] > 0
+            and r["path"] in paths
+        )
+        for k in CONTROLLERS
+    }
+    dw = {
+        k: statistics.median(
+            r["turn_step_rms_radps"]
+            for r in rows
+            if r["controller"] == k
+            and r["speed"] == speed
+            and r["actuator"] == actuator
+            and r["model"] == "exact"
+            and r["noise_px"] > 0
+            and r["path"] in paths
+        )
+        for k in CONTROLLERS
+    }
+    print(
+        "at a limit (fraction of the tracking stretch's frames, median over the runs): "
+        + ", ".join(f"{k} {v:.2f}" for k, v in sat.items())
+    )
+    print(
+        "turn-rate step per frame (RMS, rad/s, median over the runs): "
+        + ", ".join(f"{k} {v:.2f}" for k, v in dw.items())
+    )
     if ratios:
         worse = sum(r > 1.0 for r in ratios)
         print(
@@ -371,6 +413,8 @@ def _table(
         "speed": label,
         "actuator": actuator,
         "median_0.5px": medians,
+        "saturated_tracking_fraction": sat,
+        "turn_step_rms_radps": dw,
         "cases": cases,
     }
 
