@@ -249,8 +249,14 @@ def tune(
     kinds: tuple[str, ...],
     grids: dict[str, list[dict[str, float]]],
     acts: list[bool],
+    max_at_limit: float = math.inf,
 ) -> dict[str, dict[str, dict[str, float]]]:
-    """Best parameters per speed, actuator condition and controller on the tuning paths."""
+    """Best parameters per speed, actuator condition and controller on the tuning paths.
+
+    With ``max_at_limit`` a parameter set whose runs have a limit acting in more than that
+    fraction of the tracking stretch's frames scores infinity (a law that chatters at its limits
+    is not tracking; with the actuator errors the RMS alone rewards it).
+    """
     print(
         "tuning on",
         ", ".join(TUNE_PATHS),
@@ -281,7 +287,10 @@ def tune(
                     and r["speed"] == speed
                     and r["actuator"] == act
                 ]
-                ok = all(r["status"] == "arrived" for r in mine)
+                ok = all(
+                    r["status"] == "arrived" and r["saturated_tracking_fraction"] <= max_at_limit
+                    for r in mine
+                )
                 score = statistics.mean(r["rms_tracking_px"] for r in mine) if ok else math.inf
                 scores.append((score, p))
             s_best, p_best = min(scores, key=lambda x: x[0])
@@ -468,6 +477,14 @@ def main() -> None:
         default="project",
         help="the flatness controller's limits: the projection (default) or the earlier law",
     )
+    ap.add_argument(
+        "--max-at-limit",
+        type=float,
+        default=math.inf,
+        metavar="FRACTION",
+        help="--tune refuses parameters with a limit acting in more than this fraction of the"
+        " tracking stretch's frames (e.g. 0.05; default: no such rule)",
+    )
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args()
     speeds: list[Any] = [s if s == "max" else float(s) for s in args.speeds.split(",")]
@@ -490,7 +507,7 @@ def main() -> None:
                 **grids,
                 "flatness": [{**p, "saturation": "curvature"} for p in grids["flatness"]],
             }
-        params = tune(args.jobs, speeds, args.observer, CONTROLLERS, grids, acts)
+        params = tune(args.jobs, speeds, args.observer, CONTROLLERS, grids, acts, args.max_at_limit)
         if args.params:
             with open(args.params, "w") as fh:
                 json.dump(params, fh, indent=2)
