@@ -24,14 +24,22 @@ from hypothesis import strategies as st
 from pixelpath import _kernels
 from pixelpath._kernels import kernel_backend, use_backend
 from pixelpath.control import FlatnessController, Gains, RobotLimits
-from pixelpath.control._kernel import flatness_update1
+from pixelpath.control._kernel import flatness_update1, projected_update1
 from pixelpath.estimation import EkfObserver, EkfParams
 from pixelpath.estimation._ekf_c import CEkfObserver
 from pixelpath.geometry import ImageModel, PinholeCamera
 from pixelpath.path import QuadraticPath
 from pixelpath.path.follow import BatchFollower, PathFollower
 from pixelpath.records import FlatReference, FlatState, Measurement, MeasurementBatch
-from pixelpath.runtime import Loop, ObserverSpec, PathTask, RobotSpec, Supervisor, SupervisorConfig
+from pixelpath.runtime import (
+    ControllerSpec,
+    Loop,
+    ObserverSpec,
+    PathTask,
+    RobotSpec,
+    Supervisor,
+    SupervisorConfig,
+)
 from pixelpath.runtime.tasks import make_follower
 
 BUILT = _kernels._MODULE is not None
@@ -124,7 +132,9 @@ def test_flat_update1_is_the_float_form_bit_for_bit(
     state: tuple[float, ...], ref: tuple[float, ...], prev: float, probing: bool, tracked: bool
 ) -> None:
     with use_backend("c"):
-        ctrl = FlatnessController(MODEL, Gains.from_natural_frequency(1.5), RobotLimits(), 1 / 30)
+        ctrl = FlatnessController(
+            MODEL, Gains.from_natural_frequency(1.5), RobotLimits(), 1 / 30, saturation="curvature"
+        )
     want = flatness_update1(
         ctrl._theta, ctrl._gains, ctrl._limits, ctrl.dt_s, state, ref, prev, probing, tracked
     )
@@ -133,7 +143,61 @@ def test_flat_update1_is_the_float_form_bit_for_bit(
 
 
 @needs_c
-def test_flat_update_batch_is_the_array_form() -> None:
+@settings(max_examples=400, deadline=None)
+@given(
+    state=st.tuples(wild, wild, wild, wild),
+    ref=st.tuples(wild, wild, wild, wild, wild, wild),
+    prev=wild,
+    probing=st.booleans(),
+    tracked=st.booleans(),
+)
+def test_flat_update1_projected_is_the_float_form_bit_for_bit(
+    state: tuple[float, ...], ref: tuple[float, ...], prev: float, probing: bool, tracked: bool
+) -> None:
+    """The default saturation (the projection) in C: flat.h with ``project`` set."""
+    with use_backend("c"):
+        ctrl = FlatnessController(MODEL, Gains.from_natural_frequency(1.5), RobotLimits(), 1 / 30)
+    assert ctrl.saturation == "project"
+    want = projected_update1(
+        ctrl._theta, ctrl._gains, ctrl._limits, ctrl.dt_s, state, ref, prev, probing, tracked
+    )
+    got = ctrl._ck.flat_update1(ctrl._cprm, state, ref, prev, probing, tracked)
+    assert _same(want, got)
+
+
+@needs_c
+@pytest.mark.parametrize("saturation", ["project", "curvature"])
+def test_the_c_parameters_follow_the_saturation_and_the_gains(saturation: str) -> None:
+    """Over the turn-rate limit the two laws differ, and C gives each its own law's floats; the
+    sampled design's gains (set_lead) reach the compiled parameters."""
+    with use_backend("c"):
+        ctrl = FlatnessController(
+            MODEL, Gains.from_natural_frequency(3.0), RobotLimits(), 1 / 30, saturation=saturation
+        )
+    state, ref = (600.0, 400.0, 20.0, 0.0), (600.0, 380.0, 20.0, 0.0, 0.0, -400.0)
+    curv = flatness_update1(ctrl._theta, ctrl._gains, ctrl._limits, ctrl.dt_s, state, ref, 0.1,
+                            False, True)  # fmt: skip
+    proj = projected_update1(ctrl._theta, ctrl._gains, ctrl._limits, ctrl.dt_s, state, ref, 0.1,
+                             False, True)  # fmt: skip
+    assert curv[0] != proj[0]  # the curvature law slowed down for the turn
+    got = ctrl._ck.flat_update1(ctrl._cprm, state, ref, 0.1, False, True)
+    assert got == (proj if saturation == "project" else curv)
+    for design in ("continuous", "sampled"):
+        with use_backend("c"):
+            c = FlatnessController(MODEL, Gains.from_natural_frequency(3.0), RobotLimits(), 1 / 30,
+                                   saturation=saturation, design=design)  # fmt: skip
+        c.set_lead(0.5 / 30)
+        prm = np.frombuffer(c._cprm)
+        assert prm[8:10].tolist() == list(c._gains)
+        assert prm[16] == (saturation == "project")
+
+
+@needs_c
+@pytest.mark.parametrize(
+    ("saturation", "design"),
+    [("project", "continuous"), ("curvature", "continuous"), ("project", "sampled")],
+)
+def test_flat_update_batch_is_the_array_form(saturation: str, design: str) -> None:
     rng = np.random.default_rng(3)
     n = 500
     pos = rng.uniform(0, 1200, (n, 2))
@@ -150,13 +214,30 @@ def test_flat_update_batch_is_the_array_form() -> None:
     for backend in ("python", "c"):
         with use_backend(backend):  # type: ignore[arg-type]
             ctrl = FlatnessController(
-                MODEL, Gains.from_natural_frequency(1.5), RobotLimits(), 1 / 30, n_robots=n
+                MODEL,
+                Gains.from_natural_frequency(1.5),
+                RobotLimits(max_turn_radps=0.5),
+                1 / 30,
+                n_robots=n,
+                saturation=saturation,
+                design=design,
             )
+        ctrl.set_lead(0.5 / 30)  # the sampled design's carry is 0 at lead 0
         ctrl.speed_mps = speed.copy()
         ctrl.probe_left_s = probe_left.copy()
-        o = ctrl.step(0.0, FlatState(pos, vel), FlatReference(refp, refv, refa), tracked=tracked)
-        out[backend] = o
-    a, b = out["python"], out["c"]
+        for k in range(3):  # the sampled design carries the previous input
+            o = ctrl.step(
+                0.0, FlatState(pos, vel + k), FlatReference(refp, refv, refa), tracked=tracked
+            )
+            out[backend, k] = o, ctrl._w_old.copy()
+    for k in range(3):
+        (a, wa), (b, wb) = out["python", k], out["c", k]
+        assert a.saturated.any() and (design == "continuous" or wa.any())
+        np.testing.assert_allclose(wa, wb, rtol=0, atol=1e-9)
+        _same_outputs(a, b)
+
+
+def _same_outputs(a: Any, b: Any) -> None:
     np.testing.assert_allclose(a.command.speed_mps, b.command.speed_mps, rtol=0, atol=1e-12)
     np.testing.assert_allclose(a.command.turn_radps, b.command.turn_radps, rtol=0, atol=1e-12)
     np.testing.assert_allclose(a.flat_accel_px_s2, b.flat_accel_px_s2, rtol=0, atol=1e-9)
@@ -361,12 +442,23 @@ def test_the_compiled_clamp_is_the_array_form(
 
 
 # ----------------------------------------------------------------------------- whole loops
-def _loop_runs(backend: str, n: int, observer: str) -> np.ndarray:
+def _loop_runs(
+    backend: str,
+    n: int,
+    observer: str,
+    controller: ControllerSpec | None = None,
+    limits: RobotLimits | None = None,
+) -> np.ndarray:
     rng = np.random.default_rng(100 + n)
     paths = [_random_path(rng) for _ in range(n)]
+    spec = ControllerSpec() if controller is None else controller
+    lim = RobotLimits() if limits is None else limits
     with use_backend(backend):  # type: ignore[arg-type]
         loop = Loop(
-            [RobotSpec(i, RobotLimits(), task=PathTask(p, 30.0)) for i, p in enumerate(paths)],
+            [
+                RobotSpec(i, lim, task=PathTask(p, 30.0), controller=spec)
+                for i, p in enumerate(paths)
+            ],
             MODEL,
             dt_s=1 / 30,
             observer=ObserverSpec(kind=observer),  # type: ignore[arg-type]
@@ -395,3 +487,34 @@ def test_whole_loops_give_the_same_commands(n: int, observer: str) -> None:
     assert np.array_equal(np.isnan(a), np.isnan(b))
     np.testing.assert_allclose(a[..., :2], b[..., :2], rtol=0, atol=1e-12)  # speed, turn
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)  # positions, references, progress
+
+
+@needs_c
+@pytest.mark.parametrize("n", [1, 8])
+@pytest.mark.parametrize(
+    "controller",
+    [ControllerSpec(), ControllerSpec(saturation="curvature"), ControllerSpec(design="sampled")],
+    ids=["project (default)", "curvature", "sampled"],
+)
+def test_whole_loops_at_the_limits_give_the_same_commands(
+    n: int, controller: ControllerSpec
+) -> None:
+    """Tight limits (the saturations act) with the default law, the earlier one and the sampled
+    design: the compiled and the Python forms give the same commands."""
+    lim = RobotLimits(max_turn_radps=0.25, max_accel_mps2=0.1)
+    a = _loop_runs("python", n, "ekf", controller, lim)
+    b = _loop_runs("c", n, "ekf", controller, lim)
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    assert np.nanmax(np.abs(a[..., 1])) == 0.25  # the turn-rate limit is reached
+    np.testing.assert_allclose(a[..., :2], b[..., :2], rtol=0, atol=1e-12)  # speed, turn
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+
+
+@needs_c
+def test_the_default_loop_is_the_projection() -> None:
+    """The whole-loop comparisons above run the new default: it differs from the earlier law at
+    the limits (so they would see a C kernel that ignored the flag)."""
+    lim = RobotLimits(max_turn_radps=0.25, max_accel_mps2=0.1)
+    a = _loop_runs("c", 1, "ekf", None, lim)
+    b = _loop_runs("c", 1, "ekf", ControllerSpec(saturation="curvature"), lim)
+    assert not np.allclose(a[..., :2], b[..., :2], equal_nan=True)

@@ -1,4 +1,6 @@
-/* The flatness control update for one robot (pixelpath/control/_kernel.py, flatness_update1).
+/* The flatness control update for one robot (pixelpath/control/_kernel.py): flatness_update1
+ * (the curvature-keeping saturation) or, with FlatPrm.project != 0, projected_update1 (the
+ * acceleration and the turn rate clipped independently, docs/math.md §12).
  *
  * Operation for operation the Python float form, in its order (only + - * / and comparisons: the
  * same floats bit for bit when compiled without contraction). */
@@ -12,8 +14,9 @@ typedef struct {
     double k0, k1;                           /* gains */
     double vmax, wmax, amax, vmin, vprobe;   /* limits */
     double dt;
+    double project; /* != 0: the projection (projected_update1); 0: keep the curvature */
 } FlatPrm;
-#define FLAT_NP 16
+#define FLAT_NP 17
 
 #define FLAT_MAX_POSITION_PX 1e6
 #define FLAT_MAX_VELOCITY_PX_S 1e6
@@ -81,19 +84,24 @@ static void flat_update_one(const FlatPrm *c, const double *st, const double *re
     x = sdes == sdes ? sdes : 0.0;
     double speed = x < lo ? lo : (x > vmax ? vmax : x);
     int over = fabs(turn) > wmax;
-    double kappa = turn / (speed > 1e-300 ? speed : 1e-300);
-    if (over) {
-        x = prev - da;
-        x = x < speed ? x : (speed == speed ? speed : x);
-        double floor_ = x > lo ? x : (lo == lo ? lo : x);
-        x = fabs(kappa);
-        x = wmax / (x > 1e-12 ? x : 1e-12);
-        double speed_turn = x > floor_ ? x : (floor_ == floor_ ? floor_ : x);
-        speed = speed < speed_turn ? speed : (speed_turn == speed_turn ? speed_turn : speed);
+    if (c->project != 0.0) {
+        x = turn == turn ? turn : 0.0; /* clip(turn, -wmax, wmax): the projection */
+        turn = x < -wmax ? -wmax : (x > wmax ? wmax : x);
+    } else {
+        double kappa = turn / (speed > 1e-300 ? speed : 1e-300);
+        if (over) {
+            x = prev - da;
+            x = x < speed ? x : (speed == speed ? speed : x);
+            double floor_ = x > lo ? x : (lo == lo ? lo : x);
+            x = fabs(kappa);
+            x = wmax / (x > 1e-12 ? x : 1e-12);
+            double speed_turn = x > floor_ ? x : (floor_ == floor_ ? floor_ : x);
+            speed = speed < speed_turn ? speed : (speed_turn == speed_turn ? speed_turn : speed);
+        }
+        x = kappa * speed;
+        x = x == x ? x : 0.0;
+        turn = x < -wmax ? -wmax : (x > wmax ? wmax : x);
     }
-    x = kappa * speed;
-    x = x == x ? x : 0.0;
-    turn = x < -wmax ? -wmax : (x > wmax ? wmax : x);
     int sat = step != step_c || sdes != speed || over;
     sat = sat && (live && !probing);
     if (!live) {

@@ -131,20 +131,25 @@ def test_five_robots_batched_equal_five_single_controllers() -> None:
             assert one.saturated[0] == out.saturated[i] and one.probing[0] == out.probing[i]
 
 
+@pytest.mark.parametrize("saturation", ["project", "curvature"])
 @pytest.mark.parametrize(
     ("n", "dt", "probe_s"),
     [(1, 1 / 30, 2 / 30), (4, 1 / 30, 2 / 30), (1, 0.005, 0.0), (4, 0.005, 0.0)],
 )
 def test_controller_equals_the_composition_of_the_published_maps(
-    n: int, dt: float, probe_s: float
+    n: int, dt: float, probe_s: float, saturation: str
 ) -> None:
     """flat_pd -> flat_input_to_controls -> probe -> saturate -> controls_to_flat_input.
 
     With no probe and a short period the speed starts below the floor (0.02 m/s > 1 m/s² * 5 ms).
+    ``project`` (docs/math.md §12): the speed as :func:`saturate` gives it without a turn, the turn
+    rate clipped on its own.
     """
     rng = np.random.default_rng(21 + n)
     probe = ProbeConfig(speed_mps=0.1, duration_s=probe_s)
-    ctl = FlatnessController(MODEL, GAINS, LIMITS, dt, n_robots=n, probe=probe)
+    ctl = FlatnessController(
+        MODEL, GAINS, LIMITS, dt, n_robots=n, probe=probe, saturation=saturation
+    )
     any_sat = False
     for k in range(10):
         est, ref = _random_inputs(rng, n)
@@ -163,14 +168,14 @@ def test_controller_equals_the_composition_of_the_published_maps(
         )
         accel = np.where(probing, (min(probe.speed_mps, LIMITS.max_speed_mps) - prev) / dt, accel)
         turn = np.where(probing, 0.0, turn)
-        speed, turn, sat = saturate(
-            LIMITS,
-            prev,
-            accel,
-            turn,
-            dt,
-            min_speed_mps=np.where(probing, 0.0, LIMITS.min_speed_mps),
-        )
+        floor = np.where(probing, 0.0, LIMITS.min_speed_mps)
+        if saturation == "curvature":
+            speed, turn, sat = saturate(LIMITS, prev, accel, turn, dt, min_speed_mps=floor)
+        else:
+            speed, _, sat = saturate(LIMITS, prev, accel, 0.0 * turn, dt, min_speed_mps=floor)
+            wmax = LIMITS.max_turn_radps
+            sat = sat | (np.abs(turn) > wmax)
+            turn = np.clip(turn, -wmax, wmax)
         speed = np.where(tracked, speed, 0.0)
         turn = np.where(tracked, turn, 0.0)
         flat = controls_to_flat_input(
@@ -266,3 +271,137 @@ def test_exact_model_gives_the_linear_error_dynamics() -> None:
     assert emax > 7.9  # the error really was there and decayed along the analytic curve
     assert dev2 < 0.02 and dev4 < 0.04
     assert 0.4 < dev2 / dev4 < 0.6  # first order in dt: the linearisation itself is exact
+
+
+# --- the projection (docs/math.md §12) -------------------------------------------------------------
+
+
+def test_projection_gives_the_closest_admissible_ground_acceleration() -> None:
+    """Over random states the applied (nu_dot, omega) minimises the ground-frame distance
+    ``(nu_dot - nu_dot*)^2 + nu_f^2 (omega - omega*)^2`` over the admissible box (brute force)."""
+    rng = np.random.default_rng(12)
+    dt = 1 / 30
+    ctl = FlatnessController(MODEL, Gains.from_natural_frequency(8.0), LIMITS, dt)
+    lim = LIMITS
+    hits = 0
+    for _ in range(200):
+        est, ref = _random_inputs(rng, 1)
+        ref = FlatReference(
+            ref.position_px + rng.normal(0.0, 20.0, (1, 2)), ref.velocity_px_s, ref.accel_px_s2
+        )
+        prev = float(rng.uniform(0.03, 0.5))
+        ctl.speed_mps[:] = prev
+        ctl.probe_left_s[:] = 0.0  # past the probe
+        out = ctl.step(0.0, est, ref)
+        vflat = flat_pd(ctl.gains, est, ref)
+        a_star, w_star = flat_input_to_controls(
+            MODEL, est.position_px, est.velocity_px_s, prev, vflat, min_speed_mps=lim.min_speed_mps
+        )
+        nu_f = max(prev, lim.min_speed_mps)
+        a_lo = max(-lim.max_accel_mps2, (lim.min_speed_mps - prev) / dt)
+        a_hi = min(lim.max_accel_mps2, (lim.max_speed_mps - prev) / dt)
+        grid_a = np.linspace(a_lo, a_hi, 401)
+        grid_w = np.linspace(-lim.max_turn_radps, lim.max_turn_radps, 401)
+        dist = (grid_a[:, None] - a_star[0]) ** 2 + nu_f**2 * (grid_w[None, :] - w_star[0]) ** 2
+        a_app = (float(out.command.speed_mps[0]) - prev) / dt
+        w_app = float(out.command.turn_radps[0])
+        got = (a_app - a_star[0]) ** 2 + nu_f**2 * (w_app - w_star[0]) ** 2
+        assert got <= dist.min() * (1 + 1e-9) + 1e-12
+        hits += bool(abs(w_star[0]) > lim.max_turn_radps)
+    assert hits > 20  # the turn limit really acted in many of the cases
+
+
+def _lab_scenario(speed: float | str, noise_px: float, **controller: object) -> dict[str, object]:
+    """benchmarks/bench_tracking.py's setting: the u-turn, 40 px off the path at the start."""
+    waypoints = [[200, 200], [900, 200], [1050, 360], [900, 520], [200, 520]]
+    cam = {"focal_px": 1000, "height_m": 3.0, "tilt_deg": 25, "yaw_deg": 10, "roll_deg": 2}
+    camera = PinholeCamera(1280, 720, **cam)  # type: ignore[arg-type]
+    g_inv = camera.ground_to_image.inverse
+    d = g_inv.apply(np.array(waypoints[1], float)) - g_inv.apply(np.array(waypoints[0], float))
+    return {
+        "camera": cam,
+        "robot": {"start_px": [200.0, 240.0], "heading_deg": math.degrees(math.atan2(d[1], d[0]))},
+        "reference": {"kind": "waypoints", "waypoints_px": waypoints, "speed_px_s": speed},
+        "controller": {"kind": "flatness", **controller},
+        "sensing": {"noise_px": noise_px, "rate_hz": 30},
+        "observer": {"kind": "ekf"},
+        "run": {"duration_s": 150, "seed": 7},
+    }
+
+
+def _tracking_rms(data: dict[str, object]) -> tuple[str, float, float]:
+    from pixelpath.scenario import parse_scenario
+    from pixelpath.sim.world import simulate
+
+    res = simulate(parse_scenario(data, source="test"))
+    tr = res.trace
+    err = tr["error_px"][tr["progress_px"] >= 400.0]
+    return res.status, float(np.sqrt(np.mean(err**2))), float(err.max())
+
+
+def test_at_the_speed_limit_the_projection_arrives_on_the_path() -> None:
+    """speed_px_s = "max", noise-free: the earlier law (``saturation="curvature"``) slows down
+    for an over-limit turn and here ends at the speed floor turning at the limit (measured: a
+    timeout, 0.88 px RMS); the projection arrives (measured 0.016 px RMS, max 0.058 px; issue
+    10's bias line at the speed limit is 0.02 px)."""
+    status, rms, worst = _tracking_rms(_lab_scenario("max", 0.0, natural_freq_radps=8.0))
+    assert status == "arrived"
+    assert rms <= 0.02 and worst <= 0.1, (rms, worst)
+
+
+def test_closed_loop_accuracy_at_30_px_s_with_the_ekf() -> None:
+    """30 px/s: noise-free bias well under issue 10's 0.005 px; at 0.5 px noise with an
+    overdamped tuning (measured 0.073 px on this path) under 0.085 px."""
+    status, rms, _ = _tracking_rms(_lab_scenario(30.0, 0.0, natural_freq_radps=6.0))
+    assert status == "arrived" and rms <= 0.005, rms
+    status, rms, _ = _tracking_rms(_lab_scenario(30.0, 0.5, natural_freq_radps=1.5, damping=1.5))
+    assert status == "arrived" and rms <= 0.085, rms
+
+
+# --- the sampled design (docs/math.md §12) ---------------------------------------------------------
+
+
+@pytest.mark.parametrize(("wn", "zeta"), [(6.0, 1.0), (2.0, 1.5), (21.0, 0.7), (30.0, 1.0)])
+@pytest.mark.parametrize("lead_periods", [0.0, 0.5, 1.0])
+def test_sampled_gains_place_the_poles_of_the_held_loop(
+    wn: float, zeta: float, lead_periods: float
+) -> None:
+    """The double integrator under a held input, the law evaluated at the state predicted
+    ``lead`` ahead under the previous input (as the EKF's ``ahead``), carrying ``c w_old``: the
+    closed loop's eigenvalues are ``exp(s T)`` of the continuous poles, and 0."""
+    from pixelpath.control.flatness import sampled_gains
+
+    t = 1 / 30
+    lead = lead_periods * t
+    k0, k1, c = sampled_gains(Gains.from_natural_frequency(wn, zeta), t, lead)
+
+    def a(tau: float) -> np.ndarray:
+        return np.array([[1.0, tau], [0.0, 1.0]])
+
+    def b(tau: float) -> np.ndarray:
+        return np.array([tau * tau / 2.0, tau])
+
+    # state (e, e_dot, w_old); w = -[k0 k1] (A(l) x + B(l) w_old) + c w_old
+    gain = np.array([k0, k1])
+    w_row = np.concatenate([-gain @ a(lead), [-gain @ b(lead) + c]])
+    closed = np.zeros((3, 3))
+    closed[:2, :2] = a(t)
+    closed[:2, :] += np.outer(b(t), w_row)
+    closed[2, :] = w_row
+    got = np.sort_complex(np.linalg.eigvals(closed))
+    s = np.roots([1.0, 2.0 * zeta * wn, wn * wn]).astype(complex)
+    want = np.sort_complex(np.concatenate([np.exp(s * t), [0.0]]))
+    np.testing.assert_allclose(got, want, atol=1e-7)
+
+
+def test_sampled_design_closed_loop_accuracy() -> None:
+    """Noise-free, the EKF (lead half a period), the sampled design: issue 10's bias lines
+    (0.005 px at 30 px/s; at the speed limit within 0.03 px here, measured 0.017 px)."""
+    status, rms, _ = _tracking_rms(
+        _lab_scenario(30.0, 0.0, natural_freq_radps=6.0, design="sampled")
+    )
+    assert status == "arrived" and rms <= 0.005, rms
+    status, rms, worst = _tracking_rms(
+        _lab_scenario("max", 0.0, natural_freq_radps=8.0, design="sampled")
+    )
+    assert status == "arrived" and rms <= 0.03 and worst <= 0.1, (rms, worst)
