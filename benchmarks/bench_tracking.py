@@ -521,10 +521,9 @@ def main() -> None:
         # the condition's parameters; a file without it: the other condition's at that speed
         keys = [_params_key(speed, act), _params_key(speed, not act)]
         found = next(params[k] for k in keys if k in params)
-        if args.flatness_saturation == "project":
-            return found
-        # the earlier saturation law of the flatness controller, for comparison
-        return {**found, "flatness": {**found["flatness"], "saturation": "curvature"}}
+        # the flatness controller's limits: the projection (as measured) or the earlier law
+        sat = args.flatness_saturation
+        return {**found, "flatness": {**found["flatness"], "saturation": sat}}
 
     jobs: list[Job] = []
     for speed in speeds:

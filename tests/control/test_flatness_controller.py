@@ -281,7 +281,9 @@ def test_projection_gives_the_closest_admissible_ground_acceleration() -> None:
     ``(nu_dot - nu_dot*)^2 + nu_f^2 (omega - omega*)^2`` over the admissible box (brute force)."""
     rng = np.random.default_rng(12)
     dt = 1 / 30
-    ctl = FlatnessController(MODEL, Gains.from_natural_frequency(8.0), LIMITS, dt)
+    ctl = FlatnessController(
+        MODEL, Gains.from_natural_frequency(8.0), LIMITS, dt, saturation="project"
+    )
     lim = LIMITS
     hits = 0
     for _ in range(200):
@@ -322,7 +324,7 @@ def _lab_scenario(speed: float | str, noise_px: float, **controller: object) -> 
         "camera": cam,
         "robot": {"start_px": [200.0, 240.0], "heading_deg": math.degrees(math.atan2(d[1], d[0]))},
         "reference": {"kind": "waypoints", "waypoints_px": waypoints, "speed_px_s": speed},
-        "controller": {"kind": "flatness", **controller},
+        "controller": {"kind": "flatness", "saturation": "project", **controller},
         "sensing": {"noise_px": noise_px, "rate_hz": 30},
         "observer": {"kind": "ekf"},
         "run": {"duration_s": 150, "seed": 7},

@@ -37,8 +37,8 @@ __all__ = [
     "projected_update1",
 ]
 
-#: The flatness controller's saturation laws (docs/math.md §4 and §12): ``"project"`` (the
-#: default: :func:`projected_update`) and ``"curvature"`` (:func:`flatness_update`).
+#: The flatness controller's saturation laws (docs/math.md §4 and §12): ``"project"``
+#: (:func:`projected_update`) and ``"curvature"`` (:func:`flatness_update`, the default).
 SATURATIONS = ("project", "curvature")
 
 #: Bounds on the sum of the absolute values of one robot's inputs: the estimated and desired

@@ -6,7 +6,7 @@ c_ddot_d)``:
 1. flat-space PD with feedforward: ``v = c_ddot_d + k1 (c_dot_d - c_dot) + k0 (c_d - c)``;
 2. the nonlinear map ``(nu_dot, omega) = P (v - alpha)`` (image-measurable form, low-speed floor);
 3. ``nu`` integrated (dynamic extension), then the speed, acceleration and turn-rate limits:
-   by default (``saturation="project"``, docs/math.md §12) as the projection of the asked ground
+   with ``saturation="project"`` (docs/math.md §12) as the projection of the asked ground
    acceleration onto the admissible ones (acceleration and turn rate clipped independently);
    ``saturation="curvature"`` is the earlier law that keeps the curvature by lowering the speed
    (:func:`pixelpath.control.saturation.saturate`).
@@ -120,7 +120,7 @@ class FlatnessController(ControllerBase):
     n_robots : int
     probe : ProbeConfig
     saturation : {"project", "curvature"}
-        How the limits act (docs/math.md §12): ``"project"`` (default) clips the forward
+        How the limits act (docs/math.md §12): ``"project"`` clips the forward
         acceleration and the turn rate independently, the admissible command closest to the flat
         law's in the ground frame; ``"curvature"`` keeps the curvature by lowering the speed (§4).
 
@@ -148,7 +148,7 @@ class FlatnessController(ControllerBase):
         *,
         n_robots: int = 1,
         probe: ProbeConfig | None = None,
-        saturation: str = "project",
+        saturation: str = "curvature",
         design: str = "continuous",
         lead_s: float = 0.0,
     ) -> None:

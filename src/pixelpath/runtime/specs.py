@@ -52,7 +52,7 @@ class ControllerSpec:
     rear_cross_gain_per_px2: float = 1e-3
     lqr_cross_weight_per_px2: float = 1e-3
     lqr_heading_weight: float = 0.1
-    saturation: str = "project"  # flatness only: "project" | "curvature" (docs/math.md §12)
+    saturation: str = "curvature"  # flatness only: "project" | "curvature" (docs/math.md §12)
     design: str = "continuous"  # flatness only: "sampled" | "continuous" (docs/math.md §12)
 
     def __post_init__(self) -> None:

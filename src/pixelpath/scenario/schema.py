@@ -285,7 +285,7 @@ class ControllerConfig(_Strict):
     lqr_cross_weight_per_px2: SFloat = Field(1e-3, gt=0, le=1e6)
     lqr_heading_weight: SFloat = Field(0.1, gt=0, le=1e6)
     # flatness: how the limits act (docs/math.md §12)
-    saturation: Literal["project", "curvature"] = "project"
+    saturation: Literal["project", "curvature"] = "curvature"
     design: Literal["sampled", "continuous"] = "continuous"
 
 
