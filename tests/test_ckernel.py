@@ -154,10 +154,11 @@ def test_flat_update1_is_the_float_form_bit_for_bit(
 def test_flat_update1_projected_is_the_float_form_bit_for_bit(
     state: tuple[float, ...], ref: tuple[float, ...], prev: float, probing: bool, tracked: bool
 ) -> None:
-    """The default saturation (the projection) in C: flat.h with ``project`` set."""
+    """The projection in C: flat.h with ``project`` set."""
     with use_backend("c"):
-        ctrl = FlatnessController(MODEL, Gains.from_natural_frequency(1.5), RobotLimits(), 1 / 30)
-    assert ctrl.saturation == "project"
+        ctrl = FlatnessController(
+            MODEL, Gains.from_natural_frequency(1.5), RobotLimits(), 1 / 30, saturation="project"
+        )
     want = projected_update1(
         ctrl._theta, ctrl._gains, ctrl._limits, ctrl.dt_s, state, ref, prev, probing, tracked
     )
@@ -493,14 +494,18 @@ def test_whole_loops_give_the_same_commands(n: int, observer: str) -> None:
 @pytest.mark.parametrize("n", [1, 8])
 @pytest.mark.parametrize(
     "controller",
-    [ControllerSpec(), ControllerSpec(saturation="curvature"), ControllerSpec(design="sampled")],
-    ids=["project (default)", "curvature", "sampled"],
+    [
+        ControllerSpec(saturation="project"),
+        ControllerSpec(),
+        ControllerSpec(saturation="project", design="sampled"),
+    ],
+    ids=["project", "curvature (default)", "sampled"],
 )
 def test_whole_loops_at_the_limits_give_the_same_commands(
     n: int, controller: ControllerSpec
 ) -> None:
-    """Tight limits (the saturations act) with the default law, the earlier one and the sampled
-    design: the compiled and the Python forms give the same commands."""
+    """Tight limits (the saturations act) with the projection, the default (curvature) law and
+    the sampled design: the compiled and the Python forms give the same commands."""
     lim = RobotLimits(max_turn_radps=0.25, max_accel_mps2=0.1)
     a = _loop_runs("python", n, "ekf", controller, lim)
     b = _loop_runs("c", n, "ekf", controller, lim)
@@ -511,10 +516,10 @@ def test_whole_loops_at_the_limits_give_the_same_commands(
 
 
 @needs_c
-def test_the_default_loop_is_the_projection() -> None:
-    """The whole-loop comparisons above run the new default: it differs from the earlier law at
-    the limits (so they would see a C kernel that ignored the flag)."""
+def test_the_projection_loop_is_not_the_curvature_loop() -> None:
+    """At the limits the two laws give different loops (so the comparisons above would see a C
+    kernel that ignored the flag)."""
     lim = RobotLimits(max_turn_radps=0.25, max_accel_mps2=0.1)
-    a = _loop_runs("c", 1, "ekf", None, lim)
+    a = _loop_runs("c", 1, "ekf", ControllerSpec(saturation="project"), lim)
     b = _loop_runs("c", 1, "ekf", ControllerSpec(saturation="curvature"), lim)
     assert not np.allclose(a[..., :2], b[..., :2], equal_nan=True)

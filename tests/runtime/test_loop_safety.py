@@ -136,7 +136,7 @@ def test_the_real_filter_keeps_one_robot_off_the_border() -> None:
     assert final_v > 600.0  # it did drive towards the border
 
 
-# With the projection (the default saturation since the s4-accuracy merge) the robot overshoots each
+# With the projection (controller.saturation = "project") the robot overshoots each
 # short straight re-approach by 12-16 px (it keeps its speed while it turns round at the turn-rate
 # limit) and stops 11.5 px off the goal after REAPPROACHES tries; the curvature law slows for the
 # turn and arrives within 8.3 px. Known, left to the accuracy work: strict, so a fix shows here.
