@@ -12,8 +12,10 @@ beyond ``TRACKING_FROM_ARC_PX`` of arc length from the start, the same stretch f
 and speed, after every controller has converged from the start offset — plus the arrival time.
 
 ``--tune`` first grid-searches each controller's parameters on a separate tuning set of paths
-(0.5 px noise, no actuator errors), separately for every speed, and uses the best (``--params FILE``
-stores them, or reads them back without ``--tune``); without either the scenario defaults are used.
+(0.5 px noise), separately for every speed and for each actuator condition (without, and with the
+actuator errors when the tables with them are asked for: a controller is tuned for the robot it
+drives), and uses the best (``--params FILE`` stores them, or reads them back without ``--tune``);
+without either the scenario defaults are used.
 ``--actuator on`` adds the actuator errors of ``ACTUATOR_ERRORS`` (the ``realistic`` preset:
 speed-scale and turn biases, per-frame noise) to the simulated robot. ``--miscalibrated`` adds the case of a camera model from
 a wrong metric calibration (see docs/baselines.md).
@@ -75,7 +77,10 @@ CONTROLLERS = ("flatness", "pure_pursuit", "stanley", "rear_wheel", "lqr")
 PEERS = CONTROLLERS[1:]
 NOISES = (0.25, 0.5, 1.0)
 GRIDS: dict[str, list[dict[str, float]]] = {
-    "flatness": [{"natural_freq_radps": w} for w in (1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 11.0, 15.0)],
+    "flatness": [
+        {"natural_freq_radps": w, "damping": z}
+        for w, z in itertools.product((1.5, 2.5, 4.0, 6.0, 10.0, 21.0), (0.7, 1.5))
+    ],
     "pure_pursuit": [{"lookahead_px": L} for L in (8, 12, 18, 27, 40, 60)],
     "stanley": [
         {"cross_track_gain": k, "heading_gain_radps": hg}
@@ -83,29 +88,33 @@ GRIDS: dict[str, list[dict[str, float]]] = {
     ],
     "rear_wheel": [
         {"rear_heading_gain_per_px": kth, "rear_cross_gain_per_px2": ke}
-        for kth, ke in itertools.product((0.02, 0.04, 0.08, 0.16), (3e-4, 1e-3, 3e-3))
+        for kth, ke in itertools.product((0.04, 0.08, 0.16, 0.32), (1e-3, 3e-3, 1e-2))
     ],
     "lqr": [
         {"lqr_cross_weight_per_px2": qe, "lqr_heading_weight": qt}
-        for qe, qt in itertools.product((1e-3, 1e-2, 1e-1, 1.0), (0.01, 0.1, 1.0))
+        for qe, qt in itertools.product((1e-3, 1e-2, 1e-1, 1.0), (0.1, 1.0, 10.0))
     ],
 }
-#: A small grid for a loaded machine (``--grid small``): four or fewer points per controller, around
-#: the full grid's best values.
+#: A small grid for a loaded machine (``--grid small``): five or fewer points per controller, around
+#: the full grid's best values, each with one point of higher gains (with the actuator errors the
+#: best gains are high).
 SMALL_GRIDS: dict[str, list[dict[str, float]]] = {
-    "flatness": [{"natural_freq_radps": w} for w in (3.0, 6.0, 10.0, 15.0)],
-    "pure_pursuit": [{"lookahead_px": L} for L in (12, 20, 30)],
+    "flatness": [
+        {"natural_freq_radps": w, "damping": z}
+        for w, z in ((1.5, 1.5), (3.0, 1.5), (6.0, 1.0), (10.0, 1.0), (21.0, 0.7))
+    ],
+    "pure_pursuit": [{"lookahead_px": L} for L in (8, 12, 20, 30)],
     "stanley": [
         {"cross_track_gain": k, "heading_gain_radps": hg}
-        for k, hg in ((4.0, 16.0), (8.0, 16.0), (8.0, 32.0), (16.0, 32.0))
+        for k, hg in ((4.0, 16.0), (8.0, 16.0), (8.0, 32.0), (16.0, 32.0), (32.0, 64.0))
     ],
     "rear_wheel": [
         {"rear_heading_gain_per_px": kth, "rear_cross_gain_per_px2": ke}
-        for kth, ke in ((0.04, 1e-3), (0.04, 3e-3), (0.08, 3e-3), (0.16, 3e-3))
+        for kth, ke in ((0.04, 1e-3), (0.04, 3e-3), (0.08, 3e-3), (0.16, 3e-3), (0.32, 1e-2))
     ],
     "lqr": [
         {"lqr_cross_weight_per_px2": qe, "lqr_heading_weight": qt}
-        for qe, qt in ((1e-2, 0.1), (1e-1, 0.1), (1e-1, 1.0), (1.0, 1.0))
+        for qe, qt in ((1e-2, 0.1), (1e-1, 0.1), (1e-1, 1.0), (1.0, 1.0), (1.0, 10.0))
     ],
 }
 #: Actuator errors of a small differential-drive robot, issue 10's case: the scenario's ``[robot]
@@ -173,7 +182,10 @@ def run_one(job: Job) -> dict[str, Any]:
     res = simulate(parse_scenario(cfg), model=_model(model))
     tr = res.trace
     err = tr["error_px"]
-    track = err[tr["progress_px"] >= TRACKING_FROM_ARC_PX]
+    on_track = tr["progress_px"] >= TRACKING_FROM_ARC_PX
+    track = err[on_track]
+    sat_track = np.asarray(tr.saturated)[on_track]
+    turn_track = tr["turn_radps"][on_track]
     m = res.metrics
     return {
         "path": name,
@@ -192,6 +204,11 @@ def run_one(job: Job) -> dict[str, Any]:
         "arrival_time_s": m["arrival_time_s"],
         "final_goal_distance_px": m["final_goal_distance_px"],
         "saturated_fraction": float(np.mean(tr.saturated)) if len(tr.saturated) else 0.0,
+        # frames of the tracking stretch with a limit acting (a chattering law lives at its limits)
+        "saturated_tracking_fraction": float(np.mean(sat_track)) if sat_track.size else math.nan,
+        "turn_step_rms_radps": float(np.sqrt(np.mean(np.diff(turn_track) ** 2)))
+        if turn_track.size > 1
+        else math.nan,
     }
 
 
@@ -220,31 +237,44 @@ def _speed_label(speed: Any) -> str:
     return "max" if speed == "max" else f"{float(speed):g}"
 
 
+def _params_key(speed: Any, actuator: bool) -> str:
+    """The key of a condition's tuned parameters: ``"30"``, or ``"30/actuator"``."""
+    return _speed_label(speed) + ("/actuator" if actuator else "")
+
+
 def tune(
     n_jobs: int,
     speeds: list[Any],
     observer: str | None,
     kinds: tuple[str, ...],
     grids: dict[str, list[dict[str, float]]],
+    acts: list[bool],
+    max_at_limit: float = math.inf,
 ) -> dict[str, dict[str, dict[str, float]]]:
-    """Best parameters per speed and controller on the tuning paths (0.5 px noise)."""
+    """Best parameters per speed, actuator condition and controller on the tuning paths.
+
+    With ``max_at_limit`` a parameter set whose runs have a limit acting in more than that
+    fraction of the tracking stretch's frames scores infinity (a law that chatters at its limits
+    is not tracking; with the actuator errors the RMS alone rewards it).
+    """
     print(
         "tuning on",
         ", ".join(TUNE_PATHS),
-        "at 0.5 px noise, per speed (objective: mean RMS cross-track over the tracking stretch;"
-        " a run that does not arrive scores infinity)",
+        "at 0.5 px noise, per speed and actuator condition (objective: mean RMS cross-track over"
+        " the tracking stretch; a run that does not arrive scores infinity)",
     )
     jobs: list[Job] = [
-        (n, w, kind, p, 0.5, 100 + i, speed, False, observer, "exact")
+        (n, w, kind, p, 0.5, 100 + i, speed, act, observer, "exact")
         for speed in speeds
+        for act in acts
         for kind in kinds
         for p in grids[kind]
         for i, (n, w) in enumerate(TUNE_PATHS.items())
     ]
     rows = _map(jobs, n_jobs)
     best: dict[str, dict[str, dict[str, float]]] = {}
-    for speed in speeds:
-        label = _speed_label(speed)
+    for speed, act in itertools.product(speeds, acts):
+        label = _params_key(speed, act)
         best[label] = {}
         for kind in kinds:
             scores = []
@@ -252,16 +282,22 @@ def tune(
                 mine = [
                     r
                     for r in rows
-                    if r["params"] == p and r["controller"] == kind and r["speed"] == speed
+                    if r["params"] == p
+                    and r["controller"] == kind
+                    and r["speed"] == speed
+                    and r["actuator"] == act
                 ]
-                ok = all(r["status"] == "arrived" for r in mine)
+                ok = all(
+                    r["status"] == "arrived" and r["saturated_tracking_fraction"] <= max_at_limit
+                    for r in mine
+                )
                 score = statistics.mean(r["rms_tracking_px"] for r in mine) if ok else math.inf
                 scores.append((score, p))
             s_best, p_best = min(scores, key=lambda x: x[0])
             edge = _at_edge(grids[kind], p_best)
             best[label][kind] = p_best
             print(
-                f"  {label:>4s} px/s {kind:13s} -> {json.dumps(p_best):60s} {s_best:7.4f} px"
+                f"  {label:>12s} px/s {kind:13s} -> {json.dumps(p_best):60s} {s_best:7.4f} px"
                 + (f"  (at the grid's edge: {edge})" if edge else "")
             )
     return best
@@ -340,6 +376,40 @@ def _table(
             and r["path"] in paths
         ]
         medians[k] = statistics.median(vals) if vals else math.nan
+    sat = {
+        k: statistics.median(
+            r["saturated_tracking_fraction"]
+            for r in rows
+            if r["controller"] == k
+            and r["speed"] == speed
+            and r["actuator"] == actuator
+            and r["model"] == "exact"
+            and r["noise_px"] > 0
+            and r["path"] in paths
+        )
+        for k in CONTROLLERS
+    }
+    dw = {
+        k: statistics.median(
+            r["turn_step_rms_radps"]
+            for r in rows
+            if r["controller"] == k
+            and r["speed"] == speed
+            and r["actuator"] == actuator
+            and r["model"] == "exact"
+            and r["noise_px"] > 0
+            and r["path"] in paths
+        )
+        for k in CONTROLLERS
+    }
+    print(
+        "at a limit (fraction of the tracking stretch's frames, median over the runs): "
+        + ", ".join(f"{k} {v:.2f}" for k, v in sat.items())
+    )
+    print(
+        "turn-rate step per frame (RMS, rad/s, median over the runs): "
+        + ", ".join(f"{k} {v:.2f}" for k, v in dw.items())
+    )
     if ratios:
         worse = sum(r > 1.0 for r in ratios)
         print(
@@ -352,6 +422,8 @@ def _table(
         "speed": label,
         "actuator": actuator,
         "median_0.5px": medians,
+        "saturated_tracking_fraction": sat,
+        "turn_step_rms_radps": dw,
         "cases": cases,
     }
 
@@ -390,23 +462,52 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--speeds", default="30,60,max", help="image speeds, px/s, or max")
     ap.add_argument("--noises", default=",".join(f"{n:g}" for n in NOISES))
+    ap.add_argument(
+        "--actuator-noises",
+        default=None,
+        help="noise levels of the runs with actuator errors (default: --noises)",
+    )
     ap.add_argument("--actuator", choices=("off", "on", "both"), default="both")
     ap.add_argument("--observer", default=None, help="[observer] kind for every run")
     ap.add_argument("--quick", action="store_true", help="three paths, 0.5 px noise only")
     ap.add_argument("--miscalibrated", action="store_true", help="also a wrong metric model")
+    ap.add_argument(
+        "--flatness-saturation",
+        choices=("project", "curvature"),
+        default="project",
+        help="the flatness controller's limits: the projection (default) or the earlier law",
+    )
+    ap.add_argument(
+        "--max-at-limit",
+        type=float,
+        default=math.inf,
+        metavar="FRACTION",
+        help="--tune refuses parameters with a limit acting in more than this fraction of the"
+        " tracking stretch's frames (e.g. 0.05; default: no such rule)",
+    )
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args()
     speeds: list[Any] = [s if s == "max" else float(s) for s in args.speeds.split(",")]
     noises = [float(n) for n in args.noises.split(",")]
     paths = ["demo", "zigzag", "u_turn"] if args.quick else list(EVAL_PATHS)
+    act_noises = (
+        noises
+        if args.actuator_noises is None
+        else [float(n) for n in args.actuator_noises.split(",")]
+    )
     if args.quick:
-        noises = [0.5]
+        noises = act_noises = [0.5]
     acts = {"off": [False], "on": [True], "both": [False, True]}[args.actuator]
 
     params: dict[str, dict[str, dict[str, float]]]
     if args.tune:
         grids = GRIDS if args.grid == "full" else SMALL_GRIDS
-        params = tune(args.jobs, speeds, args.observer, CONTROLLERS, grids)
+        if args.flatness_saturation == "curvature":
+            grids = {
+                **grids,
+                "flatness": [{**p, "saturation": "curvature"} for p in grids["flatness"]],
+            }
+        params = tune(args.jobs, speeds, args.observer, CONTROLLERS, grids, acts, args.max_at_limit)
         if args.params:
             with open(args.params, "w") as fh:
                 json.dump(params, fh, indent=2)
@@ -414,21 +515,29 @@ def main() -> None:
         with open(args.params) as fh:
             params = json.load(fh)
     else:
-        params = {_speed_label(s): {k: {} for k in CONTROLLERS} for s in speeds}
+        params = {_params_key(s, a): {k: {} for k in CONTROLLERS} for s in speeds for a in acts}
+
+    def tuned(speed: Any, act: bool) -> dict[str, dict[str, Any]]:
+        # the condition's parameters; a file without it: the other condition's at that speed
+        keys = [_params_key(speed, act), _params_key(speed, not act)]
+        found = next(params[k] for k in keys if k in params)
+        # the flatness controller's limits: the projection (as measured) or the earlier law
+        sat = args.flatness_saturation
+        return {**found, "flatness": {**found["flatness"], "saturation": sat}}
 
     jobs: list[Job] = []
     for speed in speeds:
-        p = params[_speed_label(speed)]
+        p = tuned(speed, False)
         for n in paths:
             for k in CONTROLLERS:
                 for act in acts:
-                    for noise in noises:
+                    for noise in act_noises if act else noises:
                         jobs.append(
                             (
                                 n,
                                 EVAL_PATHS[n],
                                 k,
-                                p[k],
+                                tuned(speed, act)[k],
                                 noise,
                                 7,
                                 speed,
