@@ -94,8 +94,15 @@ def _path(points: list[list[float]]) -> PathTask:
     return PathTask(QuadraticPath.from_waypoints(points), speed_px_s=70.0)
 
 
-def _operator(loop: object, at: dict[int, threading.Event], done: threading.Event) -> None:
-    """The operator, on its own thread: each call once the loop has passed a step."""
+def _operator(
+    loop: object,
+    at: dict[int, threading.Event],
+    made: dict[int, threading.Event],
+    done: threading.Event,
+) -> None:
+    """The operator, on its own thread: each call once the loop has passed a step (the loop's
+    thread waits for the call to be made, so the steps that apply them do not depend on how fast
+    the loop runs: the compiled kernels had outrun this thread)."""
     script = [
         (20, lambda: loop.set_task("bob", _path([[300, 500], [450, 520], [600, 480]]))),  # type: ignore[attr-defined]
         (40, lambda: loop.set_task("ada", _path([[420, 280], [520, 380], [640, 420]]))),  # type: ignore[attr-defined]
@@ -111,6 +118,7 @@ def _operator(loop: object, at: dict[int, threading.Event], done: threading.Even
     for k, call in script:
         at[k].wait(timeout=30)
         call()
+        made[k].set()
     done.set()
 
 
@@ -120,8 +128,9 @@ def _record(path: Path) -> int:
     loop = live_loop(config, model, SIZE)
     world = _World(model)
     at = {k: threading.Event() for k in (20, 40, 55, 65, 90, 100, 105, 120, 130, 135)}
+    made = {k: threading.Event() for k in at}
     done = threading.Event()
-    operator = threading.Thread(target=_operator, args=(loop, at, done), daemon=True)
+    operator = threading.Thread(target=_operator, args=(loop, at, made, done), daemon=True)
     operator.start()
     steps = {"k": 0}
 
@@ -129,6 +138,7 @@ def _record(path: Path) -> int:
         steps["k"] += 1
         if steps["k"] in at:
             at[steps["k"]].set()
+            made[steps["k"]].wait(timeout=30)
 
     with Recorder(path, config_toml=CONFIG, calibration_json=None, image_size_px=SIZE) as rec:
         ports = RecordingPorts(rec, world, world, loop=loop, then=then)
